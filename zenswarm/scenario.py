@@ -1,0 +1,224 @@
+"""Scenario files (TOML): swarms, UAVs, run settings; validated on load.
+
+Schema (units SI, frame as in `zenswarm.model`)::
+
+    name = "paper-1-head-on"        # required
+    description = "..."             # optional
+    dt = 0.1                        # s
+    t_max = 250.0                   # s
+    safe_distance = 15.0            # m (d0)
+    seed = 0                        # optional
+    [params]                        # optional overrides, keys of model.md §7
+    [[swarm]]
+    label = "A"                     # required, unique
+    uav_type = "fixed_wing"         # fixed_wing | quadrotor
+    target = [1000.0, -8.7, 0.0]    # m
+    [[swarm.uav]]
+    id = "uav1"                     # required, unique in the scenario
+    position = [200.0, -17.3, 10.0] # m
+    velocity = [5.0, 0.0, 0.0]      # m/s
+
+Every error is a `ScenarioError` whose message names the file, the field and the problem.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import msgspec
+import numpy as np
+
+from zenswarm.model import Fleet, canonical_order
+from zenswarm.params import ParamOverrides, Params, ParamsError, params_from_dict
+
+UavType = Literal["fixed_wing", "quadrotor"]
+Vec3 = tuple[float, float, float]
+
+# Run-level keys that belong at the scenario's top level, not in its [params] table.
+_TOP_LEVEL_ONLY = {"dt": "dt", "t_max": "t_max", "d0": "safe_distance"}
+
+
+class ScenarioError(ValueError):
+    """A scenario file is malformed."""
+
+
+class UavSpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    id: str
+    position: Vec3
+    velocity: Vec3
+
+
+class SwarmSpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    label: str
+    target: Vec3
+    uav: list[UavSpec]
+    uav_type: UavType = "fixed_wing"
+
+
+class ScenarioFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    name: str
+    swarm: list[SwarmSpec]
+    description: str = ""
+    dt: float = 0.1
+    t_max: float = 250.0
+    safe_distance: float = 15.0
+    seed: int | None = None
+    params: dict[str, Any] = msgspec.field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class Uav:
+    """Static facts and initial state of one UAV, as its own process knows them."""
+
+    id: str
+    swarm: str
+    uav_type: UavType
+    target: Vec3
+    position: Vec3
+    velocity: Vec3
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """A validated scenario: UAVs in canonical order and the merged model parameters."""
+
+    name: str
+    description: str
+    params: Params
+    uavs: tuple[Uav, ...]
+    seed: int | None = None
+    source: str = "<memory>"
+
+    @property
+    def ids(self) -> list[str]:
+        return [u.id for u in self.uavs]
+
+    @property
+    def labels(self) -> list[str]:
+        """Swarm labels in sorted order; a label's index is its integer swarm code."""
+        return sorted({u.swarm for u in self.uavs})
+
+    def fleet(self) -> Fleet:
+        """The initial state as a `Fleet` (canonical order)."""
+        code = {label: n for n, label in enumerate(self.labels)}
+        return Fleet(
+            pos=np.array([u.position for u in self.uavs], dtype=np.float64).reshape(-1, 3),
+            vel=np.array([u.velocity for u in self.uavs], dtype=np.float64).reshape(-1, 3),
+            swarm=np.array([code[u.swarm] for u in self.uavs], dtype=np.int64),
+            goal=np.array([u.target for u in self.uavs], dtype=np.float64).reshape(-1, 3),
+            fixed_wing=np.array([u.uav_type == "fixed_wing" for u in self.uavs], dtype=np.bool_),
+        )
+
+    def with_params(self, params: Params) -> Scenario:
+        return Scenario(self.name, self.description, params, self.uavs, self.seed, self.source)
+
+    def jittered(self, amplitude: float, seed: int) -> Scenario:
+        """A copy with initial positions jittered uniformly by ±`amplitude` m per axis (A6)."""
+        rng = np.random.default_rng(seed)
+        moved = []
+        for u in self.uavs:
+            dx = rng.uniform(-amplitude, amplitude, 3)
+            pos = (u.position[0] + dx[0], u.position[1] + dx[1], u.position[2] + dx[2])
+            moved.append(Uav(u.id, u.swarm, u.uav_type, u.target, pos, u.velocity))
+        return Scenario(self.name, self.description, self.params, tuple(moved), seed, self.source)
+
+
+def load_scenario(path: str | Path, overrides: ParamOverrides | None = None) -> Scenario:
+    """Read and validate a scenario file; `overrides` (e.g. from `--params`) win over its own."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+    return parse_scenario(raw, source=str(path), overrides=overrides)
+
+
+def parse_scenario(
+    raw: bytes | str, *, source: str = "<memory>", overrides: ParamOverrides | None = None
+) -> Scenario:
+    """Validate scenario TOML text; errors name `source`, the field and the problem."""
+    try:
+        doc = msgspec.toml.decode(raw, type=ScenarioFile)
+    except msgspec.ValidationError as exc:
+        raise ScenarioError(f"{source}: {_field_message(exc)}") from None
+    except msgspec.DecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML ({exc})") from None
+    return _validate(doc, source, overrides)
+
+
+def _field_message(exc: msgspec.ValidationError) -> str:
+    text = str(exc)
+    if " - at `$" in text:
+        what, where = text.rsplit(" - at `$", 1)
+        field = where.rstrip("`").lstrip(".")
+        return f"field `{field}`: {what}" if field else what
+    return text
+
+
+def _validate(doc: ScenarioFile, source: str, overrides: ParamOverrides | None) -> Scenario:
+    def fail(field: str, problem: str) -> ScenarioError:
+        return ScenarioError(f"{source}: field `{field}`: {problem}")
+
+    if not doc.name.strip():
+        raise fail("name", "must not be empty")
+    for key in ("dt", "t_max", "safe_distance"):
+        value = getattr(doc, key)
+        if not math.isfinite(value) or value <= 0:
+            raise fail(key, f"must be a finite number > 0, got {value!r}")
+    for key, top in _TOP_LEVEL_ONLY.items():
+        if key in doc.params:
+            raise fail(f"params.{key}", f"set it once, as the top-level `{top}`")
+    if not doc.swarm:
+        raise fail("swarm", "at least one [[swarm]] is required")
+    table = {"dt": doc.dt, "t_max": doc.t_max, "d0": doc.safe_distance, **doc.params}
+    try:
+        params = params_from_dict(table, source="")
+    except ParamsError as exc:
+        raise ScenarioError(f"{source}: [params]{exc}") from None
+    if overrides is not None:
+        params = params.with_overrides(overrides.table, source=overrides.source)
+
+    labels: set[str] = set()
+    ids: set[str] = set()
+    uavs: list[Uav] = []
+    for s, swarm in enumerate(doc.swarm):
+        where = f"swarm[{s}]"
+        if not swarm.label.strip():
+            raise fail(f"{where}.label", "must not be empty")
+        if swarm.label in labels:
+            raise fail(f"{where}.label", f"duplicate swarm label {swarm.label!r}")
+        labels.add(swarm.label)
+        _check_vec(fail, f"{where}.target", swarm.target)
+        if not swarm.uav:
+            raise fail(f"{where}.uav", f"swarm {swarm.label!r} has no [[swarm.uav]]")
+        for u, uav in enumerate(swarm.uav):
+            at = f"{where}.uav[{u}]"
+            if not uav.id.strip():
+                raise fail(f"{at}.id", "must not be empty")
+            if uav.id in ids:
+                raise fail(f"{at}.id", f"duplicate UAV id {uav.id!r}")
+            ids.add(uav.id)
+            _check_vec(fail, f"{at}.position", uav.position)
+            _check_vec(fail, f"{at}.velocity", uav.velocity)
+            if math.hypot(*uav.velocity) < 1e-6:
+                raise fail(f"{at}.velocity", "must not be zero (the heading is undefined)")
+            uavs.append(Uav(uav.id, swarm.label, swarm.uav_type, swarm.target, uav.position, uav.velocity))
+    order = canonical_order([u.id for u in uavs])
+    return Scenario(
+        name=doc.name,
+        description=doc.description,
+        params=params,
+        uavs=tuple(uavs[n] for n in order),
+        seed=doc.seed,
+        source=source,
+    )
+
+
+def _check_vec(fail: Any, field: str, vec: Vec3) -> None:
+    if not all(math.isfinite(c) for c in vec):
+        raise fail(field, f"must be finite numbers, got {list(vec)!r}")
