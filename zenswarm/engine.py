@@ -8,7 +8,6 @@ as in its own process. Candidate pairs come from a dense enumeration (small N) o
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -17,31 +16,11 @@ from scipy.spatial import cKDTree
 from zenswarm.model import F64, I64, Fleet, decide, dense_pairs, swarm_arrived
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
+from zenswarm.trajectory import Trajectory
 
 Neighbours = Literal["auto", "dense", "kdtree"]
 DENSE_MAX_N = 64
 """Above this many active UAVs, `auto` finds candidate pairs with a KD-tree."""
-
-
-@dataclass(frozen=True, slots=True)
-class Trajectory:
-    """A recorded run. Rows of `position`/`velocity` are NaN once a UAV's swarm has arrived."""
-
-    scenario: str
-    engine: str
-    params: Params
-    t: F64  # (T,) s
-    ids: list[str]  # (N,) canonical order
-    swarm: list[str]  # (N,) swarm label per UAV
-    uav_type: list[str]  # (N,)
-    target: F64  # (N, 3) m
-    position: F64  # (T, N, 3) m
-    velocity: F64  # (T, N, 3) m/s
-    arrival_time: dict[str, float | None] = field(default_factory=dict)  # per swarm label, s
-
-    @property
-    def steps(self) -> int:
-        return len(self.t) - 1
 
 
 def interaction_range(p: Params) -> float:

@@ -1,0 +1,44 @@
+"""`zenswarm` command line: dispatches to one module per subcommand (imported lazily).
+
+Each module in `COMMANDS` defines `HELP: str`, `add_arguments(parser)` and `run(args) -> int`.
+Exit codes: 0 success, 1 the run failed (e.g. a process died), 2 bad input (message on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+COMMANDS: dict[str, str] = {
+    "simulate": "zenswarm.commands.simulate",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="zenswarm",
+        description="Self-organizing UAV swarms with inter-swarm CPA collision avoidance.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, module_name in COMMANDS.items():
+        module = importlib.import_module(module_name)
+        cmd = sub.add_parser(name, help=module.HELP, description=module.__doc__)
+        module.add_arguments(cmd)
+        cmd.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        code: int = args._run(args)
+    except KeyboardInterrupt:
+        print("zenswarm: interrupted", file=sys.stderr)
+        return 130
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

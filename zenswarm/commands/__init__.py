@@ -1,0 +1,1 @@
+"""Subcommands of the `zenswarm` CLI: one module each, exposing `HELP`, `add_arguments` and `run`."""
