@@ -205,8 +205,7 @@ def _validate(doc: ScenarioFile, source: str, overrides: ParamOverrides | None) 
             ids.add(uav.id)
             _check_vec(fail, f"{at}.position", uav.position)
             _check_vec(fail, f"{at}.velocity", uav.velocity)
-            if math.hypot(*uav.velocity) < 1e-6:
-                raise fail(f"{at}.velocity", "must not be zero (the heading is undefined)")
+            _check_velocity(fail, f"{at}.velocity", uav.velocity, swarm.uav_type, params)
             uavs.append(Uav(uav.id, swarm.label, swarm.uav_type, swarm.target, uav.position, uav.velocity))
     order = canonical_order([u.id for u in uavs])
     return Scenario(
@@ -217,6 +216,19 @@ def _validate(doc: ScenarioFile, source: str, overrides: ParamOverrides | None) 
         seed=doc.seed,
         source=source,
     )
+
+
+def _check_velocity(fail: Any, field: str, vel: Vec3, uav_type: UavType, p: Params) -> None:
+    speed = math.hypot(*vel)
+    if speed < 1e-6:
+        raise fail(field, "must not be zero (the heading is undefined)")
+    if uav_type == "fixed_wing" and abs(speed - p.v0) > 0.01 * p.v0:
+        raise fail(field, f"a fixed_wing UAV flies at v0 = {p.v0} m/s, this velocity has speed {speed:.3f} m/s")
+    if uav_type == "quadrotor" and speed > 1.01 * p.v0:
+        raise fail(field, f"speed {speed:.3f} m/s exceeds the quadrotor speed cap v0 = {p.v0} m/s")
+    pitch = math.asin(max(-1.0, min(1.0, vel[2] / speed)))
+    if not p.pitch_min - 1e-9 <= pitch <= p.pitch_max + 1e-9:
+        raise fail(field, f"pitch {pitch:.3f} rad is outside [pitch_min, pitch_max] = [{p.pitch_min}, {p.pitch_max}]")
 
 
 def _check_vec(fail: Any, field: str, vec: Vec3) -> None:

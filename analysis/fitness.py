@@ -1,0 +1,323 @@
+"""Order parameters, transfer functions and fitness of model.md §4.1–4.2 (eq 16–24, corrected).
+
+Pure NumPy. Positions in m and velocities in m/s, world frame of `zenswarm.model` (z up). Arrays are
+shaped (T, N, 3) for one run or (B, T, N, 3) for a batch of runs; labels are (N,) or (B, N) of any
+dtype (only equality matters).
+
+**UAVs that leave mid-run.** A UAV is *active* at sample t when its position and velocity are finite
+(the engine writes NaN rows once a swarm has arrived; a batch of runs of different N can be padded
+with NaN UAVs in the same way). Every order parameter is first averaged per sample over the active
+UAVs of that sample, then averaged over the samples that count:
+
+* ξ_col(t) = Σ_{i≠j active} Θ(d_col − d_ij(t)) / (N_t (N_t − 1)); counts when N_t ≥ 2;
+* ξ_cor(t) = Σ_{i≠j active, s_i = s_j} û_i·û_j / P_t, P_t the number of such ordered same-label pairs;
+  counts when P_t ≥ 1 (so also N_t ≥ 2); û is the unit velocity (zero if |v| < 1e−9);
+* ξ_vel(t) = Σ_{i active} |v_i(t)| / N_t; counts when N_t ≥ 1.
+
+With a constant set of N UAVs this is exactly eq 16, 18, 19 (1/(T·N(N−1)) Σ_t Σ_i Σ_{j≠i}). A run where
+no sample counts gives ξ_col = 0 (no recorded risk) and ξ_cor = ξ_vel = NaN (undefined; F is then NaN).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import overload
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from zenswarm.params import Params
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+Bool = NDArray[np.bool_]
+
+CHUNK_ELEMENTS = 4_000_000
+"""Soft cap on the number of (t, i, j) pair elements held at once [elements of a (Tc, N, N) array]."""
+
+_EPS_SPEED = 1e-9
+
+
+# ---------------------------------------------------------------------------------------------------
+# transfer functions (eq 17, 20–22)
+
+
+@overload
+def Theta(x: float) -> float: ...
+@overload
+def Theta(x: F64) -> F64: ...
+def Theta(x: float | F64) -> float | F64:
+    """Heaviside step of eq 17: 0 for x < 0, ½ at x = 0, 1 for x > 0."""
+    out = np.heaviside(np.asarray(x, dtype=np.float64), 0.5)
+    return float(out) if np.ndim(x) == 0 else out
+
+
+@overload
+def S(x: float, x0: float, d: float) -> float: ...
+@overload
+def S(x: F64, x0: float, d: float) -> F64: ...
+def S(x: float | F64, x0: float, d: float) -> float | F64:
+    """Smooth decreasing step of eq 21: 1 for x ≤ x0 − d, ½(1 − cos(π(x − x0)/d)) between, 0 for x ≥ x0."""
+    if d <= 0:
+        raise ValueError(f"S needs a width d > 0, got {d}")
+    xa = np.asarray(x, dtype=np.float64)
+    ramp = 0.5 * (1.0 - np.cos(np.pi * (xa - x0) / d))
+    out = np.where(xa <= x0 - d, 1.0, np.where(xa >= x0, 0.0, ramp))
+    return float(out) if np.ndim(x) == 0 else out
+
+
+@overload
+def F1(x: float, x0: float, d: float) -> float: ...
+@overload
+def F1(x: F64, x0: float, d: float) -> F64: ...
+def F1(x: float | F64, x0: float, d: float) -> float | F64:
+    """Increasing sigmoid of eq 20: 1 − S(x, x0, d) (0 below x0 − d, 1 at or above x0)."""
+    if np.ndim(x) == 0:
+        return 1.0 - S(float(x), x0, d)
+    return 1.0 - S(np.asarray(x, dtype=np.float64), x0, d)
+
+
+@overload
+def F2(x: float, a: float) -> float: ...
+@overload
+def F2(x: F64, a: float) -> F64: ...
+def F2(x: float | F64, a: float) -> float | F64:
+    """Sharp peak of eq 22 (corrected, defect F6): a²/(x + a)²; 1 at x = 0, ¼ at x = a."""
+    xa = np.asarray(x, dtype=np.float64)
+    out = a * a / ((xa + a) * (xa + a))
+    return float(out) if np.ndim(x) == 0 else out
+
+
+# ---------------------------------------------------------------------------------------------------
+# order parameters (eq 16, 18, 19)
+
+
+@dataclass(frozen=True, slots=True)
+class OrderParameters:
+    """ξ_col (fraction of ordered pairs inside d_col), ξ_cor (mean cosine, same label), ξ_vel [m/s]."""
+
+    xi_col: float
+    xi_cor: float
+    xi_vel: float
+
+
+@dataclass(frozen=True, slots=True)
+class PerSample:
+    """Per-sample order parameters, (…, T) each, NaN where the sample does not count (see module doc)."""
+
+    xi_col: F64
+    xi_cor: F64
+    xi_vel: F64
+
+
+def label_codes(labels: ArrayLike) -> I64:
+    """Integer codes for swarm labels of any dtype, same shape as `labels`."""
+    arr = np.asarray(labels)
+    _, inverse = np.unique(arr.ravel(), return_inverse=True)
+    return inverse.reshape(arr.shape).astype(np.int64)
+
+
+def active_mask(position: F64, velocity: F64) -> Bool:
+    """True where a UAV is present: finite position and velocity; shape (…, T, N)."""
+    return np.isfinite(position).all(axis=-1) & np.isfinite(velocity).all(axis=-1)
+
+
+def pair_distance_matrix(position: F64) -> F64:
+    """d_ij = |p_j − p_i| [m] for every sample: (Tc, N, 3) → (Tc, N, N); NaN rows propagate."""
+    diff = position[:, None, :, :] - position[:, :, None, :]
+    return np.sqrt(np.einsum("tijk,tijk->tij", diff, diff))
+
+
+def time_chunks(n_samples: int, n_uavs: int) -> list[slice]:
+    """Slices over T so that each chunk holds at most ~CHUNK_ELEMENTS (t, i, j) elements."""
+    per = max(1, CHUNK_ELEMENTS // max(1, n_uavs * n_uavs))
+    return [slice(a, min(a + per, n_samples)) for a in range(0, n_samples, per)]
+
+
+def _per_sample_one(position: F64, velocity: F64, codes: I64, d_col: float) -> tuple[F64, F64, F64]:
+    """Per-sample ξ_col, ξ_cor, ξ_vel of one run: (T, N, 3), (T, N, 3), (N,) → three (T,) arrays."""
+    n_t, n = position.shape[:2]
+    col = np.full(n_t, np.nan)
+    cor = np.full(n_t, np.nan)
+    vel = np.full(n_t, np.nan)
+    off_diag = ~np.eye(n, dtype=np.bool_)
+    same = (codes[:, None] == codes[None, :]) & off_diag
+    for sl in time_chunks(n_t, n):
+        pos, v = position[sl], velocity[sl]
+        act = active_mask(pos, v)  # (Tc, N)
+        pos = np.where(act[..., None], pos, 0.0)
+        v = np.where(act[..., None], v, 0.0)
+        pair = act[:, :, None] & act[:, None, :] & off_diag  # (Tc, N, N)
+        n_act = act.sum(axis=1)
+        n_pairs = n_act * (n_act - 1)
+        dist = pair_distance_matrix(pos)
+        risk = np.where(pair, np.heaviside(d_col - dist, 0.5), 0.0).sum(axis=(1, 2))
+        col[sl] = np.where(n_pairs > 0, risk / np.maximum(n_pairs, 1), np.nan)
+        speed = np.sqrt(np.einsum("tik,tik->ti", v, v))
+        unit = np.where((speed > _EPS_SPEED)[..., None], v / np.maximum(speed, _EPS_SPEED)[..., None], 0.0)
+        cosine = np.einsum("tik,tjk->tij", unit, unit)
+        same_pair = pair & same
+        n_same = same_pair.sum(axis=(1, 2))
+        cor[sl] = np.where(n_same > 0, np.where(same_pair, cosine, 0.0).sum(axis=(1, 2)) / np.maximum(n_same, 1), np.nan)
+        vel[sl] = np.where(n_act > 0, np.where(act, speed, 0.0).sum(axis=1) / np.maximum(n_act, 1), np.nan)
+    return col, cor, vel
+
+
+def _as_batch(position: ArrayLike, velocity: ArrayLike, labels: ArrayLike) -> tuple[F64, F64, I64, bool]:
+    pos = np.asarray(position, dtype=np.float64)
+    vel = np.asarray(velocity, dtype=np.float64)
+    if pos.shape != vel.shape or pos.ndim not in (3, 4) or pos.shape[-1] != 3:
+        raise ValueError(f"position/velocity must both be (T, N, 3) or (B, T, N, 3); got {pos.shape}, {vel.shape}")
+    single = pos.ndim == 3
+    if single:
+        pos, vel = pos[None], vel[None]
+    codes = label_codes(labels)
+    n = pos.shape[2]
+    if codes.ndim == 1:
+        codes = np.broadcast_to(codes, (pos.shape[0], n))
+    if codes.shape != (pos.shape[0], n):
+        raise ValueError(f"labels must be (N,) or (B, N) with N = {n}; got {codes.shape}")
+    return pos, vel, codes, single
+
+
+def per_sample_order_parameters(
+    position: ArrayLike, velocity: ArrayLike, labels: ArrayLike, *, d_col: float
+) -> PerSample:
+    """ξ_col, ξ_cor, ξ_vel per sample, shape (T,) or (B, T); NaN where a sample does not count."""
+    pos, vel, codes, single = _as_batch(position, velocity, labels)
+    parts = [_per_sample_one(pos[b], vel[b], codes[b], d_col) for b in range(pos.shape[0])]
+    col, cor, spd = (np.stack([p[k] for p in parts]) for k in range(3))
+    if single:
+        col, cor, spd = col[0], cor[0], spd[0]
+    return PerSample(col, cor, spd)
+
+
+def _mean_counted(x: F64, empty: float) -> F64:
+    """Mean over the last axis ignoring NaN; `empty` where nothing counts."""
+    counted = np.isfinite(x)
+    n = counted.sum(axis=-1)
+    total = np.where(counted, x, 0.0).sum(axis=-1)
+    return np.where(n > 0, total / np.maximum(n, 1), empty)
+
+
+def batch_order_parameters(
+    position: ArrayLike, velocity: ArrayLike, labels: ArrayLike, *, d_col: float
+) -> tuple[F64, F64, F64]:
+    """(ξ_col, ξ_cor, ξ_vel), each (B,), for a batch (B, T, N, 3); labels (N,) or (B, N)."""
+    ps = per_sample_order_parameters(position, velocity, labels, d_col=d_col)
+    col, cor, spd = (np.atleast_2d(a) for a in (ps.xi_col, ps.xi_cor, ps.xi_vel))
+    return _mean_counted(col, 0.0), _mean_counted(cor, math.nan), _mean_counted(spd, math.nan)
+
+
+def order_parameters(
+    position: ArrayLike, velocity: ArrayLike, labels: ArrayLike, *, d_col: float
+) -> OrderParameters:
+    """ξ_col, ξ_cor, ξ_vel of one run (T, N, 3) with labels (N,) (eq 16, 18, 19; see module doc)."""
+    if np.ndim(position) != 3:
+        raise ValueError("order_parameters takes one run (T, N, 3); use batch_order_parameters for batches")
+    col, cor, spd = batch_order_parameters(position, velocity, labels, d_col=d_col)
+    return OrderParameters(float(col[0]), float(cor[0]), float(spd[0]))
+
+
+# ---------------------------------------------------------------------------------------------------
+# fitness (eq 23–24)
+
+
+@dataclass(frozen=True, slots=True)
+class Fitness:
+    """F = F_cor·F_col·F_speed and its factors, with the order parameters they came from."""
+
+    F: float
+    F_cor: float
+    F_col: float
+    F_speed: float
+    order: OrderParameters
+
+
+@overload
+def fitness_value(xi_col: float, xi_cor: float, xi_vel: float, *, a_up: float, v_flock: float, v_up: float) -> float: ...
+@overload
+def fitness_value(xi_col: F64, xi_cor: F64, xi_vel: F64, *, a_up: float, v_flock: float, v_up: float) -> F64: ...
+def fitness_value(
+    xi_col: float | F64, xi_cor: float | F64, xi_vel: float | F64, *, a_up: float, v_flock: float, v_up: float
+) -> float | F64:
+    """F = Θ(ξ_cor)ξ_cor · F2(ξ_col, a_up) · F1(ξ_vel, v_flock, v_up) (eq 23–24); NaN in → NaN out."""
+    col = np.asarray(xi_col, dtype=np.float64)
+    cor = np.asarray(xi_cor, dtype=np.float64)
+    spd = np.asarray(xi_vel, dtype=np.float64)
+    f_cor = np.heaviside(cor, 0.5) * cor
+    out = f_cor * F2(col, a_up) * F1(spd, v_flock, v_up)
+    return float(out) if out.ndim == 0 else out
+
+
+def fitness_from_order(order: OrderParameters, params: Params) -> Fitness:
+    """The fitness of given order parameters, with d_col/a_up/v_flock/v_up from `params`."""
+    f_cor = Theta(order.xi_cor) * order.xi_cor if math.isfinite(order.xi_cor) else math.nan
+    f_col = F2(order.xi_col, params.a_up)
+    f_speed = F1(order.xi_vel, params.v_flock, params.v_up) if math.isfinite(order.xi_vel) else math.nan
+    return Fitness(f_cor * f_col * f_speed, f_cor, f_col, f_speed, order)
+
+
+def fitness(position: ArrayLike, velocity: ArrayLike, labels: ArrayLike, params: Params) -> Fitness:
+    """Fitness of one run (T, N, 3) with labels (N,); ξ_col uses params.d_col."""
+    return fitness_from_order(order_parameters(position, velocity, labels, d_col=params.d_col), params)
+
+
+def batch_fitness(position: ArrayLike, velocity: ArrayLike, labels: ArrayLike, params: Params) -> F64:
+    """F for each run of a batch (B, T, N, 3); labels (N,) or (B, N). Returns (B,)."""
+    col, cor, spd = batch_order_parameters(position, velocity, labels, d_col=params.d_col)
+    return fitness_value(col, cor, spd, a_up=params.a_up, v_flock=params.v_flock, v_up=params.v_up)
+
+
+# ---------------------------------------------------------------------------------------------------
+# safety (inter-swarm separation), for the optimizer
+
+
+@dataclass(frozen=True, slots=True)
+class Safety:
+    """Inter-swarm separation of a run (unordered pairs of different labels, every sample).
+
+    `violations`: pair-steps with d_ij < d0. `penalty`: Σ over those of (d0 − d_ij)/d0 (0 iff no
+    violation, grows with depth; dimensionless). `min_distance`: smallest inter-swarm d_ij [m]
+    (inf when there is no inter-swarm pair).
+    """
+
+    violations: int
+    penalty: float
+    min_distance: float
+
+
+def _safety_one(position: F64, codes: I64, d0: float) -> Safety:
+    n_t, n = position.shape[:2]
+    inter_upper = (codes[:, None] != codes[None, :]) & np.triu(np.ones((n, n), dtype=np.bool_), 1)
+    violations, penalty, dmin = 0, 0.0, math.inf
+    if not inter_upper.any():
+        return Safety(0, 0.0, math.inf)
+    for sl in time_chunks(n_t, n):
+        dist = pair_distance_matrix(position[sl])[:, inter_upper]  # (Tc, P_inter), NaN where absent
+        ok = np.isfinite(dist)
+        if ok.any():
+            dmin = min(dmin, float(dist[ok].min()))
+        close = ok & (np.where(ok, dist, np.inf) < d0)
+        violations += int(close.sum())
+        penalty += float(((d0 - dist[close]) / d0).sum())
+    return Safety(violations, penalty, dmin)
+
+
+def safety(position: ArrayLike, labels: ArrayLike, d0: float) -> Safety:
+    """Inter-swarm violations/penalty/minimum of one run (T, N, 3) with labels (N,)."""
+    pos = np.asarray(position, dtype=np.float64)
+    if pos.ndim != 3:
+        raise ValueError(f"safety takes one run (T, N, 3); got {pos.shape}")
+    return _safety_one(pos, label_codes(labels), d0)
+
+
+def inter_swarm_violations(position: ArrayLike, labels: ArrayLike, d0: float) -> int:
+    """Number of unordered inter-swarm pair-steps closer than d0 [m] in one run (T, N, 3)."""
+    return safety(position, labels, d0).violations
+
+
+def safety_term(position: ArrayLike, labels: ArrayLike, d0: float) -> float:
+    """Continuous safety penalty Σ (d0 − d_ij)/d0 over inter-swarm pair-steps with d_ij < d0 (0 = safe)."""
+    return safety(position, labels, d0).penalty

@@ -1,0 +1,208 @@
+"""Formula-level tests of the pure model: the traps model.md names, on hand-built fleets."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from zenswarm.model import Fleet, braking_curve, canonical_order, decide, dense_pairs, psi, starboard
+from zenswarm.params import Params
+
+
+def fleet(pos, vel, swarm, goal=None, fixed_wing=True) -> Fleet:
+    pos = np.asarray(pos, dtype=float)
+    n = len(pos)
+    return Fleet(
+        pos=pos,
+        vel=np.asarray(vel, dtype=float),
+        swarm=np.asarray(swarm, dtype=np.int64),
+        goal=np.asarray(goal if goal is not None else pos + 1000.0 * np.asarray(vel, dtype=float), dtype=float),
+        fixed_wing=np.full(n, fixed_wing),
+    )
+
+
+def step(f: Fleet, p: Params, latched=None):
+    n = len(f.pos)
+    focal = np.arange(n, dtype=np.int64)
+    pi, pj = dense_pairs(n, focal)
+    lat = np.zeros(len(pi), dtype=bool) if latched is None else latched
+    return decide(f, focal, pi, pj, lat, p)
+
+
+# A quadrotor with the envelope opened up: the new velocity is v_des capped at v0, so its
+# direction shows the direction of the force that was switched on.
+FREE = dict(a_max=1e6, theta_max=3.14, pitch_max=math.pi / 2 - 1e-9, pitch_min=-math.pi / 2 + 1e-9)
+
+
+def only(**weights: float) -> Params:
+    base = {"w1": 0.0, "w2": 0.0, "w3": 0.0, "w4": 0.0}
+    return Params().with_overrides({**FREE, **base, **weights}, source="test")
+
+
+def unit(v):
+    return np.asarray(v) / np.linalg.norm(v)
+
+
+@pytest.mark.parametrize("mode", ["friction", "plain"])
+def test_alignment_pulls_toward_the_neighbours_velocity(mode):
+    # same swarm, 30 m apart (outside d_sep, inside D_safe1, at r0_tor so the braking curve allows
+    # no velocity difference), perpendicular velocities
+    f = fleet([[0, 0, 0], [30, 0, 0]], [[5, 0, 0], [0, 5, 0]], [0, 0], fixed_wing=False)
+    p = only(w2=1.0).with_overrides({"alignment_mode": mode, "v_tor": 0.0}, source="test")
+    d = step(f, p)
+    toward = unit(f.vel[1] - f.vel[0])
+    assert np.dot(unit(d.vel[0]), toward) == pytest.approx(1.0, abs=1e-12)
+    assert np.dot(unit(d.vel[1]), -toward) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_repulsion_pushes_apart_and_counts_only_interacting_neighbours():
+    # i has one neighbour at 10 m and one at 60 m (outside d_sep): the mean is over one, not two
+    f = fleet([[0, 0, 0], [10, 0, 0], [-60, 0, 0]], [[0, 5, 0]] * 3, [0, 0, 0], fixed_wing=False)
+    d = step(f, only(w1=1.0))
+    assert unit(d.vel[0]) == pytest.approx([-1.0, 0.0, 0.0])
+    expected = 20.0 * (1 / math.sqrt(10) - 1 / math.sqrt(25))  # k ψ(10; 25) over ONE neighbour
+    assert expected < 5.0  # below the speed cap, so the magnitude shows through
+    assert np.linalg.norm(d.vel[0]) == pytest.approx(expected, rel=1e-12)
+
+
+def test_cohesion_points_to_the_local_centroid():
+    f = fleet([[0, 0, 0], [40, 0, 0], [0, 40, 0]], [[5, 0, 0]] * 3, [0, 0, 0], fixed_wing=False)
+    d = step(f, only(w3=1.0))
+    assert unit(d.vel[0]) == pytest.approx(unit([20.0, 20.0, 0.0]))
+
+
+def test_braking_curve_matches_v18_branches():
+    a, p = 4.0, 3.2
+    r = np.array([-1.0, 0.0, 0.2, a / p**2, 10.0])
+    got = braking_curve(r, a, p)
+    assert got[0] == 0.0 and got[1] == 0.0
+    assert got[2] == pytest.approx(0.2 * p)
+    assert got[3] == pytest.approx(a / p)  # both branches meet at r·p = a/p
+    assert got[4] == pytest.approx(math.sqrt(2 * a * 10.0 - a**2 / p**2))
+
+
+def test_psi_is_zero_at_and_beyond_its_range_and_floored_near_zero():
+    r = np.array([0.0, 0.1, 25.0, 30.0])
+    got = psi(r, 25.0, 0.1)
+    assert got[0] == got[1] == pytest.approx(1 / math.sqrt(0.1) - 1 / 5)
+    assert got[2] == pytest.approx(0.0, abs=1e-15)
+    assert got[3] == 0.0
+
+
+def _cpa_pair_directions(pos, vel, swarm):
+    """The new velocities of a two-UAV, two-swarm encounter when only the CPA force acts."""
+    f = fleet(pos, vel, swarm, fixed_wing=False)
+    d = step(f, only(w1=1.0))
+    assert d.threats.tolist() == [1, 1]
+    return unit(d.vel[0]), unit(d.vel[1])
+
+
+def test_cpa_direction_is_antisymmetric_when_crossing():
+    # perpendicular crossing, j 4 m higher: i must go down, j up (−ĥ / +ĥ)
+    e_i, e_j = _cpa_pair_directions([[0, 0, 0], [100, -100, 4]], [[5, 0, 0], [0, 5, 0]], [0, 1])
+    assert e_i == pytest.approx(-e_j, abs=1e-8)
+    assert e_i[2] < -0.99
+
+
+def test_cpa_crossing_tie_at_equal_altitude_breaks_deterministically():
+    # h·p = 0 exactly: i takes −ĥ, j takes +ĥ (test T2 of the spec)
+    e_i, e_j = _cpa_pair_directions([[0, 0, 0], [100, -100, 0]], [[5, 0, 0], [0, 5, 0]], [0, 1])
+    assert e_i == pytest.approx(-e_j, abs=1e-8)
+    assert abs(e_i[2]) == pytest.approx(1.0)
+
+
+def test_cpa_head_on_on_one_line_turns_both_to_starboard():
+    # exact head-on, h = 0: the paper's eq 32 is 0/0 here; both turn right, antisymmetric
+    e_i, e_j = _cpa_pair_directions([[0, 0, 0], [100, 0, 0]], [[5, 0, 0], [-5, 0, 0]], [0, 1])
+    assert e_i == pytest.approx([0.0, -1.0, 0.0])
+    assert e_j == pytest.approx([0.0, 1.0, 0.0])
+
+
+def test_cpa_overtaking_on_one_line_uses_the_label_tie_break():
+    # j catches up with i from behind on the same line: miss vector 0, labels decide
+    e_i, e_j = _cpa_pair_directions([[0, 0, 0], [-30, 0, 0]], [[2, 0, 0], [5, 0, 0]], [0, 1])
+    assert e_i == pytest.approx(-e_j, abs=1e-12)
+    assert e_i == pytest.approx(starboard(np.array([[2.0, 0, 0]]))[0])
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.floats(-200, 200), min_size=3, max_size=3),
+    st.lists(st.floats(-5, 5), min_size=3, max_size=3),
+    st.lists(st.floats(-5, 5), min_size=3, max_size=3),
+)
+def test_cpa_pushes_always_separate_the_pair(rel, vi, vj):
+    vi, vj = np.array(vi), np.array(vj)
+    if np.linalg.norm(vi) < 0.5 or np.linalg.norm(vj) < 0.5 or np.linalg.norm(rel) < 16:
+        return
+    f = fleet([[0, 0, 0], rel], [vi, vj], [0, 1], fixed_wing=False)
+    d = step(f, only(w1=1.0))
+    if d.threats.tolist() != [1, 1]:
+        return
+    e_i, e_j = d.vel[0] - 0, d.vel[1]
+    assert np.dot(unit(e_i), unit(e_j)) < -0.5  # opposite sides: the pair separates
+
+
+def test_head_on_and_parallel_flights_never_divide_by_zero():
+    cases = [
+        ([[0, 0, 0], [200, 0, 0]], [[5, 0, 0], [-5, 0, 0]]),  # head-on on one line
+        ([[0, 0, 0], [0, 6, 0]], [[5, 0, 0], [5, 0, 0]]),  # parallel, equal speed: no CPA exists
+        ([[0, 0, 0], [0, 0, 0.05]], [[5, 0, 0], [5, 0, 0]]),  # co-located within r_min
+        ([[0, 0, 0], [30, 0, 0]], [[0, 0, 5], [0, 0, -5]]),  # vertical flight
+    ]
+    for fixed_wing in (True, False):
+        for pos, vel in cases:
+            with np.errstate(all="raise"):
+                d = step(fleet(pos, vel, [0, 1], fixed_wing=fixed_wing), Params())
+            assert np.isfinite(d.vel).all()
+
+
+def test_fixed_wing_keeps_speed_and_turn_and_pitch_limits():
+    rng = np.random.default_rng(1)
+    p = Params()
+    for _ in range(50):
+        pos = rng.uniform(-100, 100, (8, 3))
+        vel = valid_velocities(rng, 8, p)
+        d = step(fleet(pos, vel, rng.integers(0, 3, 8)), p)
+        assert np.linalg.norm(d.vel, axis=1) == pytest.approx(5.0, abs=1e-12)
+        cos_turn = np.sum(unit_rows(d.vel) * unit_rows(vel), axis=1)
+        assert (cos_turn >= math.cos(p.theta_max) - 1e-12).all()
+
+
+def valid_velocities(rng, n, p: Params):
+    """Speed v0, random heading, pitch inside the band (a valid state to start a step from)."""
+    yaw = rng.uniform(-math.pi, math.pi, n)
+    pitch = rng.uniform(p.pitch_min, p.pitch_max, n)
+    return p.v0 * np.stack([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)], axis=1)
+
+
+def unit_rows(v):
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def test_quadrotor_respects_speed_cap_and_acceleration():
+    rng = np.random.default_rng(2)
+    p = Params()
+    for _ in range(50):
+        pos = rng.uniform(-60, 60, (6, 3))
+        vel = valid_velocities(rng, 6, p) * rng.uniform(0.2, 1.0, (6, 1))
+        d = step(fleet(pos, vel, rng.integers(0, 2, 6), fixed_wing=False), p)
+        assert (np.linalg.norm(d.vel, axis=1) <= p.v0 + 1e-12).all()
+        assert (np.linalg.norm(d.vel - vel, axis=1) <= p.a_max * p.dt + 1e-12).all()
+
+
+def test_canonical_order_is_natural():
+    ids = ["uav10", "uav2", "b1", "uav1", "a3"]
+    assert [ids[n] for n in canonical_order(ids)] == ["a3", "b1", "uav1", "uav2", "uav10"]
+
+
+def test_decision_does_not_mutate_its_inputs():
+    f = fleet([[0, 0, 0], [20, 0, 0], [150, 5, 3]], [[5, 0, 0], [5, 0, 0], [-5, 0, 0]], [0, 0, 1])
+    copies = [a.copy() for a in (f.pos, f.vel, f.swarm, f.goal)]
+    step(f, Params())
+    for before, after in zip(copies, (f.pos, f.vel, f.swarm, f.goal), strict=True):
+        assert np.array_equal(before, after)

@@ -1,0 +1,76 @@
+"""Fly a scenario with the in-process engine and write metrics.json, trajectory.npz and the figures."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+HELP = "run a scenario in-process (vectorised engine)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", type=Path, help="scenario TOML file (see scenarios/)")
+    add_run_arguments(parser)
+    parser.add_argument(
+        "--neighbours",
+        choices=["auto", "dense", "kdtree"],
+        default="auto",
+        help="candidate-pair search (results are identical; default: auto)",
+    )
+    parser.add_argument(
+        "--jitter",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="jitter initial positions uniformly by ±M m per axis (robustness runs, needs --seed)",
+    )
+    parser.add_argument("--seed", type=int, default=None, help="seed for --jitter (default: the scenario's)")
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments shared by `simulate` and `launch`."""
+    parser.add_argument("--params", type=Path, metavar="P", help="TOML file of model.md §7 parameter overrides")
+    parser.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/<scenario name>)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the figures (matplotlib is not imported)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from zenswarm.commands.common import load_run_scenario
+
+    scenario = load_run_scenario(args.scenario, args.params)
+    if scenario is None:
+        return 2
+    if args.jitter < 0:
+        print(f"zenswarm: --jitter must be >= 0, got {args.jitter}", file=sys.stderr)
+        return 2
+    seed = args.seed if args.seed is not None else scenario.seed
+    if args.jitter > 0:
+        scenario = scenario.jittered(args.jitter, 0 if seed is None else seed)
+    out = args.out or Path("runs") / scenario.name
+
+    from tqdm import tqdm
+
+    from analysis.outputs import write_outputs
+    from zenswarm.engine import simulate
+
+    print(f"simulate {scenario.name}: {len(scenario.uavs)} UAVs, seed {seed}, jitter ±{args.jitter} m", flush=True)
+    total = round(scenario.params.t_max / scenario.params.dt)
+    with tqdm(total=total, unit="step", disable=None, leave=False) as bar:
+        trajectory = simulate(scenario, neighbours=args.neighbours, on_step=lambda k, _n: bar.update(1))
+    metrics = write_outputs(trajectory, out, plots=not args.no_plots)
+    print(summary_line(metrics))
+    print(f"wrote {out}/")
+    return 0
+
+
+def summary_line(metrics: dict[str, object]) -> str:
+    """One line a user reads first: separation, arrival, run length."""
+    pair = metrics.get("min_inter_swarm_pair") or ["-", "-"]
+    assert isinstance(pair, list)
+    d = metrics.get("min_inter_swarm_distance_m")
+    dist = "n/a (one swarm)" if d is None else f"{d:.2f} m ({pair[0]}-{pair[1]} at {metrics['min_inter_swarm_time_s']} s)"
+    return (
+        f"min inter-swarm distance {dist}, safe distance {metrics['safe_distance_m']} m, "
+        f"violations {metrics['violations']}, all arrived: {metrics['all_arrived']}, t_end {metrics['t_end_s']} s"
+    )

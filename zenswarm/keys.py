@@ -1,0 +1,91 @@
+"""The zenoh key-expression layout of a run. Every key lives under its run id, so two runs on one
+router never see each other's traffic; the sender's id is always the last chunk, so a router ACL
+can later pin each key to the one principal allowed to publish it.
+
+::
+
+    zenswarm/v1/{run_id}/state/{swarm}/{uav_id}       UavState, published by that UAV
+    zenswarm/v1/{run_id}/clock/tick                   Tick, published by the clock
+    zenswarm/v1/{run_id}/control/{role}/{sender_id}   Start/Stop/Joined/Left/Lost/Lagging
+    zenswarm/v1/{run_id}/metrics/{sender_id}          Metrics, published by the recorder
+    zenswarm/v1/{run_id}/alive/{role}/{id}            liveliness tokens (membership)
+
+`role` is one of `ROLES`. Chunks must be non-empty and free of the key-expression specials
+(`/ * $ # ?`); `check_chunk` enforces that before anything is declared.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Final, Literal
+
+PREFIX: Final = "zenswarm/v1"
+Role = Literal["uav", "clock", "recorder", "launcher"]
+ROLES: Final = ("uav", "clock", "recorder", "launcher")
+_BAD = re.compile(r"[/*$#?\s]")
+
+
+class KeyError_(ValueError):
+    """A run id, swarm label or UAV id that cannot be a key chunk."""
+
+
+def check_chunk(value: str, what: str) -> str:
+    """`value` if it is a valid single key chunk; raises `KeyError_` naming `what` otherwise."""
+    if not value or _BAD.search(value):
+        raise KeyError_(f"{what} {value!r} cannot be used in a zenoh key (empty, or contains / * $ # ? or space)")
+    return value
+
+
+def run_root(run_id: str) -> str:
+    return f"{PREFIX}/{check_chunk(run_id, 'run id')}"
+
+
+def state(run_id: str, swarm: str, uav_id: str) -> str:
+    return f"{run_root(run_id)}/state/{check_chunk(swarm, 'swarm label')}/{check_chunk(uav_id, 'UAV id')}"
+
+
+def all_states(run_id: str) -> str:
+    return f"{run_root(run_id)}/state/*/*"
+
+
+def tick(run_id: str) -> str:
+    return f"{run_root(run_id)}/clock/tick"
+
+
+def control(run_id: str, role: Role, sender_id: str) -> str:
+    return f"{run_root(run_id)}/control/{role}/{check_chunk(sender_id, 'sender id')}"
+
+
+def all_control(run_id: str) -> str:
+    return f"{run_root(run_id)}/control/*/*"
+
+
+def metrics(run_id: str, sender_id: str = "recorder") -> str:
+    return f"{run_root(run_id)}/metrics/{check_chunk(sender_id, 'sender id')}"
+
+
+def all_metrics(run_id: str) -> str:
+    return f"{run_root(run_id)}/metrics/*"
+
+
+def alive(run_id: str, role: Role, member_id: str) -> str:
+    return f"{run_root(run_id)}/alive/{role}/{check_chunk(member_id, 'member id')}"
+
+
+def all_alive(run_id: str, role: Role | None = None) -> str:
+    return f"{run_root(run_id)}/alive/{role or '*'}/*"
+
+
+def last_chunks(key: str, n: int) -> tuple[str, ...]:
+    """The last `n` chunks of `key` (e.g. `(swarm, uav_id)` of a state key)."""
+    parts = key.rsplit("/", n)
+    return tuple(parts[-n:]) if len(parts) > n else ()
+
+
+def kind(run_id: str, key: str) -> str | None:
+    """The chunk after the run root ('state', 'clock', 'control', 'metrics', 'alive'), or None
+    if `key` does not belong to `run_id`."""
+    root = run_root(run_id) + "/"
+    if not key.startswith(root):
+        return None
+    return key[len(root) :].split("/", 1)[0]
