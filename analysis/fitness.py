@@ -33,7 +33,7 @@ F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
 Bool = NDArray[np.bool_]
 
-CHUNK_ELEMENTS = 4_000_000
+CHUNK_ELEMENTS = 2_000_000
 """Soft cap on the number of (t, i, j) pair elements held at once [elements of a (Tc, N, N) array]."""
 
 _EPS_SPEED = 1e-9
@@ -120,13 +120,29 @@ def label_codes(labels: ArrayLike) -> I64:
 
 def active_mask(position: F64, velocity: F64) -> Bool:
     """True where a UAV is present: finite position and velocity; shape (…, T, N)."""
-    return np.isfinite(position).all(axis=-1) & np.isfinite(velocity).all(axis=-1)
+    return np.asarray(np.isfinite(position).all(axis=-1) & np.isfinite(velocity).all(axis=-1), dtype=np.bool_)
 
 
 def pair_distance_matrix(position: F64) -> F64:
-    """d_ij = |p_j − p_i| [m] for every sample: (Tc, N, 3) → (Tc, N, N); NaN rows propagate."""
-    diff = position[:, None, :, :] - position[:, :, None, :]
-    return np.sqrt(np.einsum("tijk,tijk->tij", diff, diff))
+    """d_ij = |p_j − p_i| [m] for every sample: (Tc, N, 3) → (Tc, N, N); NaN rows propagate.
+
+    Elementwise arithmetic only (no BLAS), so a pair's value does not depend on what else is in the
+    batch: the running and batch metrics see bit-identical distances."""
+    sq = np.zeros(position.shape[:2] + position.shape[1:2])
+    for k in range(3):
+        x = position[:, :, k]
+        dk = x[:, None, :] - x[:, :, None]
+        sq += dk * dk
+    return np.sqrt(sq)
+
+
+def pair_dot_matrix(a: F64) -> F64:
+    """a_i·a_j for every sample: (Tc, N, 3) → (Tc, N, N), elementwise (batch-independent rounding)."""
+    out = np.zeros(a.shape[:2] + a.shape[1:2])
+    for k in range(3):
+        x = a[:, :, k]
+        out += x[:, :, None] * x[:, None, :]
+    return out
 
 
 def time_chunks(n_samples: int, n_uavs: int) -> list[slice]:
@@ -156,10 +172,12 @@ def _per_sample_one(position: F64, velocity: F64, codes: I64, d_col: float) -> t
         col[sl] = np.where(n_pairs > 0, risk / np.maximum(n_pairs, 1), np.nan)
         speed = np.sqrt(np.einsum("tik,tik->ti", v, v))
         unit = np.where((speed > _EPS_SPEED)[..., None], v / np.maximum(speed, _EPS_SPEED)[..., None], 0.0)
-        cosine = np.einsum("tik,tjk->tij", unit, unit)
+        cosine = pair_dot_matrix(unit)
         same_pair = pair & same
         n_same = same_pair.sum(axis=(1, 2))
-        cor[sl] = np.where(n_same > 0, np.where(same_pair, cosine, 0.0).sum(axis=(1, 2)) / np.maximum(n_same, 1), np.nan)
+        cor[sl] = np.where(
+            n_same > 0, np.where(same_pair, cosine, 0.0).sum(axis=(1, 2)) / np.maximum(n_same, 1), np.nan
+        )
         vel[sl] = np.where(n_act > 0, np.where(act, speed, 0.0).sum(axis=1) / np.maximum(n_act, 1), np.nan)
     return col, cor, vel
 
@@ -168,7 +186,9 @@ def _as_batch(position: ArrayLike, velocity: ArrayLike, labels: ArrayLike) -> tu
     pos = np.asarray(position, dtype=np.float64)
     vel = np.asarray(velocity, dtype=np.float64)
     if pos.shape != vel.shape or pos.ndim not in (3, 4) or pos.shape[-1] != 3:
-        raise ValueError(f"position/velocity must both be (T, N, 3) or (B, T, N, 3); got {pos.shape}, {vel.shape}")
+        raise ValueError(
+            f"position/velocity must both be (T, N, 3) or (B, T, N, 3); got {pos.shape}, {vel.shape}"
+        )
     single = pos.ndim == 3
     if single:
         pos, vel = pos[None], vel[None]
@@ -193,12 +213,42 @@ def per_sample_order_parameters(
     return PerSample(col, cor, spd)
 
 
+class ExactSum:
+    """Correctly rounded running sum (Shewchuk partials, as `math.fsum`): equals `math.fsum` of the
+    same values in any order, so an incremental mean matches the batch one bit for bit."""
+
+    __slots__ = ("_partials",)
+
+    def __init__(self) -> None:
+        self._partials: list[float] = []
+
+    def add(self, x: float) -> None:
+        i = 0
+        for y in self._partials:
+            if abs(x) < abs(y):
+                x, y = y, x
+            hi = x + y
+            lo = y - (hi - x)
+            if lo:
+                self._partials[i] = lo
+                i += 1
+            x = hi
+        self._partials[i:] = [x]
+
+    @property
+    def value(self) -> float:
+        return math.fsum(self._partials)
+
+
 def _mean_counted(x: F64, empty: float) -> F64:
-    """Mean over the last axis ignoring NaN; `empty` where nothing counts."""
-    counted = np.isfinite(x)
-    n = counted.sum(axis=-1)
-    total = np.where(counted, x, 0.0).sum(axis=-1)
-    return np.where(n > 0, total / np.maximum(n, 1), empty)
+    """Mean over the last axis of the finite entries (a correctly rounded sum); `empty` if none."""
+    rows = np.atleast_2d(x)
+    out = np.full(rows.shape[0], empty)
+    for b, row in enumerate(rows):
+        ok = row[np.isfinite(row)]
+        if ok.size:
+            out[b] = math.fsum(ok.tolist()) / ok.size
+    return out
 
 
 def batch_order_parameters(
@@ -236,9 +286,13 @@ class Fitness:
 
 
 @overload
-def fitness_value(xi_col: float, xi_cor: float, xi_vel: float, *, a_up: float, v_flock: float, v_up: float) -> float: ...
+def fitness_value(
+    xi_col: float, xi_cor: float, xi_vel: float, *, a_up: float, v_flock: float, v_up: float
+) -> float: ...
 @overload
-def fitness_value(xi_col: F64, xi_cor: F64, xi_vel: F64, *, a_up: float, v_flock: float, v_up: float) -> F64: ...
+def fitness_value(
+    xi_col: F64, xi_cor: F64, xi_vel: F64, *, a_up: float, v_flock: float, v_up: float
+) -> F64: ...
 def fitness_value(
     xi_col: float | F64, xi_cor: float | F64, xi_vel: float | F64, *, a_up: float, v_flock: float, v_up: float
 ) -> float | F64:

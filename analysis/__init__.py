@@ -1,0 +1,9 @@
+"""Analysis of recorded runs: order parameters and fitness, run metrics, figures, run folders.
+
+* `analysis.fitness` – model.md §4 order parameters, transfer functions, fitness, safety terms (numpy).
+* `analysis.metrics` – `run_metrics(traj)`, `RunningMetrics`, pairwise distances (numpy).
+* `analysis.outputs` – `write_outputs`, `read_trajectory`, `render_report` (imports matplotlib lazily).
+* `analysis.plots` – the two figures; the only module that imports matplotlib.
+
+Importing this package does not import matplotlib.
+"""

@@ -1,0 +1,137 @@
+"""Run folders: metrics.json, trajectory.npz and the two figures, written atomically.
+
+Layout of `out_dir` (created if missing)::
+
+    metrics.json      run_metrics(traj), pretty-printed, sorted keys
+    trajectory.npz    t (T,) s; ids, swarm, uav_type (N,) str; target (N, 3) m;
+                      position (T, N, 3) m; velocity (T, N, 3) m/s (NaN once a swarm has left);
+                      scenario, engine (0-d str); params_json, arrival_time_json (0-d str, JSON)
+    trajectories.png  3D trajectories (only with plots=True)
+    distances.png     pairwise distances (only with plots=True)
+
+matplotlib is imported only inside the functions that draw, so `plots=False` never imports it.
+Every file is written to a temporary file in `out_dir` and moved into place with `os.replace`.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import secrets
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from analysis.metrics import run_metrics
+from zenswarm.params import Params
+from zenswarm.trajectory import Trajectory
+
+METRICS_FILE = "metrics.json"
+TRAJECTORY_FILE = "trajectory.npz"
+FIGURE_FILES = ("trajectories.png", "distances.png")
+NPZ_FORMAT = 1
+"""Version of the trajectory.npz layout (stored as `format`)."""
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write `data` to `path` via a temporary file in the same folder and `os.replace` (umask applies)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def metrics_json(metrics: dict[str, Any]) -> bytes:
+    """The metrics dict as pretty JSON with sorted keys (strict JSON: no NaN)."""
+    return (json.dumps(metrics, indent=2, sort_keys=True, allow_nan=False) + "\n").encode()
+
+
+def trajectory_npz(traj: Trajectory) -> bytes:
+    """The self-contained trajectory.npz content (see the module docstring)."""
+    buf = io.BytesIO()
+    np.savez_compressed(
+        buf,
+        format=np.array(NPZ_FORMAT),
+        t=np.asarray(traj.t, dtype=np.float64),
+        ids=np.array(traj.ids, dtype=str),
+        swarm=np.array(traj.swarm, dtype=str),
+        uav_type=np.array(traj.uav_type, dtype=str),
+        target=np.asarray(traj.target, dtype=np.float64).reshape(-1, 3),
+        position=np.asarray(traj.position, dtype=np.float64),
+        velocity=np.asarray(traj.velocity, dtype=np.float64),
+        scenario=np.array(traj.scenario),
+        engine=np.array(traj.engine),
+        params_json=np.array(msgspec.json.encode(traj.params).decode()),
+        arrival_time_json=np.array(json.dumps(traj.arrival_time, sort_keys=True)),
+    )
+    return buf.getvalue()
+
+
+def read_trajectory(npz_path: Path) -> Trajectory:
+    """Load a trajectory.npz written by `write_outputs` back into a `Trajectory` (exact round trip)."""
+    with np.load(npz_path, allow_pickle=False) as z:
+        params = msgspec.json.decode(str(z["params_json"]).encode(), type=Params)
+        arrival = json.loads(str(z["arrival_time_json"]))
+        return Trajectory(
+            scenario=str(z["scenario"]),
+            engine=str(z["engine"]),
+            params=params,
+            t=np.array(z["t"], dtype=np.float64),
+            ids=[str(x) for x in z["ids"]],
+            swarm=[str(x) for x in z["swarm"]],
+            uav_type=[str(x) for x in z["uav_type"]],
+            target=np.array(z["target"], dtype=np.float64),
+            position=np.array(z["position"], dtype=np.float64),
+            velocity=np.array(z["velocity"], dtype=np.float64),
+            arrival_time={str(k): (None if v is None else float(v)) for k, v in arrival.items()},
+        )
+
+
+def write_figures(traj: Trajectory, out_dir: Path) -> list[Path]:
+    """Render trajectories.png and distances.png into `out_dir` (imports matplotlib)."""
+    from analysis.plots import plot_all
+
+    written = []
+    for name, png in plot_all(traj).items():
+        path = out_dir / name
+        atomic_write(path, png)
+        written.append(path)
+    return written
+
+
+def write_outputs(traj: Trajectory, out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
+    """Write metrics.json, trajectory.npz and (if `plots`) the figures; returns the metrics dict."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    metrics = run_metrics(traj)
+    atomic_write(out_dir / TRAJECTORY_FILE, trajectory_npz(traj))
+    atomic_write(out_dir / METRICS_FILE, metrics_json(metrics))
+    if plots:
+        write_figures(traj, out_dir)
+    return metrics
+
+
+def render_report(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
+    """Recompute metrics.json and (if `plots`) redraw the figures from `out_dir`/trajectory.npz.
+
+    Raises FileNotFoundError if the folder holds no trajectory.npz."""
+    out_dir = Path(out_dir)
+    npz = out_dir / TRAJECTORY_FILE
+    if not npz.is_file():
+        raise FileNotFoundError(f"{npz}: no such file (not a zenswarm run folder?)")
+    traj = read_trajectory(npz)
+    metrics = run_metrics(traj)
+    atomic_write(out_dir / METRICS_FILE, metrics_json(metrics))
+    if plots:
+        write_figures(traj, out_dir)
+    return metrics

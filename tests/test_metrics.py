@@ -1,0 +1,195 @@
+"""Run metrics on a hand-built Trajectory, the running variant, and paper-1 against model.md §8."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from analysis.fitness import F1, order_parameters
+from analysis.metrics import (
+    METRIC_KEYS,
+    RunningMetrics,
+    pair_distances,
+    pair_minima,
+    run_metrics,
+    running_metrics_of,
+)
+from tests.helpers import PAPER
+from zenswarm.engine import simulate
+from zenswarm.params import Params
+from zenswarm.scenario import load_scenario
+from zenswarm.trajectory import Trajectory
+
+NAN3 = [math.nan] * 3
+
+
+def yaw(a: float, v: float = 5.0) -> list[float]:
+    return [v * math.cos(a), v * math.sin(a), 0.0]
+
+
+def hand_trajectory(turn: float = 0.1) -> Trajectory:
+    """uav1, uav2 (swarm A) and uav3 (swarm B) at t = 0, 10, 20, 30, 40 s; swarm B leaves after t = 30 s.
+
+    d13 = 30, 13, 12, 18 m (min 12 m at t = 20 s; two samples below d0 = 15 m); d12 = 20, 21, 20, 20, 20 m.
+    uav1 zig-zags its heading 0, +turn, 0, +turn, 0 (three reversals) and detours via (1, 1, 0).
+    """
+    pos = np.array(
+        [
+            [[0, 0, 0], [0, -20, 0], [0, 30, 0]],
+            [[1, 1, 0], [1, -20, 0], [1, 14, 0]],
+            [[2, 0, 0], [2, -20, 0], [2, 12, 0]],
+            [[3, 0, 0], [3, -20, 0], [3, 18, 0]],
+            [[4, 0, 0], [4, -20, 0], NAN3],
+        ],
+        dtype=float,
+    )
+    pitched = [5 * math.cos(0.3), 0.0, 5 * math.sin(0.3)]
+    vel = np.array(
+        [
+            [yaw(0.0), pitched, [0, -4, 0]],
+            [yaw(turn), pitched, [0, -4, 0]],
+            [yaw(0.0), pitched, [0, -4, 0]],
+            [yaw(turn), pitched, [0, -4, 0]],
+            [yaw(0.0), pitched, NAN3],
+        ],
+        dtype=float,
+    )
+    return Trajectory(
+        scenario="hand",
+        engine="test",
+        params=Params(),
+        t=np.arange(5) * 10.0,
+        ids=["uav1", "uav2", "uav3"],
+        swarm=["A", "A", "B"],
+        uav_type=["fixed_wing"] * 3,
+        target=np.array([[10.0, 0, 0], [10.0, -20, 0], [3.0, 0, 0]]),
+        position=pos,
+        velocity=vel,
+        arrival_time={"A": None, "B": 30.0},
+    )
+
+
+def test_hand_trajectory_metrics():
+    tr = hand_trajectory()
+    m = run_metrics(tr)
+    assert set(METRIC_KEYS) <= set(m)
+    json.dumps(m, allow_nan=False)  # plain JSON
+    assert (m["scenario"], m["engine"], m["n_uavs"], m["steps"], m["t_end_s"]) == ("hand", "test", 3, 4, 40.0)
+    assert m["all_arrived"] is False
+    assert m["arrival_time_s"] == {"A": None, "B": 30.0}
+    assert m["safe_distance_m"] == 15.0
+    assert m["min_inter_swarm_distance_m"] == pytest.approx(12.0)
+    assert m["min_inter_swarm_pair"] == ["uav1", "uav3"]
+    assert m["min_inter_swarm_time_s"] == 20.0
+    assert m["violations"] == 2
+    assert m["min_intra_swarm_distance_m"] == pytest.approx(20.0)
+    assert m["min_intra_swarm_time_s"] == 20.0
+    assert m["max_turn_rad_per_step"] == pytest.approx(0.1)
+    assert m["max_turn_reversals"] == 3
+    assert m["per_uav"]["uav2"]["turn_reversals"] == 0
+    assert m["max_abs_pitch_rad"] == pytest.approx(0.3)
+    assert m["max_speed_deviation_mps"] == pytest.approx(1.0)  # uav3 flies 4 m/s, v0 = 5
+    overhead1 = (2 + 2 * math.sqrt(2) + 6) / 10 - 1
+    assert m["per_uav"]["uav1"]["path_overhead"] == pytest.approx(overhead1)
+    assert m["per_uav"]["uav2"]["path_overhead"] == pytest.approx(0.0, abs=1e-12)
+    l3 = math.sqrt(1 + 16**2) + math.sqrt(1 + 2**2) + math.sqrt(1 + 6**2)
+    overhead3 = (l3 + 18) / math.hypot(3, 30) - 1
+    assert m["per_uav"]["uav3"]["path_overhead"] == pytest.approx(overhead3)
+    assert m["max_path_overhead"] == pytest.approx(max(overhead1, overhead3))
+    op = order_parameters(tr.position, tr.velocity, tr.swarm, d_col=15.0)
+    assert (m["xi_col"], m["xi_cor"], m["xi_vel"]) == pytest.approx((op.xi_col, op.xi_cor, op.xi_vel))
+    assert m["xi_vel"] == pytest.approx((4 * 14 / 3 + 5) / 5)
+    f_speed = F1(m["xi_vel"], 5.0, 1.5)
+    assert m["fitness"] == pytest.approx(m["xi_cor"] * (1e-4 / (m["xi_col"] + 1e-4)) ** 2 * f_speed)
+
+
+def test_small_turns_are_not_reversals():
+    m = run_metrics(hand_trajectory(turn=0.009))  # below 0.2·θ_max = 0.01 rad
+    assert m["max_turn_reversals"] == 0
+    assert m["max_turn_rad_per_step"] == pytest.approx(0.009)
+    assert run_metrics(hand_trajectory(turn=0.011))["max_turn_reversals"] == 3
+
+
+def test_turn_angle_is_accurate_for_tiny_turns():
+    m = run_metrics(hand_trajectory(turn=1e-9))
+    assert m["max_turn_rad_per_step"] == pytest.approx(1e-9, rel=1e-6)
+
+
+def test_one_swarm_has_no_inter_swarm_figures():
+    tr = hand_trajectory()
+    one = Trajectory(**{**{f: getattr(tr, f) for f in tr.__dataclass_fields__}, "swarm": ["A", "A", "A"]})
+    m = run_metrics(one)
+    assert m["min_inter_swarm_distance_m"] is None
+    assert m["min_inter_swarm_pair"] is None
+    assert m["min_inter_swarm_time_s"] is None
+    assert m["violations"] == 0
+    json.dumps(m, allow_nan=False)
+
+
+def test_pair_distances_flags_and_values():
+    tr = hand_trajectory()
+    pd = pair_distances(tr)
+    assert pd.ids == [("uav1", "uav2"), ("uav1", "uav3"), ("uav2", "uav3")]
+    assert pd.inter.tolist() == [False, True, True]
+    assert pd.distance.shape == (5, 3)
+    np.testing.assert_allclose(pd.distance[:4, 1], [30, 13, 12, 18])
+    assert math.isnan(pd.distance[4, 1])
+    i, j, dmin = pair_minima(tr)
+    np.testing.assert_allclose(dmin, [20.0, 12.0, 32.0])
+    assert (i.tolist(), j.tolist()) == ([0, 0, 1], [1, 2, 2])
+
+
+def test_running_metrics_equal_run_metrics_on_hand_trajectory():
+    tr = hand_trajectory()
+    assert running_metrics_of(tr).snapshot() == run_metrics(tr)
+
+
+def test_running_metrics_accepts_any_order_and_partial_snapshots():
+    tr = hand_trajectory()
+    rm = RunningMetrics(
+        tr.params, scenario="hand", engine="test", targets=dict(zip(tr.ids, tr.target, strict=True))
+    )
+    for k in range(3):
+        order = [2, 0, 1]
+        rm.update(
+            float(tr.t[k]),
+            [tr.ids[n] for n in order],
+            [tr.swarm[n] for n in order],
+            tr.position[k, order],
+            tr.velocity[k, order],
+        )
+    snap = rm.snapshot()
+    assert snap["steps"] == 2
+    assert snap["min_inter_swarm_distance_m"] == pytest.approx(12.0)
+    assert snap["min_inter_swarm_pair"] == ["uav1", "uav3"]
+    assert snap["violations"] == 2
+    assert snap["max_turn_reversals"] == 1
+    assert snap["all_arrived"] is False
+
+
+@pytest.fixture(scope="module")
+def paper1() -> Trajectory:
+    return simulate(load_scenario(PAPER[0]))
+
+
+def test_paper1_metrics_match_the_prototype(paper1: Trajectory):
+    m = run_metrics(paper1)
+    assert m["min_inter_swarm_distance_m"] == pytest.approx(15.64, abs=0.05)
+    assert m["min_inter_swarm_pair"] == ["uav1", "uav4"]
+    assert m["min_inter_swarm_time_s"] == pytest.approx(40.2, abs=0.5)
+    assert m["min_intra_swarm_distance_m"] >= 19.0
+    assert m["violations"] == 0
+    assert m["max_turn_rad_per_step"] == pytest.approx(0.05, abs=1e-9)
+    assert m["max_speed_deviation_mps"] < 1e-9
+    assert m["max_path_overhead"] < 0.01
+    assert 40 <= m["max_turn_reversals"] <= 80
+    assert m["all_arrived"] is True
+    assert m["xi_vel"] == pytest.approx(5.0)
+    assert m["fitness"] > 0.99
+
+
+def test_running_metrics_equal_run_metrics_on_paper1(paper1: Trajectory):
+    assert running_metrics_of(paper1).snapshot() == run_metrics(paper1)
