@@ -25,14 +25,16 @@ ROLES: Final = ("uav", "clock", "recorder", "launcher")
 _BAD = re.compile(r"[/*$#?\s]")
 
 
-class KeyError_(ValueError):
+class KeyChunkError(ValueError):
     """A run id, swarm label or UAV id that cannot be a key chunk."""
 
 
 def check_chunk(value: str, what: str) -> str:
-    """`value` if it is a valid single key chunk; raises `KeyError_` naming `what` otherwise."""
+    """`value` if it is a valid single key chunk; raises `KeyChunkError` naming `what` otherwise."""
     if not value or _BAD.search(value):
-        raise KeyError_(f"{what} {value!r} cannot be used in a zenoh key (empty, or contains / * $ # ? or space)")
+        raise KeyChunkError(
+            f"{what} {value!r} cannot be a zenoh key chunk (empty, or has / * $ # ? or space)"
+        )
     return value
 
 
@@ -46,6 +48,10 @@ def state(run_id: str, swarm: str, uav_id: str) -> str:
 
 def all_states(run_id: str) -> str:
     return f"{run_root(run_id)}/state/*/*"
+
+
+CLOCK_ID: Final = "clock"
+"""The sender id of the clock (owner of `clock/tick`)."""
 
 
 def tick(run_id: str) -> str:
@@ -89,3 +95,12 @@ def kind(run_id: str, key: str) -> str | None:
     if not key.startswith(root):
         return None
     return key[len(root) :].split("/", 1)[0]
+
+
+def sender_of(key: str) -> str:
+    """The id of the only principal allowed to publish on `key`: its last chunk, or the clock for
+    `clock/tick` (a forged message is one whose `sender` differs from this)."""
+    head, _, last = key.rpartition("/")
+    if last == "tick" and head.endswith("/clock"):
+        return CLOCK_ID
+    return last

@@ -1,0 +1,248 @@
+"""Pure decision logic of one UAV process: neighbour table, Fleet assembly, CPA latch set.
+
+No I/O, no clock: the async shell (`agents.uav`) feeds it decoded messages and publishes what it
+returns. Everything a decision uses comes from peers' broadcast `UavState`s plus this UAV's own
+static facts (its scenario entry and the run parameters), so the result equals the in-process
+engine's row for this UAV (`zenswarm.engine.Engine.step`), bit for bit, in lockstep mode:
+
+* at tick k+1 the fleet is every live UAV's tick-k state (own included) in canonical id order;
+* if k > 0 and `swarm_arrived` says our swarm arrived, we leave (our tick-k state is our last
+  sample); otherwise arrived UAVs are dropped and `decide` runs with us as the only focal UAV;
+* `latched` is the set of peer ids toward which our previous decision set the CPA latch.
+
+Realtime mode decides from the newest state of each peer not after tick k; a stale one (the peer
+is late) is dead-reckoned to tick k at its last velocity and counted in `stale_total`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import msgspec
+import numpy as np
+
+from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState, vec3
+from zenswarm.model import Fleet, canonical_order, decide, dense_pairs, swarm_arrived
+from zenswarm.params import Params
+from zenswarm.scenario import Uav
+
+
+class NeighbourTable:
+    """The recent states of every peer, by tick (older ticks are pruned), and when peers left.
+
+    A peer that left at tick L (it announced so while stepping to L) keeps its states of ticks
+    before L: its tick L-1 state is still part of the tick L-1 fleet that everybody decides from.
+    """
+
+    def __init__(self) -> None:
+        self._states: dict[str, dict[int, UavState]] = {}
+        self.left_at: dict[str, int] = {}
+
+    def add(self, state: UavState) -> None:
+        if state.tick < self.left_at.get(state.sender, state.tick + 1):
+            self._states.setdefault(state.sender, {})[state.tick] = state
+
+    def leave(self, uav_id: str, tick: int) -> None:
+        """`uav_id` has no state from `tick` on."""
+        self.left_at[uav_id] = min(tick, self.left_at.get(uav_id, tick))
+
+    def is_live(self, uav_id: str, tick: int) -> bool:
+        """Whether `uav_id` is part of the fleet of `tick`."""
+        return self.left_at.get(uav_id, tick + 1) > tick
+
+    def prune(self, before: int) -> None:
+        """Forget states older than tick `before` (keeping each peer's newest), and gone peers."""
+        for uav_id in [u for u, left in self.left_at.items() if left < before and u in self._states]:
+            del self._states[uav_id]
+        for history in self._states.values():
+            if len(history) > 1:
+                newest = max(history)
+                for tick in [t for t in history if t < before and t != newest]:
+                    del history[tick]
+
+    def at(self, tick: int) -> list[UavState]:
+        """Peer states of exactly `tick`."""
+        return [h[tick] for h in self._states.values() if tick in h]
+
+    def latest_upto(self, tick: int) -> list[UavState]:
+        """Each live peer's newest state not after `tick` (realtime: may be older)."""
+        out = []
+        for uav_id, history in self._states.items():
+            ticks = [t for t in history if t <= tick]
+            if ticks and self.is_live(uav_id, tick):
+                out.append(history[max(ticks)])
+        return out
+
+    def __len__(self) -> int:
+        return len(self._states)
+
+
+@dataclass(frozen=True, slots=True)
+class Snapshot:
+    """A decision's inputs: states in canonical order and the row of this UAV."""
+
+    states: list[UavState]
+    row: int
+
+
+class UavLogic:
+    """One UAV's lockstep/realtime decision state machine."""
+
+    def __init__(self, me: Uav, params: Params, run_id: str) -> None:
+        self.me = me
+        self.params = params
+        self.run_id = run_id
+        self.peers = NeighbourTable()
+        self.latched: set[str] = set()
+        self.expected: set[str] = set()  # from Start: every UAV of the run
+        self.mode: Mode = "lockstep"
+        self.stale_total = 0
+        self._seq = 0
+        self._order: dict[tuple[str, ...], list[int]] = {}
+        self.state = self._make_state(0, me.position, me.velocity)
+
+    # -- inputs ---------------------------------------------------------------------------------
+    def start(self, msg: Start) -> UavState:
+        """The clock's Start: remember the membership and mode; returns our tick-0 state."""
+        self.expected = set(msg.uavs) - {self.me.id}
+        self.mode = msg.mode
+        return self.state
+
+    def peer_state(self, msg: UavState) -> None:
+        if msg.sender != self.me.id:
+            self.peers.add(msg)
+
+    def peer_gone(self, uav_id: str, tick: int) -> None:
+        """`uav_id` left or was lost at `tick`: it has no state from `tick` on."""
+        if uav_id != self.me.id:
+            self.peers.leave(uav_id, tick)
+
+    # -- readiness ------------------------------------------------------------------------------
+    def ready(self, tick: Tick) -> bool:
+        """Lockstep: we hold all `n_states` states of tick-1. Realtime: every expected live peer
+        has a state of tick-1 (the shell stops waiting after a grace period anyway)."""
+        k = tick.tick - 1
+        have = self.peers.at(k)
+        if tick.mode == "lockstep":
+            return len(have) + 1 >= tick.n_states
+        live = {u for u in self.expected if self.peers.is_live(u, k)}
+        return {s.sender for s in have} >= live
+
+    # -- the decision ---------------------------------------------------------------------------
+    def snapshot(self, tick: Tick) -> Snapshot:
+        k = tick.tick - 1
+        if tick.mode == "lockstep":
+            others = self.peers.at(k)
+        else:
+            others = [self._extrapolated(s, k) for s in self.peers.latest_upto(k)]
+        states = [*others, self.state]
+        senders = tuple(s.sender for s in states)
+        order = self._order.get(senders)
+        if order is None:  # the membership rarely changes: sort once per distinct set
+            order = self._order[senders] = canonical_order(list(senders))
+        ordered = [states[n] for n in order]
+        row = next(n for n, s in enumerate(ordered) if s.sender == self.me.id)
+        return Snapshot(ordered, row)
+
+    def coast_to(self, k: int) -> int:
+        """Realtime, when this process fell behind the clock: fly straight on (constant velocity)
+        up to tick k without deciding, like a real UAV would; returns the ticks skipped."""
+        skipped = 0
+        pos = np.asarray(self.state.pos)
+        vel = np.asarray(self.state.vel)
+        while self.state.tick + skipped < k:
+            pos = pos + vel * self.params.dt
+            skipped += 1
+        if skipped:
+            tick = self.state.tick + skipped
+            self.state = msgspec.structs.replace(
+                self.state, tick=tick, t=tick * self.params.dt, pos=vec3(pos)
+            )
+        return skipped
+
+    def _extrapolated(self, s: UavState, k: int) -> UavState:
+        """Realtime: a peer state older than tick k, dead-reckoned to k at constant velocity."""
+        if s.tick >= k:
+            return s
+        self.stale_total += 1
+        lag = (k - s.tick) * self.params.dt
+        pos = vec3(np.asarray(s.pos) + np.asarray(s.vel) * lag)
+        return msgspec.structs.replace(s, tick=k, t=k * self.params.dt, pos=pos)
+
+    def step(self, tick: Tick) -> UavState | Left:
+        """Our tick `tick.tick` state, or `Left` if our swarm arrived at tick-1."""
+        p = self.params
+        snap = self.snapshot(tick)
+        states, row = snap.states, snap.row
+        fleet = fleet_of(states)
+        if tick.tick - 1 > 0:
+            arrived = swarm_arrived(fleet, p)
+            if arrived[row]:
+                return self._left(tick, "arrived")
+            if arrived.any():
+                keep = np.flatnonzero(~arrived)
+                for n in np.flatnonzero(arrived):
+                    self.peer_gone(states[int(n)].sender, tick.tick)
+                states = [states[int(n)] for n in keep]
+                row = int(np.flatnonzero(keep == row)[0])
+                fleet = fleet_of(states)
+        focal = np.array([row], dtype=np.int64)
+        pair_i, pair_j = dense_pairs(len(states), focal)
+        ids = [s.sender for s in states]
+        latched = np.array([ids[int(j)] in self.latched for j in pair_j], dtype=np.bool_)
+        decision = decide(fleet, focal, pair_i, pair_j, latched, p)
+        self.latched = {ids[int(j)] for j, on in zip(pair_j, decision.latched, strict=True) if on}
+        # (latches toward UAVs that are not in this fleet are dropped, as the engine clears them)
+        vel = decision.vel  # (1, 3)
+        pos = fleet.pos[focal] + vel * p.dt  # the engine's `pos[g] + decision.vel * dt`
+        self.state = self._make_state(tick.tick, vec3(pos[0]), vec3(vel[0]))
+        self.peers.prune(tick.tick - 1)
+        return self.state
+
+    def _left(self, tick: Tick, reason: str) -> Left:
+        return Left(
+            v=SCHEMA_VERSION,
+            run_id=self.run_id,
+            sender=self.me.id,
+            seq=0,  # the shell numbers control messages
+            tick=tick.tick,
+            t=tick.t,
+            swarm=self.me.swarm,
+            reason=reason,
+            stale=self.stale_total,
+        )
+
+    @property
+    def next_seq(self) -> int:
+        return self._seq
+
+    def _make_state(
+        self, tick: int, pos: tuple[float, float, float], vel: tuple[float, float, float]
+    ) -> UavState:
+        seq, self._seq = self._seq, self._seq + 1
+        return UavState(
+            v=SCHEMA_VERSION,
+            run_id=self.run_id,
+            sender=self.me.id,
+            seq=seq,
+            tick=tick,
+            t=tick * self.params.dt,
+            swarm=self.me.swarm,
+            uav_type=self.me.uav_type,
+            pos=pos,
+            vel=vel,
+            goal=self.me.target,
+        )
+
+
+def fleet_of(states: list[UavState]) -> Fleet:
+    """A `Fleet` of `states` (already in canonical order); swarm codes rank the labels present."""
+    labels = sorted({s.swarm for s in states})
+    code = {label: n for n, label in enumerate(labels)}
+    return Fleet(
+        pos=np.array([s.pos for s in states], dtype=np.float64).reshape(-1, 3),
+        vel=np.array([s.vel for s in states], dtype=np.float64).reshape(-1, 3),
+        swarm=np.array([code[s.swarm] for s in states], dtype=np.int64),
+        goal=np.array([s.goal for s in states], dtype=np.float64).reshape(-1, 3),
+        fixed_wing=np.array([s.uav_type == "fixed_wing" for s in states], dtype=np.bool_),
+    )

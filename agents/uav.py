@@ -1,0 +1,178 @@
+"""The UAV process: an asyncio shell around `agents.logic.UavLogic`.
+
+Lifecycle: open a client session → subscribe to the run's keys → declare the liveliness token
+`alive/uav/{id}` → publish `Joined` → on the clock's `Start` publish the tick-0 state → for every
+`Tick(k+1)`: wait (bounded) for the tick-k snapshot, decide, publish the tick-(k+1) state, or
+publish `Left` and exit when our swarm arrived. Exits on `Stop`, SIGTERM/SIGINT, a silent clock,
+or (with `--watch-parent`) when the launcher that started it is gone.
+
+One subscription covers the whole run (`zenswarm/v1/{run}/**`), so messages reach this process in
+the order the router forwarded them (a peer's tick-k state before the tick that follows it).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import sys
+import time
+from dataclasses import dataclass
+
+from agents.logic import UavLogic
+from zenswarm import keys
+from zenswarm.bus import Bus, Sample, Subscription
+from zenswarm.launch.lifecycle import ServiceError, run_service
+from zenswarm.messages import (
+    SCHEMA_VERSION,
+    Inbox,
+    Joined,
+    Left,
+    Lost,
+    Start,
+    Stop,
+    Tick,
+    UavState,
+    encode,
+)
+from zenswarm.params import Params
+from zenswarm.scenario import Uav
+
+SILENCE_TIMEOUT_S = 60.0
+"""No message at all for this long means the clock (or the router) is gone."""
+SNAPSHOT_TIMEOUT_S = 20.0
+"""Lockstep: the longest wait for the peer states a tick announced."""
+REALTIME_GRACE = 0.9
+"""Realtime: wait at most this fraction of a tick period for the peers' previous-tick states."""
+
+
+class AgentError(ServiceError):
+    """The run cannot continue for this UAV (message says why)."""
+
+
+@dataclass
+class Outcome:
+    reason: str
+    tick: int
+
+
+class UavProcess:
+    def __init__(self, me: Uav, params: Params, run_id: str, connect: str) -> None:
+        self.me = me
+        self.run_id = run_id
+        self.connect = connect
+        self.logic = UavLogic(me, params, run_id)
+        self.inbox = Inbox(run_id)
+        self.state_key = keys.state(run_id, me.swarm, me.id)
+        self.control_key = keys.control(run_id, "uav", me.id)
+        self._control_seq = 0
+        self._ticks: collections.deque[Tick] = collections.deque()
+        self._period = 0.0
+        self.skipped = 0  # realtime: ticks coasted through because this process was late
+
+    async def run(self) -> Outcome:
+        async with Bus(self.connect) as bus:
+            sub = bus.subscribe(f"{keys.run_root(self.run_id)}/**", remote_only=True)
+            bus.declare_token(keys.alive(self.run_id, "uav", self.me.id))
+            self._control(bus, Joined, tick=0, t=0.0, swarm=self.me.swarm)
+            return await self._loop(bus, sub)
+
+    def _control(self, bus: Bus, cls: type[Joined] | type[Left], **fields: object) -> None:
+        msg = cls(v=SCHEMA_VERSION, run_id=self.run_id, sender=self.me.id, seq=self._control_seq, **fields)  # type: ignore[arg-type]
+        self._control_seq += 1
+        bus.publish(self.control_key, encode(msg))
+
+    async def _loop(self, bus: Bus, sub: Subscription[Sample]) -> Outcome:
+        loop = asyncio.get_running_loop()
+        waiting_since: float | None = None
+        while True:
+            timeout = SILENCE_TIMEOUT_S
+            if self._ticks:
+                limit = (
+                    SNAPSHOT_TIMEOUT_S if self._ticks[0].mode == "lockstep" else REALTIME_GRACE * self._period
+                )
+                if waiting_since is None:
+                    waiting_since = loop.time()
+                timeout = max(0.0, waiting_since + limit - loop.time())
+            try:
+                first = await sub.next(timeout)
+                batch = [first, *sub.pending()]
+            except TimeoutError:
+                batch = []
+                if not self._ticks:
+                    raise AgentError(
+                        f"no message for {SILENCE_TIMEOUT_S:.0f} s: is the clock running?"
+                    ) from None
+                if self._ticks[0].mode == "lockstep":
+                    tick = self._ticks[0]
+                    raise AgentError(
+                        f"tick {tick.tick}: only {len(self.logic.peers.at(tick.tick - 1)) + 1} of "
+                        f"{tick.n_states} states of tick {tick.tick - 1} after {SNAPSHOT_TIMEOUT_S:.0f} s"
+                    ) from None
+            except StopAsyncIteration:
+                raise AgentError("the subscription closed (session lost)") from None
+            for sample in batch:
+                stop = self._handle(bus, sample)
+                if stop is not None:
+                    return stop
+            # step through every tick whose snapshot is complete (realtime: or whose grace expired)
+            while self._ticks:
+                tick = self._ticks[0]
+                expired = (
+                    tick.mode == "realtime"
+                    and waiting_since is not None
+                    and loop.time() >= waiting_since + REALTIME_GRACE * self._period
+                )
+                if not (self.logic.ready(tick) or expired):
+                    break
+                self._ticks.popleft()
+                if tick.mode == "realtime" and self._ticks:
+                    # we fell behind the wall clock: skip to the newest tick, coasting meanwhile
+                    tick = self._ticks.pop()
+                    self._ticks.clear()
+                    self.skipped += self.logic.coast_to(tick.tick - 1)
+                waiting_since = loop.time() if self._ticks else None
+                out = self.logic.step(tick)
+                if isinstance(out, Left):
+                    self._control(
+                        bus, Left, tick=out.tick, t=out.t, swarm=out.swarm, reason=out.reason, stale=out.stale
+                    )
+                    return Outcome("arrived", out.tick)
+                bus.publish(self.state_key, encode(out))
+
+    def _handle(self, bus: Bus, sample: Sample) -> Outcome | None:
+        msg = self.inbox.accept(sample.key, sample.payload)
+        match msg:
+            case UavState():
+                self.logic.peer_state(msg)
+            case Tick():
+                self._ticks.append(msg)
+            case Start():
+                self._period = msg.period
+                bus.publish(self.state_key, encode(self.logic.start(msg)))
+            case Left():
+                self.logic.peer_gone(msg.sender, msg.tick)
+            case Lost():
+                self.logic.peer_gone(msg.uav_id, msg.tick)
+            case Stop():
+                return Outcome(f"stopped ({msg.reason})", msg.tick)
+            case _:
+                pass
+        return None
+
+
+async def run_uav(me: Uav, params: Params, run_id: str, connect: str, *, watch_parent: bool = False) -> int:
+    """Fly one UAV until its swarm arrives or the run stops; returns the process exit code."""
+    proc = UavProcess(me, params, run_id, connect)
+    started = time.monotonic()
+
+    async def body() -> int:
+        outcome = await proc.run()
+        print(
+            f"uav {me.id}: {outcome.reason} at tick {outcome.tick} after {time.monotonic() - started:.1f} s"
+            f" (stale peer states {proc.logic.stale_total}, ticks skipped {proc.skipped},"
+            f" rejected messages {proc.inbox.n_rejected})",
+            file=sys.stderr,
+        )
+        return 0
+
+    return await run_service(f"uav {me.id}", body, watch_parent=watch_parent)

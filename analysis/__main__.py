@@ -1,0 +1,63 @@
+"""`python -m analysis record ...`: the recorder service; `python -m analysis report DIR`: re-render.
+
+record: subscribes to every message of a run, appends them to DIR/states.log, publishes running
+metrics, and at the clock's Stop writes metrics.json, trajectory.npz and the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m analysis", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    rec = sub.add_parser("record", help="record a run (service)")
+    rec.add_argument("--scenario", type=Path, required=True, help="scenario TOML file")
+    rec.add_argument("--params", type=Path, help="TOML file of parameter overrides")
+    rec.add_argument("--run-id", required=True, help="run id (key namespace)")
+    rec.add_argument("--connect", required=True, metavar="ENDPOINT", help="router endpoint")
+    rec.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    rec.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
+    rec.add_argument("--no-plots", action="store_true", help="skip the figures")
+    rec.add_argument("--watch-parent", action="store_true", help="exit when the parent process dies")
+    rep = sub.add_parser("report", help="rebuild the outputs of DIR from its recording")
+    rep.add_argument("dir", type=Path, metavar="DIR")
+    rep.add_argument("--no-plots", action="store_true", help="skip the figures")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "report":
+        from zenswarm.commands.report import report_dir
+
+        return report_dir(args.dir, plots=not args.no_plots)
+    from zenswarm.bus import BusError
+    from zenswarm.params import ParamsError, load_params
+    from zenswarm.scenario import ScenarioError, load_scenario
+
+    try:
+        overrides = load_params(args.params) if args.params is not None else None
+        scenario = load_scenario(args.scenario, overrides)
+    except (ScenarioError, ParamsError) as exc:
+        print(f"recorder: error: {exc}", file=sys.stderr)
+        return 2
+    from analysis.recorder import RecorderConfig, run_recorder
+
+    cfg = RecorderConfig(scenario, args.run_id, args.connect, args.out, args.mode, plots=not args.no_plots)
+    try:
+        return asyncio.run(run_recorder(cfg, watch_parent=args.watch_parent))
+    except BusError as exc:
+        print(f"recorder: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,348 @@
+"""The recorder: every message of a run appended to `states.log`, running metrics on the bus, and
+at the end the same outputs as `zenswarm simulate` (metrics.json, trajectory.npz, figures).
+
+Recording format (`states.log`, append-only, crash-consistent)::
+
+    b"ZSWLOG1\\n"                                   magic, once
+    repeat: u32 length (LE) | u32 crc32 (LE) | payload   one record per message
+
+The first record's payload is a `LogHeader` (scenario facts and params); the others are the wire
+messages exactly as received (msgpack, after validation). Records are only ever appended, and the
+file is flushed to the OS after each tick completes, so a crash (even kill -9) loses at most the
+current tick; a torn or corrupt last record (short length or bad CRC) is detected and ignored on
+read, and everything before it is kept.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import sys
+import time
+import zlib
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO, Final
+
+import msgspec
+import numpy as np
+
+from analysis.metrics import RunningMetrics
+from zenswarm import keys
+from zenswarm.bus import Bus
+from zenswarm.launch.lifecycle import run_service
+from zenswarm.messages import (
+    SCHEMA_VERSION,
+    Inbox,
+    Left,
+    Message,
+    Metrics,
+    Mode,
+    Stop,
+    Tick,
+    UavState,
+    encode,
+)
+from zenswarm.params import Params
+from zenswarm.scenario import Scenario
+from zenswarm.trajectory import Trajectory
+
+MAGIC: Final = b"ZSWLOG1\n"
+LOG_FILE: Final = "states.log"
+_FRAME: Final = struct.Struct("<II")
+RECORDER_ID: Final = "recorder"
+METRICS_PERIOD_S = 0.25
+"""Minimum wall time between two published `Metrics` (the snapshot costs O(N²))."""
+
+
+class LogHeader(msgspec.Struct, frozen=True, array_like=True, tag="log_header"):
+    v: int
+    run_id: str
+    scenario: str
+    mode: str
+    params_json: str
+    ids: list[str]
+    swarm: list[str]
+    uav_type: list[str]
+    target: list[tuple[float, float, float]]
+
+
+_LOG_DECODER: Final = msgspec.msgpack.Decoder(LogHeader | Message)
+
+
+def header_of(scenario: Scenario, run_id: str, mode: str) -> LogHeader:
+    return LogHeader(
+        v=SCHEMA_VERSION,
+        run_id=run_id,
+        scenario=scenario.name,
+        mode=mode,
+        params_json=msgspec.json.encode(scenario.params).decode(),
+        ids=scenario.ids,
+        swarm=[u.swarm for u in scenario.uavs],
+        uav_type=[u.uav_type for u in scenario.uavs],
+        target=[u.target for u in scenario.uavs],
+    )
+
+
+class LogWriter:
+    """Appends framed records; `flush()` hands them to the OS (survives a process crash)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        fresh = not path.exists() or path.stat().st_size == 0
+        self._fh: BinaryIO = open(path, "ab")  # noqa: SIM115 (closed in close())
+        if fresh:
+            self._fh.write(MAGIC)
+        self.records = 0
+
+    def append(self, payload: bytes) -> None:
+        self._fh.write(_FRAME.pack(len(payload), zlib.crc32(payload)) + payload)
+        self.records += 1
+
+    def flush(self) -> None:
+        self._fh.flush()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self._fh.close()
+
+
+@dataclass
+class LogContents:
+    header: LogHeader | None
+    messages: list[Message]
+    torn: bool  # the last record was incomplete or corrupt (ignored)
+
+
+def read_log(path: Path) -> LogContents:
+    """All intact records of a `states.log`; a torn tail is reported, not raised."""
+    data = Path(path).read_bytes()
+    if not data.startswith(MAGIC):
+        raise ValueError(f"{path}: not a zenswarm recording (bad magic)")
+    pos, header, messages, torn = len(MAGIC), None, [], False
+    while pos < len(data):
+        if pos + _FRAME.size > len(data):
+            torn = True
+            break
+        length, crc = _FRAME.unpack_from(data, pos)
+        start, end = pos + _FRAME.size, pos + _FRAME.size + length
+        payload = data[start:end]
+        if end > len(data) or zlib.crc32(payload) != crc:
+            torn = True
+            break
+        try:
+            rec = _LOG_DECODER.decode(payload)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            torn = True
+            break
+        if isinstance(rec, LogHeader):
+            header = rec
+        else:
+            messages.append(rec)
+        pos = end
+    return LogContents(header, messages, torn)
+
+
+def trajectory_from_log(path: Path) -> Trajectory:
+    """Rebuild the run's `Trajectory` from a recording (rows NaN where a UAV had no state)."""
+    log = read_log(path)
+    h = log.header
+    if h is None:
+        raise ValueError(f"{path}: no header record")
+    params = msgspec.json.decode(h.params_json.encode(), type=Params)
+    row = {u: n for n, u in enumerate(h.ids)}
+    states = [m for m in log.messages if isinstance(m, UavState) and m.sender in row]
+    steps = max((s.tick for s in states), default=0)
+    n = len(h.ids)
+    position = np.full((steps + 1, n, 3), np.nan)
+    velocity = np.full((steps + 1, n, 3), np.nan)
+    for s in states:
+        position[s.tick, row[s.sender]] = s.pos
+        velocity[s.tick, row[s.sender]] = s.vel
+    arrival: dict[str, float | None] = dict.fromkeys(sorted(set(h.swarm)))
+    for m in log.messages:
+        if isinstance(m, Left) and m.reason == "arrived" and arrival.get(m.swarm) is None:
+            arrival[m.swarm] = (m.tick - 1) * params.dt  # the engine's `step_count * dt`
+    return Trajectory(
+        scenario=h.scenario,
+        engine=f"zenoh-{h.mode}",
+        params=params,
+        t=np.arange(steps + 1, dtype=np.float64) * params.dt,
+        ids=list(h.ids),
+        swarm=list(h.swarm),
+        uav_type=list(h.uav_type),
+        target=np.array(h.target, dtype=np.float64).reshape(-1, 3),
+        position=position,
+        velocity=velocity,
+        arrival_time=arrival,
+    )
+
+
+def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
+    """Write metrics.json, trajectory.npz (and figures) from `out_dir/states.log`."""
+    from analysis.outputs import write_outputs
+
+    return write_outputs(trajectory_from_log(Path(out_dir) / LOG_FILE), Path(out_dir), plots=plots)
+
+
+@dataclass
+class Recording:
+    """The recorder's bookkeeping, bus-free: log every message, detect sequence gaps, feed
+    `RunningMetrics` once a tick is complete."""
+
+    writer: LogWriter
+    scenario: Scenario
+    run_id: str
+    mode: Mode
+    metrics: RunningMetrics = field(init=False)
+    gaps: int = 0
+    completed: int = -1  # last tick fed to the metrics
+    stop: Stop | None = None
+    _seq: dict[str, int] = field(default_factory=dict)
+    _by_tick: dict[int, list[UavState]] = field(default_factory=lambda: defaultdict(list))
+    _n_states: dict[int, int] = field(default_factory=dict)  # tick k -> states announced by Tick(k+1)
+    _last_tick_seen: int = 0
+    n_live: int = 0  # UAV states in the last completed tick
+
+    def __post_init__(self) -> None:
+        sc = self.scenario
+        self.metrics = RunningMetrics(
+            sc.params,
+            scenario=sc.name,
+            engine=f"zenoh-{self.mode}",
+            targets={u.id: u.target for u in sc.uavs},
+            labels=sc.labels,
+        )
+        self.writer.append(encode_header(header_of(sc, self.run_id, self.mode)))
+
+    def add(self, key: str, payload: bytes, msg: Message) -> list[int]:
+        """Record one validated message; returns the ticks that became complete."""
+        self.writer.append(payload)
+        expected = self._seq.get(key)
+        if expected is not None and msg.seq != expected:
+            self.gaps += 1
+            print(f"recorder: sequence gap on {key}: expected {expected}, got {msg.seq}", file=sys.stderr)
+        self._seq[key] = msg.seq + 1
+        match msg:
+            case UavState():
+                self._by_tick[msg.tick].append(msg)
+            case Tick():
+                self._n_states[msg.tick - 1] = msg.n_states
+                self._last_tick_seen = max(self._last_tick_seen, msg.tick)
+            case Left() if msg.reason == "arrived":
+                self.metrics.record_arrival(msg.swarm, (msg.tick - 1) * self.scenario.params.dt)
+            case Stop():
+                self.stop = msg
+            case _:
+                pass
+        return self._complete()
+
+    def _complete(self) -> list[int]:
+        done = []
+        while True:
+            k = self.completed + 1
+            announced = self._n_states.get(k)
+            final = self.stop is not None and k <= self.stop.tick
+            have = len(self._by_tick.get(k, ()))
+            if not (final or (announced is not None and (have >= announced or self._last_tick_seen > k + 1))):
+                break
+            states = self._by_tick.pop(k, [])
+            self.metrics.update(
+                k * self.scenario.params.dt,
+                [s.sender for s in states],
+                [s.swarm for s in states],
+                [s.pos for s in states] or np.zeros((0, 3)),
+                [s.vel for s in states] or np.zeros((0, 3)),
+            )
+            self.completed = k
+            self.n_live = len(states)
+            done.append(k)
+        if done:
+            self.writer.flush()
+        return done
+
+
+def encode_header(h: LogHeader) -> bytes:
+    return msgspec.msgpack.encode(h)
+
+
+@dataclass
+class RecorderConfig:
+    scenario: Scenario
+    run_id: str
+    connect: str
+    out_dir: Path
+    mode: Mode = "lockstep"
+    plots: bool = True
+
+
+async def record_run(cfg: RecorderConfig) -> int:
+    """Record until the clock's `Stop`, then write the outputs; exit code 0."""
+    cfg.out_dir.mkdir(parents=True, exist_ok=True)
+    writer = LogWriter(cfg.out_dir / LOG_FILE)
+    rec = Recording(writer, cfg.scenario, cfg.run_id, cfg.mode)
+    inbox = Inbox(cfg.run_id)
+    metrics_key = keys.metrics(cfg.run_id, RECORDER_ID)
+    seq = 0
+    last_pub = -1e9
+    try:
+        async with Bus(cfg.connect) as bus:
+            sub = bus.subscribe(f"{keys.run_root(cfg.run_id)}/**", remote_only=True)
+            bus.declare_token(keys.alive(cfg.run_id, "recorder", RECORDER_ID))
+            async for first in sub:
+                for sample in [first, *sub.pending()]:
+                    if keys.kind(cfg.run_id, sample.key) == "metrics":
+                        continue
+                    msg = inbox.accept(sample.key, sample.payload)
+                    if msg is None:
+                        continue
+                    rec.add(sample.key, sample.payload, msg)
+                now = time.monotonic()
+                finished = rec.stop is not None and rec.completed >= rec.stop.tick
+                if rec.completed >= 0 and (now - last_pub >= METRICS_PERIOD_S or finished):
+                    bus.publish(metrics_key, encode(metrics_message(rec, inbox, seq)))
+                    seq, last_pub = seq + 1, now
+                if finished:
+                    break
+    finally:
+        writer.close()
+    assert rec.stop is not None
+    summary = finalize(cfg.out_dir, plots=cfg.plots)
+    d = summary.get("min_inter_swarm_distance_m")
+    print(
+        f"recorder: {writer.records} records, {rec.gaps} sequence gaps, {inbox.n_rejected} rejected; "
+        f"min inter-swarm distance {d} m; wrote {cfg.out_dir}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def metrics_message(rec: Recording, inbox: Inbox, seq: int) -> Metrics:
+    snap = rec.metrics.snapshot()
+    k = rec.completed
+    values = {
+        key: val
+        for key, val in snap.items()
+        if (isinstance(val, (int, float)) and not isinstance(val, bool)) or val is None
+    }
+    return Metrics(
+        v=SCHEMA_VERSION,
+        run_id=rec.run_id,
+        sender=RECORDER_ID,
+        seq=seq,
+        tick=k,
+        t=k * rec.scenario.params.dt,
+        n_live=rec.n_live,
+        min_inter_swarm_m=snap.get("min_inter_swarm_distance_m"),
+        min_intra_swarm_m=snap.get("min_intra_swarm_distance_m"),
+        gaps=rec.gaps,
+        rejected=inbox.n_rejected,
+        values=values,
+    )
+
+
+async def run_recorder(cfg: RecorderConfig, *, watch_parent: bool = False) -> int:
+    return await run_service("recorder", lambda: record_run(cfg), watch_parent=watch_parent)

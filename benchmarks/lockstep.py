@@ -1,0 +1,219 @@
+"""Lockstep throughput of the distributed runtime versus a raw floor, for N = 9, 30, 50, 100.
+
+full:  `zenswarm launch` (router, recorder, clock, N UAV processes running the model);
+floor: the same router and clock with N processes that answer every tick with a same-size
+       `UavState` (no model, no recorder).
+
+Both rates come from the clock (ticks / wall time from Start to Stop). RSS per UAV process is read
+from /proc mid-run. Prints a table and writes benchmarks/results/lockstep.json. Not a test.
+
+    python benchmarks/lockstep.py [--sizes 9 30 50 100] [--ticks-budget 3000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # run as a script from a checkout
+    sys.path.insert(0, str(ROOT))
+
+
+def env() -> dict[str, str]:
+    e = dict(os.environ)
+    e["PYTHONPATH"] = str(ROOT) + (os.pathsep + e["PYTHONPATH"] if e.get("PYTHONPATH") else "")
+    return e
+
+
+def scenario_toml(n: int, ticks: int) -> str:
+    """N UAVs in swarms of up to 10, swarms 3 km apart (no inter-swarm interaction), flying +x."""
+    lines = [f'name = "bench-{n}"', "dt = 0.1", f"t_max = {ticks * 0.1:.1f}", "safe_distance = 15.0", ""]
+    for s in range((n + 9) // 10):
+        y = 3000.0 * s
+        lines += [
+            "[[swarm]]",
+            f'label = "S{s}"',
+            'uav_type = "fixed_wing"',
+            f"target = [5000.0, {y}, 0.0]",
+            "",
+        ]
+        for m in range(min(10, n - 10 * s)):
+            lines += [
+                "[[swarm.uav]]",
+                f'id = "uav{10 * s + m + 1}"',
+                f"position = [{30.0 * (m % 5)}, {y + 30.0 * (m // 5)}, 0.0]",
+                "velocity = [5.0, 0.0, 0.0]",
+                "",
+            ]
+    return "\n".join(lines)
+
+
+def rss_mb(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
+def clock_rate(log: Path) -> float:
+    m = re.search(r"(\d+) ticks/s", log.read_text())
+    return float(m.group(1)) if m else float("nan")
+
+
+def sample_rss(pids: list[int], proc: subprocess.Popen[bytes], clock_log: Path) -> list[float]:
+    """RSS of the UAV processes once the run is under way (polled condition: clock has started)."""
+    deadline = time.monotonic() + 300
+    while proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.5)
+        values = [r for r in (rss_mb(p) for p in pids) if r is not None]
+        if len(values) == len(pids) and values:
+            return values
+    return []
+
+
+def run_full(scn: Path, out: Path, n: int) -> dict[str, float]:
+    cmd = [sys.executable, "-m", "zenswarm.cli", "launch", str(scn), "--out", str(out), "--no-plots"]
+    proc = subprocess.Popen(cmd, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    pids_file = out / "pids.json"
+    while proc.poll() is None and not (
+        pids_file.exists() and len(json.loads(pids_file.read_text())) >= n + 4
+    ):
+        time.sleep(0.2)
+    pids = json.loads(pids_file.read_text())
+    uav_pids = [v for k, v in pids.items() if k.startswith("uav-")]
+    time.sleep(3.0)  # let the processes import and join before sampling memory
+    rss = sample_rss(uav_pids, proc, out / "logs" / "clock.log")
+    proc.wait(600)
+    return {
+        "ticks_per_s": clock_rate(out / "logs" / "clock.log"),
+        "rss_mb_per_uav": sum(rss) / max(1, len(rss)),
+    }
+
+
+def run_floor(scn: Path, out: Path, ids: list[str]) -> dict[str, float]:
+    from zenswarm.commands.launch import free_loopback_endpoint
+
+    out.mkdir(parents=True, exist_ok=True)
+    ep = free_loopback_endpoint()
+    run_id = f"floor-{len(ids)}"
+    procs = [subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env())]
+    time.sleep(1.0)
+    clock_log = out / "clock.log"
+    with open(clock_log, "wb") as log:
+        clock = subprocess.Popen(
+            [sys.executable, "-m", "sim_clock", "--scenario", str(scn), "--run-id", run_id, "--connect", ep],
+            env=env(),
+            stderr=log,
+        )
+        agents = [
+            subprocess.Popen([sys.executable, __file__, "floor-agent", ep, run_id, u], env=env()) for u in ids
+        ]
+        time.sleep(3.0)
+        rss = [r for r in (rss_mb(a.pid) for a in agents) if r is not None]
+        clock.wait(600)
+    for a in agents:
+        a.terminate()
+    for a in agents:
+        a.wait(30)
+    procs[0].terminate()
+    procs[0].wait(30)
+    return {"ticks_per_s": clock_rate(clock_log), "rss_mb_per_uav": sum(rss) / max(1, len(rss))}
+
+
+async def floor_agent(ep: str, run_id: str, uav_id: str) -> None:
+    """Answer each tick with a same-size UavState; no model."""
+    from zenswarm import keys
+    from zenswarm.bus import Bus
+    from zenswarm.messages import SCHEMA_VERSION, Inbox, Start, Stop, Tick, UavState, encode
+
+    inbox = Inbox(run_id)
+    swarm = f"S{(int(uav_id[3:]) - 1) // 10}"
+    key = keys.state(run_id, swarm, uav_id)
+    seq = 0
+
+    def state(tick: int) -> bytes:
+        nonlocal seq
+        seq += 1
+        return encode(
+            UavState(
+                v=SCHEMA_VERSION,
+                run_id=run_id,
+                sender=uav_id,
+                seq=seq - 1,
+                tick=tick,
+                t=tick * 0.1,
+                swarm=swarm,
+                uav_type="fixed_wing",
+                pos=(1.1, 2.2, 3.3),
+                vel=(5.1, 0.1, 0.1),
+                goal=(5000.0, 0.1, 0.1),
+            )
+        )
+
+    async with Bus(ep) as bus:
+        sub = bus.subscribe(f"{keys.run_root(run_id)}/**", remote_only=True)
+        bus.declare_token(keys.alive(run_id, "uav", uav_id))
+        async for first in sub:
+            for sample in [first, *sub.pending()]:
+                msg = inbox.accept(sample.key, sample.payload)
+                if isinstance(msg, Start):
+                    bus.publish(key, state(0))
+                elif isinstance(msg, Tick):
+                    bus.publish(key, state(msg.tick))
+                elif isinstance(msg, Stop):
+                    return
+
+
+def main() -> int:
+    if len(sys.argv) > 1 and sys.argv[1] == "floor-agent":
+        asyncio.run(floor_agent(*sys.argv[2:5]))
+        return 0
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--sizes", type=int, nargs="+", default=[9, 30, 50, 100])
+    parser.add_argument("--ticks-budget", type=int, default=3000, help="ticks per run = max(60, budget / N)")
+    args = parser.parse_args()
+    from zenswarm.scenario import load_scenario
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in args.sizes:
+            ticks = max(60, args.ticks_budget // n)
+            scn = Path(tmp) / f"bench-{n}.toml"
+            scn.write_text(scenario_toml(n, ticks))
+            ids = load_scenario(scn).ids
+            full = run_full(scn, Path(tmp) / f"full-{n}", n)
+            floor = run_floor(scn, Path(tmp) / f"floor-{n}", ids)
+            ratio = full["ticks_per_s"] / floor["ticks_per_s"] if floor["ticks_per_s"] else float("nan")
+            row = {"n": n, "ticks": ticks, "full": full, "floor": floor, "ratio": ratio}
+            rows.append(row)
+            print(
+                f"N={n:4d} ticks={ticks:4d}  full {full['ticks_per_s']:7.1f} ticks/s "
+                f"({full['rss_mb_per_uav']:.0f} MB/UAV)  floor {floor['ticks_per_s']:7.1f} ticks/s "
+                f"({floor['rss_mb_per_uav']:.0f} MB/UAV)  ratio {ratio:.2f}",
+                flush=True,
+            )
+    results = ROOT / "benchmarks" / "results"
+    results.mkdir(parents=True, exist_ok=True)
+    (results / "lockstep.json").write_text(
+        json.dumps({"cpus": os.cpu_count(), "rows": rows}, indent=1) + "\n"
+    )
+    print(f"wrote {results / 'lockstep.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

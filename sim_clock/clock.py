@@ -1,0 +1,117 @@
+"""The clock's pure state machines (no I/O, no wall time).
+
+`Lockstep`: tick 0 is the Start; tick k+1 is issued only when every live UAV has published its
+tick-k state or left. A UAV that announces `Left` at tick k is removed from the wait set of tick
+k; a lost UAV (liveliness gone) is removed at once. The run finishes after tick `total` or when
+no UAV is left.
+
+`Realtime`: the shell calls `advance()` every dt/rate wall seconds; the machine reports which
+live UAVs had not yet published the previous tick (they decide late or from stale states).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True, slots=True)
+class Advance:
+    """Send `Tick(tick)`; `n_states` UAV states of tick-1 were received."""
+
+    tick: int
+    n_states: int
+    lagging: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Finish:
+    """The run is over after `tick` (`reason`: 't_max' or 'all_left')."""
+
+    tick: int
+    reason: str
+
+
+@dataclass
+class _Membership:
+    live: set[str]
+    total: int
+    tick: int = 0  # the tick the UAVs were last asked to produce
+    reported: set[str] = field(default_factory=set)  # live UAVs that published `tick`
+    left: dict[str, int] = field(default_factory=dict)
+    lost: dict[str, int] = field(default_factory=dict)
+    finished: Finish | None = None
+
+    def on_state(self, uav_id: str, tick: int) -> None:
+        if uav_id in self.live and tick == self.tick:
+            self.reported.add(uav_id)
+
+    def on_left(self, uav_id: str, tick: int) -> None:
+        if uav_id in self.live:
+            self.live.discard(uav_id)
+            self.reported.discard(uav_id)
+            self.left[uav_id] = tick
+
+    def on_lost(self, uav_id: str) -> bool:
+        """True if `uav_id` was live (it is now removed)."""
+        if uav_id not in self.live:
+            return False
+        self.live.discard(uav_id)
+        self.reported.discard(uav_id)
+        self.lost[uav_id] = self.tick
+        return True
+
+    def _finish_if_over(self) -> Finish | None:
+        if self.finished is None:
+            if not self.live:
+                self.finished = Finish(self.tick, "all_left")
+            elif self.tick >= self.total and self.reported >= self.live:
+                self.finished = Finish(self.tick, "t_max")
+        return self.finished
+
+
+class Lockstep(_Membership):
+    """Issue tick k+1 only once every live UAV published tick k (or left / was lost)."""
+
+    def __init__(self, uav_ids: list[str], total: int) -> None:
+        super().__init__(live=set(uav_ids), total=total)
+
+    @property
+    def waiting_for(self) -> set[str]:
+        return self.live - self.reported
+
+    def poll(self) -> Advance | Finish | None:
+        """The next action, if the current tick is complete."""
+        if self.finished is not None:
+            return None
+        if self.waiting_for:
+            return None
+        over = self._finish_if_over()
+        if over is not None:
+            return over
+        n_states = len(self.reported)
+        self.tick += 1
+        self.reported = set()
+        return Advance(self.tick, n_states)
+
+
+class Realtime(_Membership):
+    """Tick on a wall-clock schedule; report UAVs that had not published the previous tick."""
+
+    def __init__(self, uav_ids: list[str], total: int) -> None:
+        super().__init__(live=set(uav_ids), total=total)
+        self.misses: dict[str, int] = {}
+
+    def advance(self) -> Advance | Finish:
+        """Called at each period: the next tick, or the end of the run."""
+        if self.finished is not None:
+            return self.finished
+        if not self.live or self.tick >= self.total:
+            self.finished = Finish(self.tick, "all_left" if not self.live else "t_max")
+            return self.finished
+        lagging = tuple(sorted(self.live - self.reported))
+        for uav_id in lagging:
+            self.misses[uav_id] = self.misses.get(uav_id, 0) + 1
+        n_states = len(self.reported)
+        self.tick += 1
+        self.reported = set()
+        return Advance(self.tick, n_states, lagging)

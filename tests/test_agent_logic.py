@@ -1,0 +1,178 @@
+"""The UAV's pure logic, driven in one process: its decisions equal the engine's, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.logic import NeighbourTable, UavLogic
+from zenswarm.engine import simulate
+from zenswarm.messages import SCHEMA_VERSION, Left, Start, Tick, UavState
+from zenswarm.scenario import Scenario, load_scenario
+from zenswarm.trajectory import Trajectory
+
+RUN = "t"
+
+
+def engine_with_nan_after_arrival(traj: Trajectory) -> np.ndarray:
+    """The engine's positions with rows NaN after each swarm's arrival sample (the Trajectory
+    contract; the engine currently repeats the last sample instead)."""
+    pos = traj.position.copy()
+    for n, label in enumerate(traj.swarm):
+        t_arr = traj.arrival_time.get(label)
+        if t_arr is not None:
+            pos[round(t_arr / traj.params.dt) + 1 :, n] = np.nan
+    return pos
+
+
+def fly_in_memory(scenario: Scenario, mode: str = "lockstep") -> np.ndarray:
+    """Every UAV's logic, messages delivered in memory in lockstep; returns positions (T, N, 3)."""
+    p = scenario.params
+    ids = scenario.ids
+    logics = {u.id: UavLogic(u, p, RUN) for u in scenario.uavs}
+    start = Start(
+        v=SCHEMA_VERSION,
+        run_id=RUN,
+        sender="clock",
+        seq=0,
+        tick=0,
+        t=0.0,
+        mode=mode,  # type: ignore[arg-type]
+        dt=p.dt,
+        t_max=p.t_max,
+        uavs=ids,
+        period=0.01,
+    )
+    current = {i: lg.start(start) for i, lg in logics.items()}
+    total = round(p.t_max / p.dt)
+    pos = np.full((total + 1, len(ids), 3), np.nan)
+    pos[0] = [u.position for u in scenario.uavs]
+    k = 0
+    while current and k < total:
+        for s in current.values():
+            for i, lg in logics.items():
+                lg.peer_state(s) if i != s.sender else None
+        tick = Tick(
+            v=SCHEMA_VERSION,
+            run_id=RUN,
+            sender="clock",
+            seq=k,
+            tick=k + 1,
+            t=(k + 1) * p.dt,
+            mode=mode,
+            n_states=len(current),
+        )  # type: ignore[arg-type]
+        nxt: dict[str, UavState] = {}
+        left: list[str] = []
+        for i, lg in logics.items():
+            assert lg.ready(tick)
+            out = lg.step(tick)
+            if isinstance(out, Left):
+                assert out.reason == "arrived"
+                assert out.tick == k + 1
+                left.append(i)
+            else:
+                nxt[i] = out
+                pos[k + 1, ids.index(i)] = out.pos
+        for i in left:  # Left messages arrive after the peers decided, or before: both must work
+            del logics[i]
+            for lg in logics.values():
+                lg.peer_gone(i, k + 1)
+        current = nxt
+        if nxt:
+            k += 1
+    return pos[: k + 1]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["paper-1", "paper-4"])
+def test_in_memory_agents_equal_the_engine_bit_for_bit(name: str) -> None:
+    scenario = load_scenario(f"scenarios/{name}.toml")
+    expected = engine_with_nan_after_arrival(simulate(scenario))
+    got = fly_in_memory(scenario)
+    assert got.shape == expected.shape
+    assert np.array_equal(got, expected, equal_nan=True)
+
+
+def test_realtime_mode_with_complete_snapshots_equals_lockstep() -> None:
+    scenario = load_scenario("scenarios/t1.toml")
+    assert np.array_equal(fly_in_memory(scenario, "realtime"), fly_in_memory(scenario), equal_nan=True)
+
+
+def _state(uav: str, tick: int, x: float = 0.0) -> UavState:
+    return UavState(
+        v=SCHEMA_VERSION,
+        run_id=RUN,
+        sender=uav,
+        seq=tick,
+        tick=tick,
+        t=tick * 0.1,
+        swarm="A",
+        uav_type="fixed_wing",
+        pos=(x, 0.0, 0.0),
+        vel=(5.0, 0.0, 0.0),
+        goal=(1.0, 0.0, 0.0),
+    )
+
+
+def test_neighbour_table_keeps_a_left_peers_last_state() -> None:
+    t = NeighbourTable()
+    t.add(_state("b", 4))
+    t.leave("b", 5)  # announced while stepping to 5: its tick-4 state is still in the tick-4 fleet
+    t.add(_state("b", 5))  # a late/forged state after leaving is ignored
+    assert [s.tick for s in t.at(4)] == [4]
+    assert t.at(5) == []
+    assert t.latest_upto(5) == []  # not live at tick 5 any more
+
+
+def test_neighbour_table_prunes_old_ticks_but_keeps_the_newest() -> None:
+    t = NeighbourTable()
+    for k in range(5):
+        t.add(_state("b", k))
+    t.add(_state("c", 1))
+    t.prune(3)
+    assert [s.tick for s in t.latest_upto(10)] == [4, 1]
+    assert [s.tick for s in t.at(3)] == [3]
+
+
+def test_realtime_dead_reckons_stale_peers_and_counts_them() -> None:
+    scenario = load_scenario("scenarios/t1.toml")
+    me = scenario.uavs[0]
+    lg = UavLogic(me, scenario.params, RUN)
+    peer = scenario.uavs[1]
+    lg.start(
+        Start(
+            v=1,
+            run_id=RUN,
+            sender="clock",
+            seq=0,
+            tick=0,
+            t=0.0,
+            mode="realtime",
+            dt=0.1,
+            t_max=120.0,
+            uavs=scenario.ids,
+            period=0.01,
+        )
+    )
+    stale = UavState(
+        v=1,
+        run_id=RUN,
+        sender=peer.id,
+        seq=0,
+        tick=0,
+        t=0.0,
+        swarm=peer.swarm,
+        uav_type=peer.uav_type,
+        pos=peer.position,
+        vel=peer.velocity,
+        goal=peer.target,
+    )
+    lg.peer_state(stale)
+    lg.state = UavState(**{**{f: getattr(lg.state, f) for f in lg.state.__struct_fields__}, "tick": 2})
+    tick = Tick(v=1, run_id=RUN, sender="clock", seq=2, tick=3, t=0.3, mode="realtime", n_states=1)
+    assert not lg.ready(tick)  # the peer has no tick-2 state
+    snap = lg.snapshot(tick)
+    moved = next(s for s in snap.states if s.sender == peer.id)
+    assert moved.pos[0] == pytest.approx(peer.position[0] + peer.velocity[0] * 0.2)
+    assert lg.stale_total == 1

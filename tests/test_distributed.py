@@ -1,0 +1,223 @@
+"""The distributed runtime for real: a zenoh router, a clock, a recorder and one OS process per UAV.
+
+* lockstep launches of the paper scenarios equal the in-process engine (bit for bit);
+* nothing is left running after success, Ctrl-C (SIGINT to the launcher) or a kill -9'd UAV,
+  and the recorded data survives;
+* realtime at 10× keeps every inter-swarm pair at ≥ d0;
+* the bus itself: pub/sub through the router, liveliness, forged messages dropped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.outputs import read_trajectory
+from analysis.recorder import read_log
+from tests.conftest import ROOT, child_env
+from tests.test_agent_logic import engine_with_nan_after_arrival
+from zenswarm import keys
+from zenswarm.bus import Bus
+from zenswarm.engine import simulate
+from zenswarm.messages import SCHEMA_VERSION, Inbox, UavState, encode
+from zenswarm.scenario import load_scenario
+
+pytestmark = pytest.mark.zenoh
+
+
+def launch_cmd(scenario: str, out: Path, *extra: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "zenswarm.cli",
+        "launch",
+        str(ROOT / "scenarios" / f"{scenario}.toml"),
+        "--out",
+        str(out),
+        "--no-plots",
+        *extra,
+    ]
+
+
+def run_launch(
+    scenario: str, out: Path, *extra: str, timeout: float = 150
+) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        launch_cmd(scenario, out, *extra), env=child_env(), capture_output=True, text=True, timeout=timeout
+    )
+
+
+def pids_of(out: Path) -> dict[str, int]:
+    pids: dict[str, int] = json.loads((out / "pids.json").read_text())
+    return pids
+
+
+def assert_nothing_left(pids: dict[str, int]) -> None:
+    """No process the launcher started is still alive (checked in /proc; zombies count as alive)."""
+    alive = []
+    for name, pid in pids.items():
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"python" in cmdline:  # the pid was not reused by something unrelated
+            alive.append(f"{name} ({pid})")
+    assert not alive, f"left running: {alive}"
+
+
+def wait_for(condition: object, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():  # type: ignore[operator]
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.05)  # polling a file-system condition
+
+
+def recorded_ticks(out: Path) -> int:
+    try:
+        log = read_log(out / "states.log")
+    except (OSError, ValueError):
+        return -1
+    return max((m.tick for m in log.messages if isinstance(m, UavState)), default=-1)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["paper-1", "paper-2", "paper-3", "paper-4"])
+def test_lockstep_launch_equals_the_engine(name: str, tmp_path: Path) -> None:
+    scenario = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    result = run_launch(name, tmp_path)
+    assert result.returncode == 0, result.stderr
+    pids = pids_of(tmp_path)
+    uav_pids = {pids[f"uav-{u}"] for u in scenario.ids}
+    assert len(uav_pids) == len(scenario.ids)  # N distinct UAV processes
+    assert os.getpid() not in uav_pids
+    assert_nothing_left(pids)
+
+    got = read_trajectory(tmp_path / "trajectory.npz")
+    engine = simulate(scenario)
+    expected = engine_with_nan_after_arrival(engine)
+    assert got.ids == engine.ids
+    assert got.position.shape == expected.shape
+    assert np.nanmax(np.abs(got.position - expected)) <= 1e-9
+    assert np.array_equal(got.position, expected, equal_nan=True)  # in fact bit-equal
+    assert got.arrival_time == engine.arrival_time
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["violations"] == 0
+    print(result.stdout.strip().splitlines()[-2])  # ticks/s, visible with -s
+
+
+@pytest.mark.slow
+def test_sigint_stops_every_process_and_keeps_the_recording(tmp_path: Path) -> None:
+    proc = subprocess.Popen(
+        launch_cmd("paper-4", tmp_path),
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        wait_for(lambda: recorded_ticks(tmp_path) >= 20, 60, "20 recorded ticks")
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode != 0
+    assert "interrupted" in err
+    assert_nothing_left(pids_of(tmp_path))
+    traj = read_trajectory(tmp_path / "trajectory.npz")
+    assert traj.steps >= 20
+
+
+@pytest.mark.slow
+def test_a_killed_uav_is_named_and_everything_stops(tmp_path: Path) -> None:
+    proc = subprocess.Popen(
+        launch_cmd("paper-4", tmp_path),
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        wait_for(lambda: recorded_ticks(tmp_path) >= 30, 60, "30 recorded ticks")
+        victim = pids_of(tmp_path)["uav-uav4"]
+        os.kill(victim, signal.SIGKILL)
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1
+    assert re.search(rf"UAV uav4 \(pid {victim}\) died with signal KILL \(9\) at tick \d+", err), err
+    assert "recorded data kept in" in err
+    assert_nothing_left(pids_of(tmp_path))
+    traj = read_trajectory(tmp_path / "trajectory.npz")
+    assert traj.steps >= 30
+
+
+@pytest.mark.slow
+def test_realtime_at_rate_10_keeps_the_swarms_apart(tmp_path: Path) -> None:
+    result = run_launch("paper-4", tmp_path, "--mode", "realtime", "--rate", "10")
+    assert result.returncode == 0, result.stderr
+    assert_nothing_left(pids_of(tmp_path))
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["all_arrived"]
+    assert metrics["min_inter_swarm_distance_m"] >= 15.0, metrics
+    print((tmp_path / "logs" / "clock.log").read_text().strip())
+
+
+def test_bus_pub_sub_liveliness_and_forgery_through_the_router(router: str) -> None:
+    run = "bus-test"
+
+    async def scenario() -> None:
+        async with Bus(router) as a, Bus(router) as b:
+            sub = b.subscribe(keys.all_states(run))
+            members = b.watch_liveliness(keys.all_alive(run))
+            token = a.declare_token(keys.alive(run, "uav", "uav3"))
+            assert await members.next(5) == (keys.alive(run, "uav", "uav3"), True)
+            genuine = UavState(
+                v=SCHEMA_VERSION,
+                run_id=run,
+                sender="uav3",
+                seq=0,
+                tick=0,
+                t=0.0,
+                swarm="A",
+                uav_type="quadrotor",
+                pos=(1.0, 2.0, 3.0),
+                vel=(0.0, 1.0, 0.0),
+                goal=(0.0, 0.0, 0.0),
+            )
+            forged = UavState(
+                **{**{f: getattr(genuine, f) for f in genuine.__struct_fields__}, "sender": "uav4"}
+            )
+            # a subscription is live at the router once the first message arrives: retry until then
+            inbox = Inbox(run)
+            async with asyncio.timeout(10):
+                got = None
+                while got is None:
+                    a.publish(keys.state(run, "A", "uav3"), encode(forged))
+                    a.publish(keys.state(run, "A", "uav3"), b"\x00junk")
+                    a.publish(keys.state(run, "A", "uav3"), encode(genuine))
+                    for _ in range(3):
+                        sample = await sub.next(1.0)
+                        msg = inbox.accept(sample.key, sample.payload)
+                        got = got or msg
+            assert got == genuine
+            assert inbox.rejected["sender_mismatch"] >= 1
+            assert inbox.rejected["malformed"] >= 1
+            token.close()
+            assert await members.next(5) == (keys.alive(run, "uav", "uav3"), False)
+
+    asyncio.run(scenario())

@@ -1,0 +1,315 @@
+"""The transport seam: the only module that imports zenoh.
+
+`Bus` is an async context manager around one zenoh *client* session (config
+`broker_config/client.json5`, endpoint given at run time). Zenoh has no asyncio API, so each
+subscription bridges zenoh's callback thread into the event loop with a deque and a coalesced
+wake-up (append, then test for "was empty", then `call_soon_threadsafe`): one wake per burst,
+not per message. Callbacks only append; they never call zenoh or block.
+
+Foreign types stop here: subscribers yield `Sample(key, payload: bytes)` and liveliness
+subscribers yield `Presence(key, alive)`.
+
+`run_router(endpoint)` runs the embedded router (a session in mode "router") until SIGTERM/SIGINT.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import json
+import signal
+import threading
+from collections.abc import AsyncIterator
+from types import TracebackType
+from typing import Any, Generic, NamedTuple, Self, TypeVar
+
+import zenoh
+
+import broker_config
+
+T = TypeVar("T")
+OPEN_TIMEOUT_S = 10.0
+
+
+class Sample(NamedTuple):
+    key: str
+    payload: bytes
+
+
+class Presence(NamedTuple):
+    key: str
+    alive: bool
+
+
+class BusError(RuntimeError):
+    """The session could not be opened (router unreachable) or was used after close."""
+
+
+_log_ready = False
+
+
+def _init_log() -> None:
+    global _log_ready
+    if not _log_ready:
+        zenoh.init_log_from_env_or("error")
+        _log_ready = True
+
+
+def _config(name: str, **endpoints: str) -> Any:
+    conf = zenoh.Config.from_file(str(broker_config.path(name)))
+    for key, endpoint in endpoints.items():
+        conf.insert_json5(f"{key}/endpoints", json.dumps([endpoint]))
+    return conf
+
+
+class _Bridge(Generic[T]):
+    """zenoh thread → event loop: deque + coalesced wake-up; ends when the entity is dropped."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self._loop = loop
+        self._items: collections.deque[T] = collections.deque()
+        self._event = asyncio.Event()
+        self.closed = False
+
+    def push(self, item: T) -> None:  # zenoh thread
+        self._items.append(item)
+        if len(self._items) == 1:  # append-then-test: testing before appending can lose a wake-up
+            self._wake()
+
+    def close(self) -> None:  # zenoh thread (drop callback) or loop thread
+        self.closed = True
+        self._wake()
+
+    def _wake(self) -> None:
+        with contextlib.suppress(RuntimeError):  # the loop is already closed during shutdown
+            self._loop.call_soon_threadsafe(self._event.set)
+
+    async def get(self) -> T:
+        while not self._items:
+            if self.closed:
+                raise StopAsyncIteration
+            self._event.clear()
+            if self._items:
+                break
+            await self._event.wait()
+        return self._items.popleft()
+
+    def drain(self) -> list[T]:
+        """Everything queued now, without waiting. Pops one by one: `popleft` is atomic against
+        the zenoh thread's `append`, whereas copy-then-clear would lose an item appended between."""
+        out: list[T] = []
+        items = self._items
+        while items:
+            out.append(items.popleft())
+        return out
+
+
+class Subscription(Generic[T]):
+    """An async iterator over a subscription; `close()` (or leaving `async with`) undeclares it."""
+
+    def __init__(self, bridge: _Bridge[T], entity: Any) -> None:
+        self._bridge = bridge
+        self._entity = entity
+
+    def __aiter__(self) -> Self:
+        return self
+
+    async def __anext__(self) -> T:
+        return await self._bridge.get()
+
+    async def next(self, timeout: float) -> T:
+        """The next item; raises TimeoutError after `timeout` s, StopAsyncIteration when closed."""
+        async with asyncio.timeout(timeout):
+            return await self._bridge.get()
+
+    def pending(self) -> list[T]:
+        """Items already received, without waiting (for batch processing after a wake-up)."""
+        return self._bridge.drain()
+
+    def close(self) -> None:
+        if self._entity is not None:
+            self._entity.undeclare()
+            self._entity = None
+        self._bridge.close()
+
+    async def __aenter__(self) -> Self:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Token:
+    """A liveliness token; `close()` withdraws it (peers see the member leave)."""
+
+    def __init__(self, entity: Any) -> None:
+        self._entity = entity
+
+    def close(self) -> None:
+        if self._entity is not None:
+            self._entity.undeclare()
+            self._entity = None
+
+
+class Bus:
+    """One zenoh client session. Use as `async with Bus(endpoint) as bus:`; always closed on exit."""
+
+    def __init__(self, connect: str, *, config: str = "client.json5") -> None:
+        self.connect = connect
+        self._config_name = config
+        self._session: Any = None
+        self._publishers: dict[str, Any] = {}
+        self._closables: list[Subscription[Any] | Token] = []
+
+    async def __aenter__(self) -> Self:
+        _init_log()
+        conf = _config(self._config_name, connect=self.connect)
+        try:
+            async with asyncio.timeout(OPEN_TIMEOUT_S):
+                self._session = await asyncio.to_thread(zenoh.open, conf)
+        except TimeoutError:
+            raise BusError(
+                f"no zenoh router answered at {self.connect} within {OPEN_TIMEOUT_S:.0f} s"
+            ) from None
+        except zenoh.ZError as exc:
+            raise BusError(f"cannot connect to the zenoh router at {self.connect}: {exc}") from None
+        return self
+
+    async def __aexit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent; also safe from `finally`)."""
+        session, self._session = self._session, None
+        if session is None:
+            return
+        for item in reversed(self._closables):
+            item.close()
+        self._closables.clear()
+        for pub in self._publishers.values():
+            pub.undeclare()
+        self._publishers.clear()
+        session.close()
+
+    @property
+    def session(self) -> Any:
+        if self._session is None:
+            raise BusError("the bus is not open")
+        return self._session
+
+    def publish(self, key: str, payload: bytes) -> None:
+        """Put `payload` on `key` through a declared publisher (reliable: congestion BLOCK)."""
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK, express=True
+            )
+            self._publishers[key] = pub
+        pub.put(payload)
+
+    def subscribe(self, key_expr: str, *, remote_only: bool = False) -> Subscription[Sample]:
+        """All samples on `key_expr` (PUTs only); `remote_only` skips this session's own puts."""
+        bridge: _Bridge[Sample] = _Bridge(asyncio.get_running_loop())
+        push = bridge.push
+        put_kind = zenoh.SampleKind.PUT
+
+        def on_sample(s: Any) -> None:
+            if s.kind == put_kind:
+                push(Sample(str(s.key_expr), s.payload.to_bytes()))
+
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        entity = self.session.declare_subscriber(
+            key_expr, zenoh.handlers.Callback(on_sample, drop=bridge.close), allowed_origin=origin
+        )
+        return self._track(Subscription(bridge, entity))
+
+    def declare_token(self, key: str) -> Token:
+        token = Token(self.session.liveliness().declare_token(key))
+        self._closables.append(token)
+        return token
+
+    def watch_liveliness(self, key_expr: str, *, history: bool = True) -> Subscription[Presence]:
+        """Members appearing (alive=True) and vanishing (alive=False) on `key_expr`."""
+        bridge: _Bridge[Presence] = _Bridge(asyncio.get_running_loop())
+        push = bridge.push
+        put_kind = zenoh.SampleKind.PUT
+
+        def on_sample(s: Any) -> None:
+            push(Presence(str(s.key_expr), s.kind == put_kind))
+
+        entity = self.session.liveliness().declare_subscriber(
+            key_expr, zenoh.handlers.Callback(on_sample, drop=bridge.close), history=history
+        )
+        return self._track(Subscription(bridge, entity))
+
+    async def alive(self, key_expr: str, *, timeout: float = 2.0) -> list[str]:
+        """Keys of the liveliness tokens present now on `key_expr` (a one-shot query)."""
+        loop = asyncio.get_running_loop()
+        done: asyncio.Future[None] = loop.create_future()
+        found: list[str] = []
+
+        def on_reply(reply: Any) -> None:
+            if reply.ok is not None:
+                found.append(str(reply.ok.key_expr))
+
+        def on_end() -> None:
+            def finish() -> None:
+                if not done.done():
+                    done.set_result(None)
+
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(finish)
+
+        self.session.liveliness().get(
+            key_expr, zenoh.handlers.Callback(on_reply, drop=on_end), timeout=timeout
+        )
+        async with asyncio.timeout(timeout + 1.0):
+            await done
+        return sorted(found)
+
+    def _track(self, sub: Subscription[T]) -> Subscription[T]:
+        self._closables.append(sub)
+        return sub
+
+
+def run_router(
+    listen: str,
+    *,
+    config: str = "router.json5",
+    ready: threading.Event | None = None,
+    stop: threading.Event | None = None,
+) -> None:
+    """Run a zenoh router on `listen` until SIGTERM/SIGINT (or `stop` is set, when given)."""
+    _init_log()
+    conf = _config(config, listen=listen)
+    stop = stop or threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: stop.set())
+    try:
+        session = zenoh.open(conf)
+    except zenoh.ZError as exc:
+        raise RuntimeError(f"cannot listen on {listen}: {exc}") from None
+    try:
+        if ready is not None:
+            ready.set()
+        while not stop.wait(0.2):
+            pass
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+
+
+async def aiter_until(sub: Subscription[T], deadline: float) -> AsyncIterator[T]:
+    """Items of `sub` until the loop time `deadline` (then stops quietly)."""
+    loop = asyncio.get_running_loop()
+    while True:
+        left = deadline - loop.time()
+        if left <= 0:
+            return
+        try:
+            yield await sub.next(left)
+        except (TimeoutError, StopAsyncIteration):
+            return

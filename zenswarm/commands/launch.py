@@ -1,0 +1,314 @@
+"""Fly a scenario on the distributed runtime: one OS process per UAV over a zenoh router.
+
+Starts the embedded router (unless --connect), the recorder, the clock and one process per UAV,
+waits for every UAV to join, shows progress, and writes the same outputs as `simulate` (plus the
+recording states.log, logs/ and pids.json). On a crash of any part, Ctrl-C or SIGTERM it stops
+every process it started and exits non-zero, naming what failed; recorded data is kept.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import re
+import secrets
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from zenswarm.launch.supervisor import Child, Supervisor
+from zenswarm.scenario import Scenario
+
+HELP = "run a scenario distributed: router, clock, recorder and one process per UAV"
+JOIN_TIMEOUT_S = 120.0
+FINISH_TIMEOUT_S = 120.0
+"""After the clock's Stop: how long the recorder may take to write the outputs."""
+POLL_S = 0.1
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from zenswarm.commands.simulate import add_run_arguments
+
+    parser.add_argument("scenario", type=Path, help="scenario TOML file (see scenarios/)")
+    add_run_arguments(parser)
+    parser.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep", help="clock mode")
+    parser.add_argument("--rate", type=float, default=1.0, help="realtime: sim seconds per wall second")
+    parser.add_argument(
+        "--listen", metavar="ENDPOINT", help="router endpoint (default: a free loopback port)"
+    )
+    parser.add_argument(
+        "--connect", metavar="ENDPOINT", help="use the router already running at ENDPOINT (none is started)"
+    )
+    parser.add_argument("--run-id", help="key namespace of the run (default: <scenario>-<random>)")
+
+
+def free_loopback_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def _host_port(endpoint: str) -> tuple[str, int]:
+    m = re.fullmatch(r"tcp/\[?([^\]]+?)\]?:(\d+)", endpoint.split("#")[0].split("?")[0])
+    if m is None:
+        raise ValueError(f"not a tcp endpoint: {endpoint!r}")
+    host = m.group(1)
+    return ("127.0.0.1" if host in ("0.0.0.0", "::") else host), int(m.group(2))
+
+
+class LaunchFailed(RuntimeError):
+    """A part of the run failed; the message names it."""
+
+
+@dataclass
+class Progress:
+    tick: int = 0
+    t: float = 0.0
+    min_inter: float | None = None
+    stop_reason: str | None = None
+    lost: str | None = None
+    first_tick_at: float | None = None
+    stop_at: float | None = None
+
+
+def run(args: argparse.Namespace) -> int:
+    from zenswarm.commands.common import load_run_scenario
+
+    scenario = load_run_scenario(args.scenario, args.params)
+    if scenario is None:
+        return 2
+    if args.rate <= 0:
+        print(f"zenswarm: --rate must be > 0, got {args.rate}", file=sys.stderr)
+        return 2
+    if args.listen and args.connect:
+        print("zenswarm: give --listen or --connect, not both", file=sys.stderr)
+        return 2
+    from zenswarm import keys
+
+    slug = re.sub(r"[^A-Za-z0-9_-]+", "-", scenario.name).strip("-") or "run"
+    run_id = args.run_id or f"{slug}-{secrets.token_hex(3)}"
+    try:
+        keys.check_chunk(run_id, "run id")
+        for u in scenario.uavs:
+            keys.state(run_id, u.swarm, u.id)
+    except keys.KeyChunkError as exc:
+        print(f"zenswarm: error: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or Path("runs") / scenario.name
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "states.log").unlink(missing_ok=True)
+    return asyncio.run(_launch(args, scenario, run_id, out))
+
+
+async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path) -> int:
+    sup = Supervisor(out)
+    interrupted: list[str] = []
+    loop = asyncio.get_running_loop()
+    main = asyncio.current_task()
+    assert main is not None
+
+    def on_signal(sig: signal.Signals) -> None:
+        if not interrupted:
+            interrupted.append(sig.name)
+            main.cancel()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, on_signal, sig)
+    progress = Progress()
+    started = time.monotonic()
+    n = len(scenario.uavs)
+    print(
+        f"launch {scenario.name}: {n} UAV processes, {args.mode}, run id {run_id}, output {out}/", flush=True
+    )
+    try:
+        await _supervise(args, scenario, run_id, out, sup, progress)
+    except asyncio.CancelledError:
+        sup.stop_all()
+        _salvage(out, args)
+        print(
+            f"zenswarm: interrupted ({interrupted[0] if interrupted else 'cancelled'})"
+            f" at tick {progress.tick}; "
+            f"all {len(sup.children)} processes stopped; recorded data kept in {out}/",
+            file=sys.stderr,
+        )
+        return 130
+    except LaunchFailed as exc:
+        sup.stop_all()
+        _salvage(out, args)
+        print(f"zenswarm: error: {exc}; recorded data kept in {out}/", file=sys.stderr)
+        return 1
+    finally:
+        sup.stop_all()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+    from analysis.outputs import METRICS_FILE
+    from zenswarm.commands.simulate import summary_line
+
+    metrics = _read_json(out / METRICS_FILE)
+    ticks_s = ""
+    if (
+        progress.first_tick_at is not None
+        and progress.stop_at is not None
+        and progress.stop_at > progress.first_tick_at
+    ):
+        ticks_s = f", {progress.tick / (progress.stop_at - progress.first_tick_at):.0f} ticks/s"
+    print(summary_line(metrics))
+    print(
+        f"run {run_id}: {progress.tick} ticks ({progress.stop_reason})"
+        f" in {time.monotonic() - started:.1f} s{ticks_s}"
+    )
+    print(f"wrote {out}/")
+    return 0
+
+
+def _read_json(path: Path) -> dict[str, object]:
+    import json
+
+    data: dict[str, object] = json.loads(path.read_text())
+    return data
+
+
+def _salvage(out: Path, args: argparse.Namespace) -> None:
+    """Write the outputs of what was recorded (a crashed or interrupted run)."""
+    from analysis.recorder import LOG_FILE, finalize
+
+    if not (out / LOG_FILE).is_file():
+        return
+    try:
+        finalize(out, plots=False)
+    except (ValueError, OSError) as exc:
+        print(f"zenswarm: note: could not rebuild outputs from the recording: {exc}", file=sys.stderr)
+
+
+async def _supervise(
+    args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path, sup: Supervisor, progress: Progress
+) -> None:
+    common = ["--scenario", str(args.scenario), "--run-id", run_id]
+    if args.params is not None:
+        common += ["--params", str(args.params)]
+    if args.connect:
+        endpoint = args.connect
+    else:
+        endpoint = args.listen or free_loopback_endpoint()
+        router = sup.start("router", "router", "broker_config", ["router", "--listen", endpoint])
+        await _wait_router(endpoint, router)
+    joined = [*common, "--connect", endpoint, "--watch-parent"]
+    rec_args = [*joined, "--out", str(out), "--mode", args.mode] + (["--no-plots"] if args.no_plots else [])
+    sup.start("recorder", "recorder", "analysis", ["record", *rec_args])
+    clock_args = [*joined, "--mode", args.mode, "--rate", str(args.rate), "--wait-for", "recorder/recorder"]
+    clock = sup.start("clock", "clock", "sim_clock", clock_args)
+    uavs = {
+        u.id: sup.start("uav", f"uav-{u.id}", "agents", [*joined, "--uav-id", u.id]) for u in scenario.uavs
+    }
+    print(f"router {endpoint}; pids in {out / 'pids.json'}", flush=True)
+
+    # only now (every child exec'd) open our own session: never fork after zenoh.open
+    from tqdm import tqdm
+
+    from zenswarm import keys
+    from zenswarm.bus import Bus, BusError
+    from zenswarm.messages import Inbox, Lost, Metrics, Start, Stop, Tick
+
+    inbox = Inbox(run_id)
+    total = round(scenario.params.t_max / scenario.params.dt)
+    try:
+        async with Bus(endpoint) as bus:
+            # the launcher does not need the UAV states (the heavy traffic): clock, control, metrics
+            subs = [
+                bus.subscribe(k)
+                for k in (keys.tick(run_id), keys.all_control(run_id), keys.all_metrics(run_id))
+            ]
+            alive = bus.watch_liveliness(keys.all_alive(run_id, "uav"))
+            present: set[str] = set()
+            started = False
+            join_deadline = time.monotonic() + JOIN_TIMEOUT_S
+            finish_deadline: float | None = None
+            with tqdm(total=total, unit="tick", disable=None, leave=False, desc="joining") as bar:
+                while True:
+                    for ev in alive.pending():
+                        (present.add if ev.alive else present.discard)(ev.key.rsplit("/", 1)[-1])
+                    for sample in [s for sub in subs for s in sub.pending()]:
+                        msg = inbox.accept(sample.key, sample.payload)
+                        match msg:
+                            case Tick():
+                                progress.tick, progress.t = msg.tick, msg.t
+                                if progress.first_tick_at is None:
+                                    progress.first_tick_at = time.monotonic()
+                            case Metrics():
+                                progress.min_inter = msg.min_inter_swarm_m
+                            case Start():
+                                started = True
+                                bar.set_description(args.mode)
+                            case Stop():
+                                progress.stop_reason = msg.reason
+                                progress.stop_at = time.monotonic()
+                            case Lost():
+                                progress.lost = f"UAV {msg.uav_id} lost at tick {msg.tick}"
+                            case _:
+                                pass
+                    if not started:
+                        bar.set_postfix_str(f"{len(present)}/{len(uavs)} UAVs joined", refresh=False)
+                    else:
+                        d = "-" if progress.min_inter is None else f"{progress.min_inter:.2f} m"
+                        bar.set_postfix_str(f"t={progress.t:.1f} s, min inter-swarm {d}", refresh=False)
+                    bar.update(progress.tick - bar.n)
+
+                    for child in sup.poll():
+                        _check_exit(child, progress)
+                    if not started and time.monotonic() > join_deadline:
+                        missing = sorted(set(uavs) - present)
+                        raise LaunchFailed(
+                            f"UAVs not joined after {JOIN_TIMEOUT_S:.0f} s: {', '.join(missing)}"
+                        )
+                    if clock.exit_code is not None and finish_deadline is None:
+                        finish_deadline = time.monotonic() + FINISH_TIMEOUT_S
+                    if not sup.running("recorder") and not sup.running("clock") and not sup.running("uav"):
+                        return
+                    if finish_deadline is not None and time.monotonic() > finish_deadline:
+                        late = ", ".join(c.name for c in sup.running() if c.role != "router")
+                        raise LaunchFailed(
+                            f"still running {FINISH_TIMEOUT_S:.0f} s after the clock stopped: {late}"
+                        )
+                    await asyncio.sleep(POLL_S)
+    except BusError as exc:
+        raise LaunchFailed(f"launcher: {exc}") from None
+
+
+def _check_exit(child: Child, progress: Progress) -> None:
+    code = child.exit_code
+    if code == 0:
+        return
+    where = f" at tick {progress.tick}"
+    if child.role == "uav":
+        uav_id = child.name.removeprefix("uav-")
+        raise LaunchFailed(f"UAV {uav_id} (pid {child.pid}) {child.describe_exit()}{where}{_why(child)}")
+    raise LaunchFailed(f"{child.name} (pid {child.pid}) {child.describe_exit()}{where}{_why(child)}")
+
+
+def _why(child: Child) -> str:
+    if child.exit_code is not None and child.exit_code < 0:
+        return ""
+    line = child.last_error()
+    return f": {line}" if line else ""
+
+
+async def _wait_router(endpoint: str, router: Child) -> None:
+    """Wait (bounded) until the router accepts TCP connections."""
+    host, port = _host_port(endpoint)
+    deadline = time.monotonic() + 15.0
+    while time.monotonic() < deadline:
+        if router.proc.poll() is not None:
+            router.exit_code = router.proc.returncode
+            raise LaunchFailed(f"router (pid {router.pid}) {router.describe_exit()}{_why(router)}")
+        try:
+            _reader, writer = await asyncio.wait_for(asyncio.open_connection(host, port), 1.0)
+        except (OSError, TimeoutError):
+            await asyncio.sleep(0.05)
+            continue
+        writer.close()
+        await writer.wait_closed()
+        return
+    raise LaunchFailed(f"router on {endpoint} not accepting connections after 15 s")
