@@ -1,8 +1,9 @@
 """Generated multi-swarm scenes at constant density, for benchmarks and equivalence tests.
 
 Swarms of `swarm_size` UAVs (a jittered square formation with `spacing` m between members) sit on a
-square grid `grid` m apart. Each swarm flies in one of four directions, so neighbouring swarms meet
-head-on, cross or overtake and the inter-swarm CPA rule is exercised. Density stays constant with N.
+square grid `grid` m apart. Neighbours in a row fly towards each other (east/west, a checkerboard) and
+odd rows are turned by 30°, so swarms meet head-on and cross, and the inter-swarm CPA rule is
+exercised from about 10 s on. Density stays constant with N.
 """
 
 from __future__ import annotations
@@ -14,8 +15,6 @@ import numpy as np
 from zenswarm.model import canonical_order
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario, Uav, UavType
-
-_HEADINGS = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))  # E, N, W, S
 
 
 def grid_scene(
@@ -37,7 +36,8 @@ def grid_scene(
     uavs: list[Uav] = []
     for s in range(n_swarms):
         gx, gy = s % cols, s // cols
-        hx, hy = _HEADINGS[(gx + 2 * gy) % 4]
+        heading = (0.0 if (gx + gy) % 2 == 0 else math.pi) + (math.pi / 6 if gy % 2 else 0.0)
+        hx, hy = math.cos(heading), math.sin(heading)
         centre = np.array([gx * grid, gy * grid, 50.0])
         target = (float(centre[0] + 3000.0 * hx), float(centre[1] + 3000.0 * hy), 50.0)
         uav_type: UavType = "quadrotor" if quadrotor_every and s % quadrotor_every == 0 else "fixed_wing"
@@ -46,9 +46,7 @@ def grid_scene(
             offset = np.array([(m % side) - (side - 1) / 2, (m // side) - (side - 1) / 2, 0.0]) * spacing
             pos = centre + offset + rng.uniform(-3.0, 3.0, 3)
             vel = (speed * hx, speed * hy, 0.0)
-            uavs.append(
-                Uav(f"uav{len(uavs) + 1}", label, uav_type, target, (pos[0], pos[1], pos[2]), vel)
-            )
+            uavs.append(Uav(f"uav{len(uavs) + 1}", label, uav_type, target, (pos[0], pos[1], pos[2]), vel))
     order = canonical_order([u.id for u in uavs])
     return Scenario(
         name=f"grid-{n}",

@@ -24,14 +24,17 @@ VARIANTS = {
 def as_quadrotors(sc: Scenario) -> Scenario:
     from dataclasses import replace
 
-    return Scenario(sc.name, sc.description, sc.params, tuple(replace(u, uav_type="quadrotor") for u in sc.uavs))
+    quads = tuple(replace(u, uav_type="quadrotor") for u in sc.uavs)
+    return Scenario(sc.name, sc.description, sc.params, quads)
 
 
 @cache
 def run(name: str, variant: str = "default") -> Trajectory:
     sc = load_scenario(SCENARIOS / f"{name}.toml")
     overrides = VARIANTS[variant]
-    sc = as_quadrotors(sc) if overrides is None else sc.with_params(sc.params.with_overrides(overrides, source=variant))
+    if overrides is None:
+        return simulate(as_quadrotors(sc))
+    sc = sc.with_params(sc.params.with_overrides(overrides, source=variant))
     return simulate(sc)
 
 
@@ -72,6 +75,14 @@ def test_a3_hard_constraints_hold_at_every_step(name, variant):
         assert np.nanmax(speed[:, ~fixed]) <= p.v0 + 1e-9
         dv = np.linalg.norm(np.diff(traj.velocity[:, ~fixed], axis=0), axis=-1)
         assert np.nanmax(dv) <= p.a_max * p.dt + 1e-9
+
+
+def test_arrived_uavs_are_nan_after_their_arrival_sample():
+    traj = run("paper-1")
+    for n, label in enumerate(traj.swarm):
+        k = round(traj.arrival_time[label] / traj.params.dt)
+        assert np.isfinite(traj.position[: k + 1, n]).all()
+        assert np.isnan(traj.position[k + 1 :, n]).all()
 
 
 @pytest.mark.parametrize("name", PAPER_NAMES)
@@ -151,4 +162,5 @@ def test_same_scenario_gives_the_same_result_and_file_order_does_not_matter(tmp_
     a, b = run("paper-4"), simulate(load_scenario(f))
     assert a.ids == b.ids
     assert np.array_equal(a.position, b.position, equal_nan=True)
-    assert np.array_equal(a.position, simulate(load_scenario(SCENARIOS / "paper-4.toml")).position, equal_nan=True)
+    again = simulate(load_scenario(SCENARIOS / "paper-4.toml"))
+    assert np.array_equal(a.position, again.position, equal_nan=True)

@@ -9,20 +9,8 @@ from agents.logic import NeighbourTable, UavLogic
 from zenswarm.engine import simulate
 from zenswarm.messages import SCHEMA_VERSION, Left, Start, Tick, UavState
 from zenswarm.scenario import Scenario, load_scenario
-from zenswarm.trajectory import Trajectory
 
 RUN = "t"
-
-
-def engine_with_nan_after_arrival(traj: Trajectory) -> np.ndarray:
-    """The engine's positions with rows NaN after each swarm's arrival sample (the Trajectory
-    contract; the engine currently repeats the last sample instead)."""
-    pos = traj.position.copy()
-    for n, label in enumerate(traj.swarm):
-        t_arr = traj.arrival_time.get(label)
-        if t_arr is not None:
-            pos[round(t_arr / traj.params.dt) + 1 :, n] = np.nan
-    return pos
 
 
 def fly_in_memory(scenario: Scenario, mode: str = "lockstep") -> np.ndarray:
@@ -88,7 +76,7 @@ def fly_in_memory(scenario: Scenario, mode: str = "lockstep") -> np.ndarray:
 @pytest.mark.parametrize("name", ["paper-1", "paper-4"])
 def test_in_memory_agents_equal_the_engine_bit_for_bit(name: str) -> None:
     scenario = load_scenario(f"scenarios/{name}.toml")
-    expected = engine_with_nan_after_arrival(simulate(scenario))
+    expected = simulate(scenario).position
     got = fly_in_memory(scenario)
     assert got.shape == expected.shape
     assert np.array_equal(got, expected, equal_nan=True)

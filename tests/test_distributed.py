@@ -25,7 +25,6 @@ import pytest
 from analysis.outputs import read_trajectory
 from analysis.recorder import read_log
 from tests.conftest import ROOT, child_env
-from tests.test_agent_logic import engine_with_nan_after_arrival
 from zenswarm import keys
 from zenswarm.bus import Bus
 from zenswarm.engine import simulate
@@ -105,7 +104,7 @@ def test_lockstep_launch_equals_the_engine(name: str, tmp_path: Path) -> None:
 
     got = read_trajectory(tmp_path / "trajectory.npz")
     engine = simulate(scenario)
-    expected = engine_with_nan_after_arrival(engine)
+    expected = engine.position
     assert got.ids == engine.ids
     assert got.position.shape == expected.shape
     assert np.nanmax(np.abs(got.position - expected)) <= 1e-9

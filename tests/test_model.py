@@ -20,7 +20,7 @@ def fleet(pos, vel, swarm, goal=None, fixed_wing=True) -> Fleet:
         pos=pos,
         vel=np.asarray(vel, dtype=float),
         swarm=np.asarray(swarm, dtype=np.int64),
-        goal=np.asarray(goal if goal is not None else pos + 1000.0 * np.asarray(vel, dtype=float), dtype=float),
+        goal=np.asarray(pos + 1000.0 * np.asarray(vel, dtype=float) if goal is None else goal, dtype=float),
         fixed_wing=np.full(n, fixed_wing),
     )
 
@@ -35,7 +35,7 @@ def step(f: Fleet, p: Params, latched=None):
 
 # A quadrotor with the envelope opened up: the new velocity is v_des capped at v0, so its
 # direction shows the direction of the force that was switched on.
-FREE = dict(a_max=1e6, theta_max=3.14, pitch_max=math.pi / 2 - 1e-9, pitch_min=-math.pi / 2 + 1e-9)
+FREE = {"a_max": 1e6, "theta_max": 3.14, "pitch_max": math.pi / 2 - 1e-9, "pitch_min": -math.pi / 2 + 1e-9}
 
 
 def only(**weights: float) -> Params:

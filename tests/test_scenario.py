@@ -94,11 +94,11 @@ def test_malformed_scenario_names_file_field_and_problem(edit, field, problem):
 
 
 def test_missing_file_and_broken_toml_are_clear(tmp_path: Path):
-    with pytest.raises(ScenarioError, match="nope.toml: no such file"):
+    with pytest.raises(ScenarioError, match=r"nope\.toml: no such file"):
         load_scenario(tmp_path / "nope.toml")
     bad = tmp_path / "broken.toml"
     bad.write_text("name = \n")
-    with pytest.raises(ScenarioError, match="broken.toml: not valid TOML"):
+    with pytest.raises(ScenarioError, match=r"broken\.toml: not valid TOML"):
         load_scenario(bad)
 
 

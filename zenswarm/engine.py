@@ -2,18 +2,22 @@
 
 It calls `zenswarm.model.decide` with all active UAVs as focal, so one UAV's arithmetic is the same
 as in its own process. Candidate pairs come from a dense enumeration (small N) or a KD-tree
-(large N); both give the same pairs in the same order, so the results are bit-equal.
+(large N); the KD-tree pairs are the in-range subset of the dense pairs in the same order, and
+`decide` drops out-of-range pairs before any sum, so the results are bit-equal.
+
+Run it with OPENBLAS_NUM_THREADS=1: nothing here uses BLAS, and idle BLAS threads only cost.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from zenswarm.model import F64, I64, Fleet, decide, dense_pairs, swarm_arrived
+from zenswarm.model import F64, I64, Bool, Fleet, decide, dense_pairs, swarm_goal_distance
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
@@ -28,21 +32,47 @@ def interaction_range(p: Params) -> float:
     return max(p.D_safe1, p.D_safe2, p.d_sep, p.d0)
 
 
+def _use_dense(n: int, neighbours: Neighbours) -> bool:
+    return neighbours == "dense" or (neighbours == "auto" and n <= DENSE_MAX_N)
+
+
+@lru_cache(maxsize=64)
+def _dense_pairs_cached(n: int) -> tuple[I64, I64]:
+    """`dense_pairs` of all n UAVs, computed once per n; the arrays are read-only."""
+    i, j = dense_pairs(n, np.arange(n, dtype=np.int64))
+    i.flags.writeable = False
+    j.flags.writeable = False
+    return i, j
+
+
 def candidate_pairs(pos: F64, p: Params, neighbours: Neighbours = "auto") -> tuple[I64, I64]:
-    """Ordered pairs (i, j), sorted by (i, j), covering every pair within `interaction_range`."""
+    """Ordered pairs (i, j), sorted by (i, j), covering every pair within `interaction_range`.
+
+    The dense pairs are cached per N and returned read-only.
+    """
     n = len(pos)
-    if neighbours == "dense" or (neighbours == "auto" and n <= DENSE_MAX_N):
-        return dense_pairs(n, np.arange(n, dtype=np.int64))
+    if _use_dense(n, neighbours):
+        return _dense_pairs_cached(n)
     reach = interaction_range(p) * (1 + 1e-9) + 1e-9
-    half = cKDTree(pos).query_pairs(reach, output_type="ndarray").astype(np.int64)
-    i = np.concatenate([half[:, 0], half[:, 1]])
-    j = np.concatenate([half[:, 1], half[:, 0]])
-    order = np.argsort(i * n + j, kind="stable")
-    return i[order], j[order]
+    half = (
+        cKDTree(pos, balanced_tree=False)
+        .query_pairs(reach, output_type="ndarray")
+        .astype(np.int64, copy=False)
+    )
+    a, b = half[:, 0], half[:, 1]
+    keys = np.concatenate([a * n + b, b * n + a])  # both orientations; keys are unique
+    keys.sort()
+    i = keys // n
+    return i, keys - i * n
 
 
 class Engine:
-    """Steps a scenario; `state()` and `step()` are exposed for tests and the distributed twin."""
+    """Steps a scenario; `state()` and `step()` are exposed for tests and the distributed twin.
+
+    `pos`/`vel` are (N, 3) over all UAVs of the scenario and updated in place; an arrived UAV keeps
+    its last state. CPA latches are kept as the sorted keys i·N + j (scenario indices) of the
+    latched pairs, so the memory is O(latched pairs), not O(N²).
+    """
 
     def __init__(self, scenario: Scenario, neighbours: Neighbours = "auto") -> None:
         self.scenario = scenario
@@ -54,47 +84,105 @@ class Engine:
         self.vel = fleet.vel.copy()
         n = len(self.pos)
         self.active = np.ones(n, dtype=np.bool_)
-        self.latched = np.zeros((n, n), dtype=np.bool_)
+        self.latch_keys: I64 = np.empty(0, dtype=np.int64)
         self.step_count = 0
+        # Arrival is checked only when it is possible: a centroid moves at most v_max·dt per step, and
+        # no UAV ever flies faster than max(v0, its initial speed) (the constraints are convex).
+        speeds = np.sqrt((self.vel * self.vel).sum(axis=1)) if n else np.zeros(1)
+        self._v_bound = 1.01 * max(self.params.v0, float(speeds.max()))
+        self._next_arrival_check = 1
         labels = scenario.labels
         self.arrival_time: dict[str, float | None] = dict.fromkeys(labels)
+        self._on_active_changed()
+
+    def _on_active_changed(self) -> None:
+        """Cache what depends only on the set of active UAVs."""
+        f = self.fleet
+        g = np.flatnonzero(self.active)
+        self._g = g
+        self._all_active = len(g) == len(self.active)
+        self._static = (f.swarm[g], f.goal[g], f.fixed_wing[g])
+        self._focal = np.arange(len(g), dtype=np.int64)
+        self._swarm_index = np.unique(f.swarm[g], return_inverse=True)[1]
+        self._dense: tuple[I64, I64, I64] | None = None
+
+    @property
+    def all_active(self) -> bool:
+        return self._all_active
 
     @property
     def done(self) -> bool:
         over = self.step_count * self.params.dt >= self.params.t_max - 1e-9
-        return over or not self.active.any()
+        return over or len(self._g) == 0
+
+    def latched(self) -> Bool:
+        """The CPA latches as a dense (N, N) matrix [i, j] (for inspection; O(N²) memory)."""
+        n = len(self.active)
+        out = np.zeros(n * n, dtype=np.bool_)
+        out[self.latch_keys] = True
+        return out.reshape(n, n)
+
+    def _pairs(self, pos: F64) -> tuple[I64, I64, I64]:
+        """Candidate pairs (i, j) of the active set and their keys i·N + j in scenario indices."""
+        if _use_dense(len(pos), self.neighbours):
+            if self._dense is None:  # fixed while the active set does not change
+                pi, pj = _dense_pairs_cached(len(pos))
+                self._dense = (pi, pj, self._keys(pi, pj))
+            return self._dense
+        pi, pj = candidate_pairs(pos, self.params, "kdtree")
+        return pi, pj, self._keys(pi, pj)
+
+    def _keys(self, pi: I64, pj: I64) -> I64:
+        g, n = self._g, len(self.active)
+        return pi * n + pj if self._all_active else g[pi] * n + g[pj]
+
+    def _latched_of(self, keys: I64) -> Bool:
+        """Previous-step latch of each pair key (`keys` sorted): the latched keys are looked up in them."""
+        out = np.zeros(len(keys), dtype=np.bool_)
+        lk = self.latch_keys
+        if len(lk) and len(keys):
+            at = np.minimum(np.searchsorted(keys, lk), len(keys) - 1)
+            out[at[keys[at] == lk]] = True
+        return out
 
     def step(self) -> None:
         """Advance all active UAVs by one `dt` (model.md §3.7), then remove arrived swarms."""
         p = self.params
-        g = np.flatnonzero(self.active)
-        sub = Fleet(
-            self.pos[g], self.vel[g], self.fleet.swarm[g], self.fleet.goal[g], self.fleet.fixed_wing[g]
-        )
-        pi, pj = candidate_pairs(sub.pos, p, self.neighbours)
-        focal = np.arange(len(g), dtype=np.int64)
-        decision = decide(sub, focal, pi, pj, self.latched[g[pi], g[pj]], p)
-        self.latched[:] = False
-        self.latched[g[pi], g[pj]] = decision.latched
-        self.vel[g] = decision.vel
-        self.pos[g] = self.pos[g] + decision.vel * p.dt
+        g = self._g
+        pos, vel = (self.pos, self.vel) if self._all_active else (self.pos[g], self.vel[g])
+        sub = Fleet(pos, vel, *self._static)
+        pi, pj, keys = self._pairs(pos)
+        decision = decide(sub, self._focal, pi, pj, self._latched_of(keys), p)
+        self.latch_keys = keys[decision.latched]
+        new_pos = pos + decision.vel * p.dt
+        if self._all_active:
+            self.vel[...] = decision.vel
+            self.pos[...] = new_pos
+        else:
+            self.vel[g] = decision.vel
+            self.pos[g] = new_pos
         self.step_count += 1
-        self._remove_arrived(g)
+        if self.step_count >= self._next_arrival_check:
+            self._remove_arrived(Fleet(new_pos, decision.vel, *self._static))
 
-    def _remove_arrived(self, g: I64) -> None:
-        sub = Fleet(
-            self.pos[g], self.vel[g], self.fleet.swarm[g], self.fleet.goal[g], self.fleet.fixed_wing[g]
-        )
-        arrived = swarm_arrived(sub, self.params)
+    def _remove_arrived(self, sub: Fleet) -> None:
+        """Deactivate the swarms whose centroid is within `goal_radius` (`swarm_arrived`)."""
+        p = self.params
+        dist = swarm_goal_distance(sub, self._swarm_index)
+        arrived = dist < p.goal_radius  # what `swarm_arrived` computes
         if not arrived.any():
+            steps_away = int((float(dist.min()) - p.goal_radius) / (self._v_bound * p.dt))
+            self._next_arrival_check = self.step_count + max(steps_away, 1)
             return
         labels = self.scenario.labels
         for code in np.unique(sub.swarm[arrived]):
-            self.arrival_time[labels[int(code)]] = self.step_count * self.params.dt
-        gone = g[arrived]
+            self.arrival_time[labels[int(code)]] = self.step_count * p.dt
+        gone = self._g[arrived]
         self.active[gone] = False
-        self.latched[gone, :] = False
-        self.latched[:, gone] = False
+        n = len(self.active)
+        lk = self.latch_keys
+        self.latch_keys = lk[self.active[lk // n] & self.active[lk % n]]
+        self._on_active_changed()
 
 
 def simulate(
@@ -112,13 +200,15 @@ def simulate(
     velocities = np.full((total + 1, n, 3), np.nan)
     positions[0], velocities[0] = engine.pos, engine.vel
     while not engine.done:
+        flying = engine.active.copy()
         engine.step()
         k = engine.step_count
-        a = engine.active
-        positions[k, a], velocities[k, a] = engine.pos[a], engine.vel[a]
-        # the step on which a swarm arrives is recorded: its last position is inside the goal radius
-        just_left = ~a & np.isnan(positions[k, :, 0]) & ~np.isnan(positions[k - 1, :, 0])
-        positions[k, just_left], velocities[k, just_left] = engine.pos[just_left], engine.vel[just_left]
+        # UAVs that flew this step are recorded, so the step on which a swarm arrives is kept
+        # (its last sample is inside the goal radius); afterwards its rows stay NaN
+        if flying.all():
+            positions[k], velocities[k] = engine.pos, engine.vel
+        else:
+            positions[k, flying], velocities[k, flying] = engine.pos[flying], engine.vel[flying]
         if on_step is not None:
             on_step(k, total)
     steps = engine.step_count
@@ -126,7 +216,7 @@ def simulate(
         scenario=scenario.name,
         engine="numpy",
         params=p,
-        t=np.arange(steps + 1) * p.dt,
+        t=np.arange(steps + 1, dtype=np.float64) * p.dt,
         ids=scenario.ids,
         swarm=[u.swarm for u in scenario.uavs],
         uav_type=[u.uav_type for u in scenario.uavs],

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
-from typing import Final
+from typing import Final, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -75,37 +75,57 @@ def dense_pairs(n: int, focal: I64) -> tuple[I64, I64]:
     return ii[keep], jj[keep]
 
 
+# Internally vectors are stored component-major, (3, K): row c is component c of K vectors. Rows are
+# then contiguous and per-vector scalars (K,) broadcast without reshaping.
+
+
 def _norm(x: F64) -> F64:
-    return np.sqrt(x[:, 0] * x[:, 0] + x[:, 1] * x[:, 1] + x[:, 2] * x[:, 2])
+    """|x| of the columns of a (3, K) array, summed x² + y² + z² left to right."""
+    sq = x * x
+    return cast(F64, np.sqrt(sq[0] + sq[1] + sq[2]))
 
 
 def _dot(a: F64, b: F64) -> F64:
-    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+    """Column-wise a·b of (3, K) arrays, summed left to right."""
+    ab = a * b
+    return cast(F64, ab[0] + ab[1] + ab[2])
+
+
+_NEXT: Final = np.array([1, 2, 0])
+_PREV: Final = np.array([2, 0, 1])
 
 
 def _cross(a: F64, b: F64) -> F64:
-    return np.stack(
-        [
-            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
-        ],
-        axis=1,
-    )
+    """Columns a × b; row c is a[c+1]·b[c+2] − a[c+2]·b[c+1] (indices mod 3)."""
+    return a.take(_NEXT, axis=0) * b.take(_PREV, axis=0) - a.take(_PREV, axis=0) * b.take(_NEXT, axis=0)
 
 
-def _unit(x: F64) -> F64:
-    """Row-wise x/|x|, the zero vector where |x| < 1e-9 (model.md §0)."""
-    n = _norm(x)
-    safe = np.where(n < _EPS, 1.0, n)
-    return np.where((n < _EPS)[:, None], 0.0, x / safe[:, None])
+def _unit(x: F64, n: F64 | None = None) -> F64:
+    """Columns x/|x|, the zero vector where |x| < 1e-9 (model.md §0); `n` is |x| if known."""
+    if n is None:
+        n = _norm(x)
+    small = n < _EPS
+    if not small.any():
+        return x / n
+    return np.where(small, 0.0, x / np.where(small, 1.0, n))
+
+
+_DOWN_Y: Final = np.array([[0.0], [-1.0], [0.0]])
+
+
+def _starboard(v: F64, v_n: F64 | None = None) -> F64:
+    """`starboard` on a (3, K) array; `v_n` is |v| if known."""
+    side = np.zeros_like(v)  # (v_y, −v_x, 0)
+    side[0] = v[1]
+    np.negative(v[0], out=side[1])
+    side_n = _norm(side)
+    vertical = side_n < 1e-6 * (_norm(v) if v_n is None else v_n)
+    return np.where(vertical, _DOWN_Y, _unit(side, side_n))
 
 
 def starboard(v: F64) -> F64:
-    """Horizontal right-hand side unit(v × e_z); (0, −1, 0) for (near-)vertical flight."""
-    side = np.stack([v[:, 1], -v[:, 0], np.zeros(len(v))], axis=1)
-    vertical = _norm(side) < 1e-6 * _norm(v)
-    return np.where(vertical[:, None], np.array([0.0, -1.0, 0.0]), _unit(side))
+    """Horizontal right-hand side unit(v × e_z) of (M, 3) velocities; (0, −1, 0) if (near-)vertical."""
+    return np.ascontiguousarray(_starboard(np.asarray(v, dtype=np.float64).T).T)
 
 
 def psi(r: F64, reach: float, r_min: float) -> F64:
@@ -120,14 +140,21 @@ def braking_curve(r: F64, a: float, p: float) -> F64:
     return np.where(r <= 0.0, 0.0, out)
 
 
-def _mean_per_focal(idx: I64, values: F64, mask: Bool, n: int) -> tuple[F64, I64]:
-    """Per-focal mean of `values` rows where `mask` (sequential sums in pair order); 0 if none."""
-    sel = idx[mask]
-    rows = values[mask]
-    count = np.bincount(sel, minlength=n)
-    total = np.stack([np.bincount(sel, weights=rows[:, c], minlength=n) for c in range(3)], axis=1)
-    mean = total / np.where(count > 0, count, 1)[:, None]
-    return mean, count
+def _sum_per_focal(idx: I64, values: F64, n: int) -> F64:
+    """Per-focal sums (q, n) of the columns of `values` (q, K), column k going to focal idx[k].
+
+    One `np.bincount` over keys c·n + idx: each bin still adds its terms one by one in pair order.
+    """
+    q = len(values)
+    keys = (idx + n * np.arange(q)[:, None]).ravel()
+    sums = np.bincount(keys, weights=values.ravel(), minlength=q * n)
+    return cast(F64, sums).reshape(q, n)
+
+
+def _mean_per_focal(idx: I64, values: F64, n: int) -> tuple[F64, I64]:
+    """Per-focal means (q, n) of the columns of `values` (0 where none) and the counts (n,)."""
+    count = np.bincount(idx, minlength=n)
+    return _sum_per_focal(idx, values, n) / np.maximum(count, 1), count
 
 
 def decide(fleet: Fleet, focal: I64, pair_i: I64, pair_j: I64, latched: Bool, p: Params) -> Decision:
@@ -136,148 +163,198 @@ def decide(fleet: Fleet, focal: I64, pair_i: I64, pair_j: I64, latched: Bool, p:
     `pair_i`/`pair_j` index `fleet`; they must cover every pair within range of each focal UAV
     (a superset is fine: out-of-range pairs are filtered here) and be sorted by (i, j).
     `latched[k]` is the CPA latch of pair k from the previous step. Reads the state at n−1 only.
+
+    Each pair term is evaluated only on the pairs of the set it is summed over (a subset keeps the
+    pair order, so the sums are the same); the CPA block is skipped when no other-swarm UAV is in range.
     """
     n = len(fleet.pos)
-    pos, vel, swarm = fleet.pos, fleet.vel, fleet.swarm
-    rel = pos[pair_j] - pos[pair_i]  # p_ij = p_j − p_i
-    r = _norm(rel)
+    state = np.concatenate((fleet.vel.T, fleet.pos.T))  # (6, N): velocity, position
+    diff = state.take(pair_j, axis=1) - state.take(pair_i, axis=1)  # (6, P): v_ij = v_j − v_i, p_ij
+    rel = diff[3:]
+    sq = diff * diff
+    vv = sq[0] + sq[1] + sq[2]  # |v_ij|²
+    r = np.sqrt(sq[3] + sq[4] + sq[5])  # |p_ij|
+    swarm = fleet.swarm
     same = swarm[pair_j] == swarm[pair_i]
-    in_s = same & (r < p.D_safe1)
-    in_r = in_s & (r < p.d_sep)
-    other = ~same & (r < p.D_safe2)
+    in_s = same & (r < p.D_safe1)  # S_i
+    repulse = in_s & (r < p.d_sep)  # R_i; the safety net E_i is added below
+    other = (~same & (r < p.D_safe2)).nonzero()[0]
+    in_o = np.zeros(len(r), dtype=np.bool_)  # O_i, the CPA threats
 
-    # CPA quantities (§3.1), only where needed
-    vi, vj = vel[pair_i], vel[pair_j]
-    v_rel = vj - vi
-    vv = _dot(v_rel, v_rel)
-    moving = vv >= 1e-12
-    tau = np.where(moving, -_dot(rel, v_rel) / np.where(moving, vv, 1.0), np.inf)
-    miss = rel + v_rel * np.where(moving, tau, 0.0)[:, None]
-    d_cpa = _norm(miss)
-    thr = p.d0 + np.where(latched, p.m_off, p.m_on)
-    in_o = other & moving & (tau > 0.0) & (tau <= p.tau_h) & (d_cpa < thr)
-    in_e = other & ~in_o & (r < p.d0) if p.inter_sep_net else np.zeros_like(in_o)
-    repulse = in_r | in_e
+    # inter-swarm CPA rule (§3.1-3.5) on the other-swarm pairs in range
+    f_cpa = np.zeros((3, n))
+    n_threats = np.zeros(n, dtype=np.int64)
+    if len(other):
+        d_o = diff.take(other, axis=1)
+        v_rel, rel_o = d_o[:3], d_o[3:]
+        vv_o = vv[other]
+        moving = vv_o >= 1e-12
+        tau = np.where(moving, -_dot(rel_o, v_rel) / np.where(moving, vv_o, 1.0), np.inf)
+        miss = rel_o + v_rel * np.where(moving, tau, 0.0)
+        thr = p.d0 + np.where(latched[other], p.m_off, p.m_on)
+        threat = moving & (tau > 0.0) & (tau <= p.tau_h) & (_norm(miss) < thr)
+        t = threat.nonzero()[0]
+        in_o[other[t]] = True
+        if p.inter_sep_net:
+            repulse[other[~threat & (r[other] < p.d0)]] = True
+        if len(t):
+            ti, tj = pair_i[other[t]], pair_j[other[t]]
+            vel = state[:3]
+            vi, vj = vel.take(ti, axis=1), vel.take(tj, axis=1)
+            rel_t, r_t = rel_o.take(t, axis=1), r[other[t]]
+            e_dir = _cpa_direction(rel_t, vi, vj, miss.take(t, axis=1), swarm[ti], swarm[tj], p)
+            magnitude = p.k_cpa_effective * psi(r_t, p.D_safe2, p.r_min)
+            if p.cpa_magnitude == "eq32_literal":
+                h = _cross(vi, vj)
+                hn = _norm(h)
+                sin_a = hn / np.maximum(_norm(vi) * _norm(vj), _EPS)
+                d_line = np.abs(_dot(h, rel_t)) / np.maximum(hn, _EPS)
+                magnitude = magnitude * sin_a * d_line / np.maximum(r_t, p.r_min)
+            f_cpa, n_threats = _mean_per_focal(ti, magnitude * e_dir, n)
 
-    # repulsion (eq 5-6), mean over the interacting neighbours
-    away = -rel / np.maximum(r, p.r_min)[:, None]
-    f_rep = (p.k * psi(r, p.d_sep, p.r_min))[:, None] * away
-    f_sep, _ = _mean_per_focal(pair_i, f_rep, repulse, n)
+    # repulsion (eq 5-6), mean over the interacting neighbours R_i
+    rep = repulse.nonzero()[0]
+    r_r = r[rep]
+    away = -rel.take(rep, axis=1) / np.maximum(r_r, p.r_min)
+    f_sep, _ = _mean_per_focal(pair_i[rep], (p.k * psi(r_r, p.d_sep, p.r_min)) * away, n)
 
-    # alignment (eq 7-10) and cohesion (eq 11) over same-swarm neighbours within D_safe1
-    if p.alignment_mode == "plain":
-        a_ij = v_rel
-    else:
-        speed_rel = np.sqrt(vv)
-        v_allowed = np.maximum(p.v_tor, braking_curve(r - p.r0_tor, p.a_tor, p.k_tor))
+    # alignment (eq 7-10) and cohesion (eq 11) over S_i: one mean of the rows (a_ij, p_ij)
+    s = in_s.nonzero()[0]
+    terms = diff.take(s, axis=1)  # (v_ij, p_ij); the v_ij rows become a_ij
+    if p.alignment_mode == "friction":
+        a_ij = terms[:3]  # v_ij, scaled in place by the friction gain below
+        speed_rel = np.sqrt(vv[s])
+        v_allowed = np.maximum(p.v_tor, braking_curve(r[s] - p.r0_tor, p.a_tor, p.k_tor))
         excess = speed_rel - v_allowed
         gain = np.where(excess > 0.0, p.C_tor * excess / np.where(speed_rel > 0, speed_rel, 1.0), 0.0)
-        a_ij = gain[:, None] * v_rel
-    f_ali, _ = _mean_per_focal(pair_i, a_ij, in_s, n)
-    f_cen, _ = _mean_per_focal(pair_i, rel, in_s, n)
-
-    # inter-swarm CPA force (§3.3-3.4)
-    e_dir = _cpa_direction(rel, vi, vj, miss, swarm[pair_i], swarm[pair_j], p)
-    magnitude = p.k_cpa_effective * psi(r, p.D_safe2, p.r_min)
-    if p.cpa_magnitude == "eq32_literal":
-        h = _cross(vi, vj)
-        hn = _norm(h)
-        sin_a = hn / np.maximum(_norm(vi) * _norm(vj), _EPS)
-        d_line = np.abs(_dot(h, rel)) / np.maximum(hn, _EPS)
-        magnitude = magnitude * sin_a * d_line / np.maximum(r, p.r_min)
-    f_cpa, n_threats = _mean_per_focal(pair_i, magnitude[:, None] * e_dir, in_o, n)
+        a_ij *= gain
+    flock, _ = _mean_per_focal(pair_i[s], terms, n)
 
     # target (eq 12) and combination (eq 15, Algorithm 1)
-    own_pos, own_vel = pos[focal], vel[focal]
-    to_goal = fleet.goal[focal] - own_pos
+    own = state.take(focal, axis=1)
+    own_vel = own[:3]
+    to_goal = fleet.goal.take(focal, axis=0).T - own[3:]
     f_tar = _unit(to_goal) if p.target_mode == "unit" else to_goal
-    f_sep, f_cpa, f_ali, f_cen = f_sep[focal], f_cpa[focal], f_ali[focal], f_cen[focal]
+    flock = flock.take(focal, axis=1)
+    f_ali, f_cen = flock[:3], flock[3:]
+    repulsion = f_sep.take(focal, axis=1) + f_cpa.take(focal, axis=1)
     threats = n_threats[focal]
-    v_des = p.w1 * (f_sep + f_cpa) + p.w2 * f_ali + p.w3 * f_cen + p.w4 * f_tar
+    v_des = p.w1 * repulsion + p.w2 * f_ali + p.w3 * f_cen + p.w4 * f_tar
     if p.combine == "exclusive":
-        v_des = np.where((threats > 0)[:, None], own_vel + p.w1 * (f_sep + f_cpa), v_des)
+        v_des = np.where(threats > 0, own_vel + p.w1 * repulsion, v_des)
 
-    new_vel = constrain(own_vel, v_des, fleet.fixed_wing[focal], p)
-    return Decision(vel=new_vel, latched=in_o, threats=threats.astype(np.int64))
+    new_vel = _constrain(own_vel, v_des, fleet.fixed_wing[focal], p)
+    return Decision(
+        vel=np.ascontiguousarray(new_vel.T), latched=in_o, threats=threats.astype(np.int64, copy=False)
+    )
 
 
 def _cpa_direction(rel: F64, vi: F64, vj: F64, miss: F64, si: I64, sj: I64, p: Params) -> F64:
-    """Avoidance direction ê_ij of eq 32 with the corrected sign and the §3.3 fallbacks."""
+    """Avoidance direction ê_ij of eq 32 with the corrected sign and the §3.3 fallbacks, (3, K).
+
+    The head-on and overtaking fallbacks are evaluated only if some pair needs them.
+    """
     h = _cross(vi, vj)
     hn = _norm(h)
-    h_hat = h / np.where(hn > 0, hn, 1.0)[:, None]
-    side = np.where(_dot(h, rel) >= 0.0, -1.0, 1.0)[:, None]
-    crossing_dir = side * h_hat
+    side = np.where(_dot(h, rel) >= 0.0, -1.0, 1.0)
+    crossing_dir = side * (h / np.where(hn > 0, hn, 1.0))
     if p.cpa_direction == "h_only":
         return crossing_dir
-    speeds = _norm(vi) * _norm(vj)
+    vi_n = _norm(vi)
+    speeds = vi_n * _norm(vj)
     sin_a = np.where(speeds > 0, hn / np.where(speeds > 0, speeds, 1.0), 0.0)
     crossing = sin_a >= p.sin_min
+    if crossing.all():
+        return crossing_dir
     head_on = ~crossing & (_dot(vi, vj) < 0.0)
-    right = starboard(vi)
-    vi_hat = _unit(vi)
-    m_perp = miss - _dot(miss, vi_hat)[:, None] * vi_hat
-    tie = np.where(si < sj, 1.0, -1.0)[:, None] * right
-    overtake_dir = np.where((_norm(m_perp) > p.overtake_miss_min)[:, None], -_unit(m_perp), tie)
-    return np.where(crossing[:, None], crossing_dir, np.where(head_on[:, None], right, overtake_dir))
+    right = _starboard(vi, vi_n)
+    fallback = right
+    if (~crossing & ~head_on).any():  # overtaking
+        vi_hat = _unit(vi, vi_n)
+        m_perp = miss - _dot(miss, vi_hat) * vi_hat
+        m_perp_n = _norm(m_perp)
+        tie = np.where(si < sj, 1.0, -1.0) * right
+        overtake_dir = np.where(m_perp_n > p.overtake_miss_min, -_unit(m_perp, m_perp_n), tie)
+        fallback = np.where(head_on, right, overtake_dir)
+    return np.where(crossing, crossing_dir, fallback)
 
 
 def constrain(v_old: F64, v_des: F64, fixed_wing: Bool, p: Params) -> F64:
-    """Apply the flight constraints (eq 2-4, pitch) of each UAV's type to the step v_old → v_des."""
+    """Apply the flight constraints (eq 2-4, pitch) of each UAV's type to the step v_old → v_des.
+
+    `v_old`, `v_des`: (M, 3) m/s; returns the new (M, 3) velocities [m/s].
+    """
+    out = _constrain(
+        np.asarray(v_old, dtype=np.float64).T, np.asarray(v_des, dtype=np.float64).T, fixed_wing, p
+    )
+    return np.ascontiguousarray(out.T)
+
+
+def _constrain(v_old: F64, v_des: F64, fixed_wing: Bool, p: Params) -> F64:
+    """`constrain` on (3, M) arrays."""
     kappa = 1.0 if p.tau_c == 0 else min(1.0, p.dt / p.tau_c)
+    if fixed_wing.all():
+        return _constrain_fixed_wing(v_old, v_des, kappa, p)
+    if not fixed_wing.any():
+        return _constrain_quadrotor(v_old, v_des, kappa, p)
     out = np.empty_like(v_old)
-    if fixed_wing.any():
-        out[fixed_wing] = _constrain_fixed_wing(v_old[fixed_wing], v_des[fixed_wing], kappa, p)
+    out[:, fixed_wing] = _constrain_fixed_wing(v_old[:, fixed_wing], v_des[:, fixed_wing], kappa, p)
     quad = ~fixed_wing
-    if quad.any():
-        out[quad] = _constrain_quadrotor(v_old[quad], v_des[quad], kappa, p)
+    out[:, quad] = _constrain_quadrotor(v_old[:, quad], v_des[:, quad], kappa, p)
     return out
 
 
 def _turn_limited(u_old: F64, u_des: F64, kappa: float, theta_max: float) -> F64:
     """Rotate unit vectors u_old toward u_des by min(κ·α, θ_max) in their common plane (eq 4)."""
-    c = np.clip(_dot(u_old, u_des), -1.0, 1.0)
+    c = np.minimum(np.maximum(_dot(u_old, u_des), -1.0), 1.0)  # clip to [−1, 1]
+    cos_b: F64 | float
+    sin_b: F64 | float
     if kappa == 1.0:
         # β = min(α, θ_max): compare cosines, so only IEEE-exact operations run on this path
         limit = c < math.cos(theta_max)
-        cos_b = np.full(len(c), math.cos(theta_max))
-        sin_b = np.full(len(c), math.sin(theta_max))
+        cos_b, sin_b = math.cos(theta_max), math.sin(theta_max)
     else:
         alpha = np.arccos(c)
         beta = np.minimum(kappa * alpha, theta_max)
         limit = beta < alpha
         cos_b, sin_b = np.cos(beta), np.sin(beta)
-    normal = u_des - c[:, None] * u_old
-    reversal = _norm(normal) <= _EPS
-    normal = np.where(reversal[:, None], starboard(u_old), _unit(normal))
-    rotated = cos_b[:, None] * u_old + sin_b[:, None] * normal
-    return np.where(limit[:, None], rotated, u_des)
+    if not limit.any():
+        return u_des
+    normal = u_des - c * u_old
+    normal_n = _norm(normal)
+    reversal = normal_n <= _EPS
+    normal = _unit(normal, normal_n)
+    if reversal.any():
+        normal = np.where(reversal, _starboard(u_old), normal)
+    rotated = cos_b * u_old + sin_b * normal
+    return np.where(limit, rotated, u_des)
 
 
 def _pitch_clamped(u: F64, u_old: F64, p: Params) -> F64:
     """Clamp the flight-path angle of unit vectors to [pitch_min, pitch_max], keeping the heading."""
-    too_high = u[:, 2] > math.sin(p.pitch_max)
-    too_low = u[:, 2] < math.sin(p.pitch_min)
+    too_high = u[2] > math.sin(p.pitch_max)
+    too_low = u[2] < math.sin(p.pitch_min)
     bad = too_high | too_low
     if not bad.any():
         return u
-    horiz = np.stack([u[:, 0], u[:, 1], np.zeros(len(u))], axis=1)
-    old_h = np.stack([u_old[:, 0], u_old[:, 1], np.zeros(len(u))], axis=1)
-    h = _unit(horiz)
-    h = np.where((_norm(h) == 0)[:, None], _unit(old_h), h)
-    h = np.where((_norm(h) == 0)[:, None], np.array([1.0, 0.0, 0.0]), h)
-    gamma = np.where(too_high, p.pitch_max, p.pitch_min)
+    zeros = np.zeros(u.shape[1])
+    h = _unit(np.stack([u[0], u[1], zeros]))
+    h = np.where(_norm(h) == 0, _unit(np.stack([u_old[0], u_old[1], zeros])), h)
+    h = np.where(_norm(h) == 0, np.array([[1.0], [0.0], [0.0]]), h)
     cos_g = np.where(too_high, math.cos(p.pitch_max), math.cos(p.pitch_min))
     sin_g = np.where(too_high, math.sin(p.pitch_max), math.sin(p.pitch_min))
-    del gamma
-    clamped = np.stack([cos_g * h[:, 0], cos_g * h[:, 1], sin_g], axis=1)
-    return np.where(bad[:, None], clamped, u)
+    clamped = np.stack([cos_g * h[0], cos_g * h[1], sin_g])
+    return np.where(bad, clamped, u)
 
 
 def _constrain_fixed_wing(v_old: F64, v_des: F64, kappa: float, p: Params) -> F64:
     """Constant cruise speed v0; turn- and pitch-limited (model.md §1.4)."""
-    u_old = _unit(v_old)
-    u_des = np.where((_norm(v_des) < _EPS)[:, None], u_old, _unit(v_des))
+    m = v_old.shape[1]
+    both = np.concatenate((v_old, v_des), axis=1)  # one pass for the norms and units of both
+    both_n = _norm(both)
+    u_both = _unit(both, both_n)
+    u_old = u_both[:, :m]
+    u_des = np.where(both_n[m:] < _EPS, u_old, u_both[:, m:])
     u = _turn_limited(u_old, u_des, kappa, p.theta_max)
     return p.v0 * _pitch_clamped(u, u_old, p)
 
@@ -285,32 +362,36 @@ def _constrain_fixed_wing(v_old: F64, v_des: F64, kappa: float, p: Params) -> F6
 def _constrain_quadrotor(v_old: F64, v_des: F64, kappa: float, p: Params) -> F64:
     """Variable speed up to v0, acceleration-, turn- and pitch-limited (model.md §1.4)."""
     speed_des = _norm(v_des)
-    vd = v_des * np.minimum(1.0, p.v0 / np.maximum(speed_des, _EPS))[:, None]
+    vd = v_des * np.minimum(1.0, p.v0 / np.maximum(speed_des, _EPS))
     delta = kappa * (vd - v_old)
     dn = _norm(delta)
     cap = p.a_max * p.dt
-    delta = delta * np.where(dn > cap, cap / np.where(dn > 0, dn, 1.0), 1.0)[:, None]
+    delta = delta * np.where(dn > cap, cap / np.where(dn > 0, dn, 1.0), 1.0)
     v = v_old + delta
     speed = _norm(v)
-    moving = (_norm(v_old) > _EPS) & (speed > _EPS)
-    u_old = _unit(v_old)
-    u = _turn_limited(u_old, _unit(v), 1.0, p.theta_max)
+    old_n = _norm(v_old)
+    moving = (old_n > _EPS) & (speed > _EPS)
+    u_old = _unit(v_old, old_n)
+    u = _turn_limited(u_old, _unit(v, speed), 1.0, p.theta_max)
     u = _pitch_clamped(u, u_old, p)
-    return np.where(moving[:, None], speed[:, None] * u, v)
+    return np.where(moving, speed * u, v)
 
 
-def swarm_arrived(fleet: Fleet, p: Params) -> Bool:
+def swarm_arrived(fleet: Fleet, p: Params, inverse: I64 | None = None) -> Bool:
     """Per UAV: whether its swarm's centroid is within `goal_radius` of the swarm's end point.
 
     Centroids are summed in fleet (canonical) order, so every runtime gets the same answer.
+    `inverse` optionally gives each UAV's swarm as 0..S−1 (`np.unique(fleet.swarm, return_inverse=True)[1]`),
+    which a caller stepping the same fleet repeatedly can compute once.
     """
-    codes, inverse = np.unique(fleet.swarm, return_inverse=True)
-    count = np.bincount(inverse, minlength=len(codes))
-    centroid = (
-        np.stack(
-            [np.bincount(inverse, weights=fleet.pos[:, c], minlength=len(codes)) for c in range(3)], axis=1
-        )
-        / count[:, None]
-    )
-    dist = _norm(centroid[inverse] - fleet.goal)
-    return np.asarray(dist < p.goal_radius)
+    return np.asarray(swarm_goal_distance(fleet, inverse) < p.goal_radius)
+
+
+def swarm_goal_distance(fleet: Fleet, inverse: I64 | None = None) -> F64:
+    """Per UAV: the distance [m] from its swarm's centroid to its end point (see `swarm_arrived`)."""
+    if inverse is None:
+        inverse = np.unique(fleet.swarm, return_inverse=True)[1]
+    n_swarms = int(inverse.max()) + 1 if len(inverse) else 0
+    count = np.bincount(inverse, minlength=n_swarms)
+    centroid = _sum_per_focal(inverse, fleet.pos.T, n_swarms) / count
+    return _norm(centroid.take(inverse, axis=1) - fleet.goal.T)

@@ -223,12 +223,15 @@ def _check_velocity(fail: Any, field: str, vel: Vec3, uav_type: UavType, p: Para
     if speed < 1e-6:
         raise fail(field, "must not be zero (the heading is undefined)")
     if uav_type == "fixed_wing" and abs(speed - p.v0) > 0.01 * p.v0:
-        raise fail(field, f"a fixed_wing UAV flies at v0 = {p.v0} m/s, this velocity has speed {speed:.3f} m/s")
+        raise fail(
+            field, f"a fixed_wing UAV flies at v0 = {p.v0} m/s, this velocity's speed is {speed:.3f} m/s"
+        )
     if uav_type == "quadrotor" and speed > 1.01 * p.v0:
         raise fail(field, f"speed {speed:.3f} m/s exceeds the quadrotor speed cap v0 = {p.v0} m/s")
     pitch = math.asin(max(-1.0, min(1.0, vel[2] / speed)))
     if not p.pitch_min - 1e-9 <= pitch <= p.pitch_max + 1e-9:
-        raise fail(field, f"pitch {pitch:.3f} rad is outside [pitch_min, pitch_max] = [{p.pitch_min}, {p.pitch_max}]")
+        band = f"[pitch_min, pitch_max] = [{p.pitch_min}, {p.pitch_max}]"
+        raise fail(field, f"pitch {pitch:.3f} rad is outside {band}")
 
 
 def _check_vec(fail: Any, field: str, vec: Vec3) -> None:

@@ -30,9 +30,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments shared by `simulate` and `launch`."""
-    parser.add_argument("--params", type=Path, metavar="P", help="TOML file of model.md §7 parameter overrides")
-    parser.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/<scenario name>)")
-    parser.add_argument("--no-plots", action="store_true", help="skip the figures (matplotlib is not imported)")
+    parser.add_argument("--params", type=Path, metavar="P", help="TOML file of parameter overrides (§7 keys)")
+    parser.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/<scenario>)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the figures (no matplotlib import)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -54,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
     from analysis.outputs import write_outputs
     from zenswarm.engine import simulate
 
-    print(f"simulate {scenario.name}: {len(scenario.uavs)} UAVs, seed {seed}, jitter ±{args.jitter} m", flush=True)
+    n = len(scenario.uavs)
+    print(f"simulate {scenario.name}: {n} UAVs, seed {seed}, jitter ±{args.jitter} m", flush=True)
     total = round(scenario.params.t_max / scenario.params.dt)
     with tqdm(total=total, unit="step", disable=None, leave=False) as bar:
         trajectory = simulate(scenario, neighbours=args.neighbours, on_step=lambda k, _n: bar.update(1))
@@ -69,8 +70,10 @@ def summary_line(metrics: dict[str, object]) -> str:
     pair = metrics.get("min_inter_swarm_pair") or ["-", "-"]
     assert isinstance(pair, list)
     d = metrics.get("min_inter_swarm_distance_m")
-    dist = "n/a (one swarm)" if d is None else f"{d:.2f} m ({pair[0]}-{pair[1]} at {metrics['min_inter_swarm_time_s']} s)"
+    at = metrics["min_inter_swarm_time_s"]
+    dist = "n/a (one swarm)" if d is None else f"{d:.2f} m ({pair[0]}-{pair[1]} at {at} s)"
     return (
         f"min inter-swarm distance {dist}, safe distance {metrics['safe_distance_m']} m, "
-        f"violations {metrics['violations']}, all arrived: {metrics['all_arrived']}, t_end {metrics['t_end_s']} s"
+        f"violations {metrics['violations']}, all arrived: {metrics['all_arrived']}, "
+        f"t_end {metrics['t_end_s']} s"
     )
