@@ -9,7 +9,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from zenswarm.model import Fleet, braking_curve, canonical_order, decide, dense_pairs, psi, starboard
+from zenswarm.model import (
+    Fleet,
+    Gains,
+    braking_curve,
+    canonical_order,
+    combine,
+    constrain,
+    decide,
+    dense_pairs,
+    forces,
+    psi,
+    starboard,
+)
 from zenswarm.params import Params
 
 
@@ -206,3 +218,42 @@ def test_decision_does_not_mutate_its_inputs():
     step(f, Params())
     for before, after in zip(copies, (f.pos, f.vel, f.swarm, f.goal), strict=True):
         assert np.array_equal(before, after)
+
+
+def test_per_uav_gains_equal_separate_runs_with_those_params():
+    # two copies of one encounter in one batch, each flying its own weights and gains: every
+    # row must be bit-equal to a decision with that row's Params (the optimiser's batching)
+    base = fleet([[0, 0, 0], [20, 0, 0], [120, 3, 4]], [[5, 0, 0], [5, 0, 0], [-5, 0, 0]], [0, 0, 1])
+    both = Fleet(
+        pos=np.concatenate([base.pos, base.pos + 1e4]),
+        vel=np.concatenate([base.vel, base.vel]),
+        swarm=np.concatenate([base.swarm, base.swarm + 2]),
+        goal=np.concatenate([base.goal, base.goal + 1e4]),
+        fixed_wing=np.concatenate([base.fixed_wing, base.fixed_wing]),
+    )
+    sets = [Params(), Params().with_overrides({"w1": 300.0, "w3": 2.0, "k": 12.0, "k_cpa": 30.0}, source="t")]
+    gains = Gains(
+        w=np.repeat([[q.w1, q.w2, q.w3, q.w4] for q in sets], 3, axis=0).T.copy(),
+        k=np.repeat([q.k for q in sets], 3),
+        k_cpa=np.repeat([q.k_cpa_effective for q in sets], 3),
+    )
+    focal = np.arange(6, dtype=np.int64)
+    pi, pj = dense_pairs(6, focal)
+    keep = (pi < 3) == (pj < 3)  # pairs only within each copy
+    pi, pj = pi[keep], pj[keep]
+    batched = decide(both, focal, pi, pj, np.zeros(len(pi), dtype=bool), sets[0], gains)
+    for n, q in enumerate(sets):
+        alone = step(base, q)
+        assert np.array_equal(batched.vel[3 * n : 3 * n + 3], alone.vel)
+        assert alone.threats.sum() > 0  # the CPA path was exercised
+
+
+def test_forces_combine_and_constrain_compose_to_decide():
+    f = fleet([[0, 0, 0], [20, 0, 0], [120, 3, 4]], [[5, 0, 0], [5, 0, 0], [-5, 0, 0]], [0, 0, 1])
+    p = Params()
+    focal = np.arange(3, dtype=np.int64)
+    pi, pj = dense_pairs(3, focal)
+    lat = np.zeros(len(pi), dtype=bool)
+    terms = forces(f, focal, pi, pj, lat, p)
+    v = constrain(f.vel, combine(f.vel, terms, p), f.fixed_wing, p)
+    assert np.array_equal(v, decide(f, focal, pi, pj, lat, p).vel)

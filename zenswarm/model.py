@@ -66,6 +66,33 @@ class Decision:
     threats: I64  # (M,), number of CPA threats |O_i| per focal UAV (diagnostic)
 
 
+@dataclass(frozen=True, slots=True)
+class Gains:
+    """Per-UAV weights and gains, for batches whose rows fly different parameter sets (optimiser).
+
+    Each array has one entry per fleet row; where given, it replaces the scalar of `Params`
+    (`w`: rows w1..w4, shape (4, N); `k`, `k_cpa`: (N,)). Multiplying by an array entry is the
+    same IEEE operation as by the scalar, so a row's result equals a run with those `Params`.
+    """
+
+    w: F64  # (4, N)
+    k: F64  # (N,)
+    k_cpa: F64  # (N,)
+
+
+@dataclass(frozen=True, slots=True)
+class Forces:
+    """The force terms of the focal UAVs (model.md §2-3), each (M, 3), before combination."""
+
+    sep: F64  # repulsion f_sep (intra-swarm and safety net) [m/s]
+    cpa: F64  # inter-swarm CPA force f_cpa [m/s]
+    ali: F64  # alignment f_ali [m/s]
+    cen: F64  # cohesion f_cen [m]
+    tar: F64  # target f_tar (unit, or raw [m])
+    latched: Bool  # (P,), the CPA latches after this step
+    threats: I64  # (M,), |O_i|
+
+
 def dense_pairs(n: int, focal: I64) -> tuple[I64, I64]:
     """All ordered candidate pairs (i, j), i in `focal`, j ≠ i, sorted by (i, j)."""
     j = np.arange(n, dtype=np.int64)
@@ -157,12 +184,81 @@ def _mean_per_focal(idx: I64, values: F64, n: int) -> tuple[F64, I64]:
     return _sum_per_focal(idx, values, n) / np.maximum(count, 1), count
 
 
-def decide(fleet: Fleet, focal: I64, pair_i: I64, pair_j: I64, latched: Bool, p: Params) -> Decision:
+def decide(
+    fleet: Fleet,
+    focal: I64,
+    pair_i: I64,
+    pair_j: I64,
+    latched: Bool,
+    p: Params,
+    gains: Gains | None = None,
+) -> Decision:
     """One synchronous decision step (model.md §3.7) for the `focal` UAVs of `fleet`.
 
     `pair_i`/`pair_j` index `fleet`; they must cover every pair within range of each focal UAV
     (a superset is fine: out-of-range pairs are filtered here) and be sorted by (i, j).
     `latched[k]` is the CPA latch of pair k from the previous step. Reads the state at n−1 only.
+    `gains` optionally gives per-UAV weights and gains (a batch of different parameter sets).
+    """
+    own_vel, terms = _forces(fleet, focal, pair_i, pair_j, latched, p, gains)
+    v_des = _combine(own_vel, terms, p, None if gains is None else gains.w.take(focal, axis=1))
+    new_vel = _constrain(own_vel, v_des, fleet.fixed_wing[focal], p)
+    return Decision(
+        vel=np.ascontiguousarray(new_vel.T), latched=terms[5], threats=terms[6].astype(np.int64, copy=False)
+    )
+
+
+def forces(
+    fleet: Fleet,
+    focal: I64,
+    pair_i: I64,
+    pair_j: I64,
+    latched: Bool,
+    p: Params,
+    gains: Gains | None = None,
+) -> Forces:
+    """The force terms of `decide` (same arguments), uncombined and unconstrained."""
+    _, (sep, cpa, ali, cen, tar, new_latched, threats) = _forces(
+        fleet, focal, pair_i, pair_j, latched, p, gains
+    )
+    def rows(x: F64) -> F64:
+        return np.ascontiguousarray(x.T)
+
+    return Forces(
+        sep=rows(sep),
+        cpa=rows(cpa),
+        ali=rows(ali),
+        cen=rows(cen),
+        tar=rows(tar),
+        latched=new_latched,
+        threats=threats.astype(np.int64, copy=False),
+    )
+
+
+def combine(own_vel: F64, f: Forces, p: Params, weights: F64 | None = None) -> F64:
+    """Desired velocities v_des (M, 3) of eq 15 / Algorithm 1; `weights` (4, M) replace w1..w4."""
+    terms = (f.sep.T, f.cpa.T, f.ali.T, f.cen.T, f.tar.T, f.latched, f.threats)
+    return np.ascontiguousarray(_combine(np.asarray(own_vel, dtype=np.float64).T, terms, p, weights).T)
+
+
+_Terms = tuple[F64, F64, F64, F64, F64, Bool, I64]
+
+
+def _combine(own_vel: F64, terms: _Terms, p: Params, weights: F64 | None) -> F64:
+    """eq 15 / Algorithm 1 on (3, M) arrays: additive, or exclusive while a CPA threat exists."""
+    f_sep, f_cpa, f_ali, f_cen, f_tar, _, threats = terms
+    w1, w2, w3, w4 = (p.w1, p.w2, p.w3, p.w4) if weights is None else tuple(weights)
+    repulsion = f_sep + f_cpa
+    v_des: F64 = w1 * repulsion + w2 * f_ali + w3 * f_cen + w4 * f_tar
+    if p.combine == "exclusive":
+        v_des = np.where(threats > 0, own_vel + w1 * repulsion, v_des)
+    return v_des
+
+
+def _forces(
+    fleet: Fleet, focal: I64, pair_i: I64, pair_j: I64, latched: Bool, p: Params, gains: Gains | None
+) -> tuple[F64, _Terms]:
+    """Own velocities (3, M) and the force terms (each (3, M)) with the new latches and threat counts.
 
     Each pair term is evaluated only on the pairs of the set it is summed over (a subset keeps the
     pair order, so the sums are the same); the CPA block is skipped when no other-swarm UAV is in range.
@@ -203,7 +299,8 @@ def decide(fleet: Fleet, focal: I64, pair_i: I64, pair_j: I64, latched: Bool, p:
             vi, vj = vel.take(ti, axis=1), vel.take(tj, axis=1)
             rel_t, r_t = rel_o.take(t, axis=1), r[other[t]]
             e_dir = _cpa_direction(rel_t, vi, vj, miss.take(t, axis=1), swarm[ti], swarm[tj], p)
-            magnitude = p.k_cpa_effective * psi(r_t, p.D_safe2, p.r_min)
+            k_cpa = p.k_cpa_effective if gains is None else gains.k_cpa.take(ti)
+            magnitude = k_cpa * psi(r_t, p.D_safe2, p.r_min)
             if p.cpa_magnitude == "eq32_literal":
                 h = _cross(vi, vj)
                 hn = _norm(h)
@@ -216,7 +313,9 @@ def decide(fleet: Fleet, focal: I64, pair_i: I64, pair_j: I64, latched: Bool, p:
     rep = repulse.nonzero()[0]
     r_r = r[rep]
     away = -rel.take(rep, axis=1) / np.maximum(r_r, p.r_min)
-    f_sep, _ = _mean_per_focal(pair_i[rep], (p.k * psi(r_r, p.d_sep, p.r_min)) * away, n)
+    rep_i = pair_i[rep]
+    k_sep = p.k if gains is None else gains.k.take(rep_i)
+    f_sep, _ = _mean_per_focal(rep_i, (k_sep * psi(r_r, p.d_sep, p.r_min)) * away, n)
 
     # alignment (eq 7-10) and cohesion (eq 11) over S_i: one mean of the rows (a_ij, p_ij)
     s = in_s.nonzero()[0]
@@ -237,16 +336,16 @@ def decide(fleet: Fleet, focal: I64, pair_i: I64, pair_j: I64, latched: Bool, p:
     f_tar = _unit(to_goal) if p.target_mode == "unit" else to_goal
     flock = flock.take(focal, axis=1)
     f_ali, f_cen = flock[:3], flock[3:]
-    repulsion = f_sep.take(focal, axis=1) + f_cpa.take(focal, axis=1)
-    threats = n_threats[focal]
-    v_des = p.w1 * repulsion + p.w2 * f_ali + p.w3 * f_cen + p.w4 * f_tar
-    if p.combine == "exclusive":
-        v_des = np.where(threats > 0, own_vel + p.w1 * repulsion, v_des)
-
-    new_vel = _constrain(own_vel, v_des, fleet.fixed_wing[focal], p)
-    return Decision(
-        vel=np.ascontiguousarray(new_vel.T), latched=in_o, threats=threats.astype(np.int64, copy=False)
+    terms = (
+        f_sep.take(focal, axis=1),
+        f_cpa.take(focal, axis=1),
+        f_ali,
+        f_cen,
+        f_tar,
+        in_o,
+        n_threats[focal],
     )
+    return own_vel, terms
 
 
 def _cpa_direction(rel: F64, vi: F64, vj: F64, miss: F64, si: I64, sj: I64, p: Params) -> F64:
