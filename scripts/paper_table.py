@@ -24,8 +24,10 @@ def main(argv: list[str]) -> int:
             f"{m['min_intra_swarm_distance_m']:.2f} | {m['violations']} | {m['all_arrived']} | "
             f"{100 * m['max_path_overhead']:.1f} % | {m['t_end_s']:.1f} s |"
         )
-    print("| scenario | runtime | paper min (m) | min inter-swarm (pair, t) | min intra (t≥20 s) | "
-          "violations | all arrived | path overhead | t_end |")
+    print(
+        "| scenario | runtime | paper min (m) | min inter-swarm (pair, t) | min intra (t≥20 s) | "
+        "violations | all arrived | path overhead | t_end |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     print("\n".join(rows))
     return 0

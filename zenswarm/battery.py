@@ -8,8 +8,9 @@ swarm `s` (frame and units as in `zenswarm.model`: metres, z up):
   among all sets with circular gaps ≥ `min_bearing_sep_deg` (random rotation + Dirichlet gaps);
 * aim point `a_s`: uniform in a horizontal disc of radius `aim_radius_m` around the centre, at the
   swarm's altitude offset `z_s ~ U(±altitude_offset_m)`;
-* start: the formation centroid at `a_s + (R + v0·Δt_s)·(cos β_s, sin β_s, 0)`, where `R ~ U(start_distance_m)`
-  is common to the scene and `Δt_s ~ U(±timing_offset_s)` shifts the swarm's arrival at the region;
+* start: the formation centroid at `a_s + (R + v0·Δt_s)·(cos β_s, sin β_s, 0)`, where
+  `R ~ U(start_distance_m)` is common to the scene and `Δt_s ~ U(±timing_offset_s)` shifts the
+  swarm's arrival at the region;
 * target (the swarm's end point): `a_s − R·(cos β_s, sin β_s, 0)`, i.e. straight through the region and
   `R` beyond it; level flight at `z_s`;
 * initial velocity `v0` toward `a_s` (horizontal), the same for every member;
@@ -175,7 +176,9 @@ def generate_encounter(
         if drawn is not None:
             plans, radius = drawn
             return _build(plans, radius, cfg, name=name, seed=seed, note=note)
-    raise ValueError(f"no encounter with initial inter-swarm distance >= {cfg.min_initial_distance_m} m found")
+    raise ValueError(
+        f"no encounter with initial inter-swarm distance >= {cfg.min_initial_distance_m} m found"
+    )
 
 
 # --- drawing ------------------------------------------------------------------------------------
@@ -325,9 +328,7 @@ def _toml_value(value: Any) -> str:
 def _build(
     plans: list[SwarmPlan], radius: float, cfg: EncounterConfig, *, name: str, seed: int | None, note: str
 ) -> Encounter:
-    routes = [
-        float(np.linalg.norm(np.array(pl.target) - np.mean(pl.positions, axis=0))) for pl in plans
-    ]
+    routes = [float(np.linalg.norm(np.array(pl.target) - np.mean(pl.positions, axis=0))) for pl in plans]
     t_max = math.ceil((max(routes) / cfg.v0 + cfg.t_margin_s) / 10.0) * 10.0
     min_init = _min_inter_distance(plans)
     nominal = _nominal_min_centroid_distance(plans, t_max)

@@ -12,7 +12,13 @@ import sys
 from collections.abc import Sequence
 
 COMMANDS: dict[str, str] = {
+    "battery": "zenswarm.commands.battery",
+    "battery-run": "zenswarm.commands.battery_run",
     "simulate": "zenswarm.commands.simulate",
+    "optimize": "zenswarm.commands.optimize",
+    "evaluate": "zenswarm.commands.evaluate",
+    "launch": "zenswarm.commands.launch",
+    "report": "zenswarm.commands.report",
 }
 
 

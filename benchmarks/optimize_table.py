@@ -1,0 +1,82 @@
+"""README table: published parameters vs the optimized set, on the validation set and the paper scenarios.
+
+    python -m benchmarks.optimize_table [--optimized zenswarm/optimize/optimized.toml] [--workers 2]
+
+Runs `zenswarm evaluate` (the same code) for `published` and for the optimized parameter file, prints
+a Markdown table and writes benchmarks/results/optimize_table.{md,json}. Deterministic: the validation
+set is seeded (seed 900000001, never trained on) and the paper scenarios are fixed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from zenswarm.commands.evaluate import evaluate
+from zenswarm.optimize.scenes import VALIDATION_SEED
+
+ROOT = Path(__file__).resolve().parents[1]
+OPTIMIZED = ROOT / "zenswarm" / "optimize" / "optimized.toml"
+OUT = ROOT / "benchmarks" / "results"
+
+
+def _cells(s: dict[str, Any]) -> tuple[str, str, str, str]:
+    zero = 1.0 - s["violating_scenes"] / s["scenes"]
+    dmin = "–" if s["min_inter_m"] is None else f"{s['min_inter_m']:.2f}"
+    return (
+        f"{s['F_mean']:.3f}",
+        f"{zero:.0%} ({s['scenes'] - s['violating_scenes']}/{s['scenes']})",
+        dmin,
+        str(s["violations"]),
+    )
+
+
+def markdown(pub: dict[str, Any], opt: dict[str, Any], opt_name: str) -> str:
+    """The table: one row per set, published | optimized columns."""
+    head = (
+        "| scenes | F published | F optimized | zero-violation scenes published | optimized "
+        "| worst inter-swarm distance [m] published | optimized "
+        "| violating pair-steps published | optimized |"
+    )
+    lines = [head, "|" + "---|" * 9]
+    for name in pub["sets"]:
+        a, b = _cells(pub["sets"][name]["summary"]), _cells(opt["sets"][name]["summary"])
+        lines.append(f"| {name} | {a[0]} | {b[0]} | {a[1]} | {b[1]} | {a[2]} | {b[2]} | {a[3]} | {b[3]} |")
+    lines.append("")
+    lines.append(
+        f"Validation: 50 single-swarm (§4.3) + 50 multi-swarm encounter scenes, seed {VALIDATION_SEED} "
+        f"(never trained on); optimized = `{opt_name}`. F = model.md eq 23 (mean over scenes); a violation "
+        "is an inter-swarm pair closer than d0 = 15 m at a sample. "
+        "Produced by `python -m benchmarks.optimize_table`."
+    )
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--optimized", type=Path, default=OPTIMIZED)
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    args = parser.parse_args()
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    pub = evaluate("published", "all", args.workers)
+    opt = evaluate(str(args.optimized), "all", args.workers)
+    try:
+        name = str(args.optimized.resolve().relative_to(ROOT))
+    except ValueError:
+        name = str(args.optimized)
+    text = markdown(pub, opt, name)
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "optimize_table.md").write_text(text + "\n", encoding="utf-8")
+    (OUT / "optimize_table.json").write_text(
+        json.dumps({"published": pub, "optimized": opt}, indent=2) + "\n"
+    )
+    print(text)
+    print(f"\nwrote {OUT / 'optimize_table.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

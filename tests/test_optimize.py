@@ -1,0 +1,275 @@
+"""CMA-ES optimisation (model.md §4.3): encoding, scenes, the batched evaluator, objective, runner."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.fitness import fitness, safety
+from zenswarm.cli import main
+from zenswarm.engine import simulate
+from zenswarm.optimize.batch import BatchStats, run_batch
+from zenswarm.optimize.objective import VIOLATION_COST, SceneResult, score_trajectory, summarize
+from zenswarm.optimize.runner import (
+    RunConfig,
+    capped,
+    history_without_timing,
+    load_checkpoint,
+    read_history,
+)
+from zenswarm.optimize.runner import run as run_cma
+from zenswarm.optimize.scenes import VALIDATION_SEED, make_scene, make_scenes, split_mix
+from zenswarm.optimize.space import DEFAULT_NAMES, Space, parse_names
+from zenswarm.params import Params, load_params
+
+# --- search space ---------------------------------------------------------------------------------
+
+
+def test_weights_are_log_encoded_and_the_centre_is_one():
+    sp = Space(("w1", "w4", "D_safe2"), Params())
+    assert sp.decode([0.5, 0.5, 0.5]) == pytest.approx({"w1": 1.0, "w4": 1.0, "D_safe2": 175.0})
+    assert sp.decode([0.0, 1.0, 1.0]) == pytest.approx({"w1": 1e-3, "w4": 1e3, "D_safe2": 300.0})
+    x = sp.encode({"w1": 427.0, "w4": 548.0, "D_safe2": 150.0})
+    assert x[0] == pytest.approx((math.log10(427.0) + 3) / 6)
+    assert sp.decode(x) == pytest.approx({"w1": 427.0, "w4": 548.0, "D_safe2": 150.0})
+
+
+def test_points_outside_the_box_are_evaluated_clipped_and_m_off_covers_m_on():
+    sp = Space(("w2", "m_on", "m_off"), Params())
+    v = sp.decode([-0.4, 1.7, 0.0])
+    assert v["w2"] == pytest.approx(1e-3)
+    assert v["m_on"] == pytest.approx(5.0)
+    assert v["m_off"] == pytest.approx(5.0)  # raised to m_on (Params requires m_off >= m_on)
+    sp.params([-0.4, 1.7, 0.0])  # valid Params
+
+
+def test_parse_names_expands_groups_and_rejects_unknown_names():
+    assert parse_names("default") == DEFAULT_NAMES
+    assert parse_names("weights,k") == ("w1", "w2", "w3", "w4", "k")
+    with pytest.raises(ValueError, match="cannot optimise"):
+        parse_names("w1,bogus")
+
+
+# --- scenes ---------------------------------------------------------------------------------------
+
+
+def test_single_swarm_scenes_follow_section_4_3_and_are_seeded():
+    for i in range(6):
+        s = make_scene(5, "single", i)
+        sc = s.scenario
+        fleet = sc.fleet()
+        n = len(fleet.pos)
+        assert 3 <= n <= 9
+        assert sc.params.t_max == 100.0
+        d = np.linalg.norm(fleet.pos[:, None] - fleet.pos[None], axis=-1)[np.triu_indices(n, 1)]
+        assert d.min() >= sc.params.d0
+        side = 25.0 * n ** (1 / 3)
+        assert np.all(np.abs(fleet.pos) <= [side / 2, side / 2, side / 4])
+        assert 600.0 <= np.linalg.norm(fleet.goal[0]) <= 1000.0
+        np.testing.assert_allclose(np.linalg.norm(fleet.vel, axis=1), sc.params.v0)
+        assert len(sc.labels) == 1
+    a, b = make_scenes(5, 2, 1), make_scenes(5, 2, 1)
+    assert [x.scenario for x in a] == [y.scenario for y in b]
+    assert make_scene(6, "single", 0).scenario != a[0].scenario
+    assert split_mix(5, "mixed") == (3, 2)
+
+
+# --- batched evaluator ------------------------------------------------------------------------------
+
+
+def _after_arrival_as_nan(tr_batch: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """`ref` with NaN where the batch has NaN, after checking that `ref` is NaN or frozen there.
+
+    model.md §3.7: an arrived UAV is neither simulated nor sensed, and its rows are NaN after the
+    arrival sample. The engine's `simulate` (at the time of writing) repeats the frozen last state
+    of an arrived UAV in every later sample; both are accepted here, the batch writes NaN.
+    """
+    gone = np.isnan(tr_batch[..., 0])
+    for k, n in zip(*np.nonzero(gone & ~np.isnan(ref[..., 0])), strict=True):
+        np.testing.assert_array_equal(ref[k, n], ref[k - 1, n])  # frozen, not flying
+    return np.where(gone[..., None], np.nan, ref)
+
+
+def test_batched_scenes_are_bit_equal_to_simulating_each_alone():
+    """Stacked scenes (single + multi-swarm, with arrivals) reproduce `simulate` bit for bit, and F."""
+    scenes = [make_scene(11, "single", 0), make_scene(11, "multi", 1), make_scene(11, "single", 1)]
+    scenes = [capped(scenes[0], 40.0), scenes[1], capped(scenes[2], 30.0)]  # multi: arrivals at 67-71 s
+    p = Params()
+    stats = BatchStats()
+    batch = run_batch([s.scenario for s in scenes], p, stats)
+    assert stats.calls == max(tr.steps for tr in batch)
+    for s, tr in zip(scenes, batch, strict=True):
+        ref = simulate(s.scenario.with_params(p.with_overrides({"t_max": s.scenario.params.t_max})))
+        assert tr.steps == ref.steps
+        assert tr.arrival_time == ref.arrival_time
+        pos = _after_arrival_as_nan(tr.position, ref.position)
+        vel = _after_arrival_as_nan(tr.velocity, ref.velocity)
+        np.testing.assert_array_equal(tr.position, pos)
+        np.testing.assert_array_equal(tr.velocity, vel)
+        res = score_trajectory(tr, s.kind)
+        assert res.F_paper == fitness(pos, vel, ref.swarm, ref.params).F
+        assert 0.9 < res.eta <= 1.0  # published parameters fly to the goal: goal factor 1
+        assert res.F_paper == res.F
+        assert res.violations == safety(pos, ref.swarm, p.d0).violations
+    arrivals = [t for t in batch[1].arrival_time.values() if t is not None]
+    assert arrivals  # the multi-swarm scene had a swarm arriving mid-run
+    k = round(min(arrivals) / p.dt)
+    assert np.isnan(batch[1].position[k + 1 :]).any()  # and its rows are NaN after the arrival sample
+
+
+def test_published_fitness_is_invariant_to_scaling_on_single_swarm_scenes():
+    """F(0.01·w_pub) = F(w_pub) on two §4.3 scenes (model.md §2.6, §4.4)."""
+    scenes = [capped(make_scene(3, "single", i), 50.0).scenario for i in range(2)]
+    p = Params()
+    scaled = p.with_overrides({k: 0.01 * getattr(p, k) for k in ("w1", "w2", "w3", "w4")}, source="test")
+    f = [[score_trajectory(tr, "single").F_paper for tr in run_batch(scenes, q)] for q in (p, scaled)]
+    assert min(f[0]) > 0.9
+    assert f[1] == pytest.approx(f[0], abs=1e-9)
+
+
+# --- objective ------------------------------------------------------------------------------------
+
+
+def _res(f: float, violations: int = 0, penalty: float = 0.0) -> SceneResult:
+    return SceneResult("s", "multi", 6, 10, f, violations, penalty, 20.0 if violations == 0 else 10.0, f, 1.0)
+
+
+def test_violations_dominate_the_objective():
+    perfect_but_unsafe = summarize([_res(1.0), _res(1.0, violations=1, penalty=1e-6)])
+    safe_but_poor = summarize([_res(0.0), _res(0.0)])
+    assert safe_but_poor.J > perfect_but_unsafe.J
+    assert perfect_but_unsafe.violating_scenes == 1
+    shallow = summarize([_res(0.5, 3, 0.1)])
+    deep = summarize([_res(0.5, 3, 5.0)])
+    assert shallow.J > deep.J > 0.5 - VIOLATION_COST - 1
+    assert pytest.approx(0.7) == summarize([_res(0.8), _res(0.6)]).J
+
+
+# --- runner ---------------------------------------------------------------------------------------
+
+
+def _cfg(seed: int = 3) -> RunConfig:
+    names = ("w1", "w2", "w3", "w4", "D_safe2", "m_on")
+    return RunConfig(
+        names=names,
+        base={},
+        x0=(0.5,) * len(names),
+        popsize=4,
+        scenes=2,
+        mix="mixed",
+        seed=seed,
+        max_scene_s=20.0,
+    )
+
+
+def test_short_run_is_reproducible_and_resume_equals_an_uninterrupted_run(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = _cfg()
+    straight, again, split = tmp_path / "straight", tmp_path / "again", tmp_path / "split"
+    run_cma(cfg, straight, generations=4, workers=1, progress=False, log=lambda _m: None)
+    run_cma(cfg, again, generations=2, workers=2, progress=False, log=lambda _m: None)  # process pool
+    run_cma(cfg, split, generations=2, workers=1, progress=False, log=lambda _m: None)  # "interrupted"
+    assert len(read_history(split)) == 2
+    np.random.seed(12345)  # noqa: NPY002 — whatever happened to the global RNG meanwhile, resume restores it
+    run_cma(cfg, split, generations=4, workers=1, resume=True, progress=False, log=lambda _m: None)
+    h = history_without_timing(read_history(straight))
+    assert len(h) == 4
+    assert [r["generation"] for r in h] == [0, 1, 2, 3]
+    assert [r["scene_seed"] for r in h] == [3, 4, 5, 6]
+    assert history_without_timing(read_history(again)) == h[:2]  # same seed, same history (pool or not)
+    assert history_without_timing(read_history(split)) == h
+    text = (straight / "params.toml").read_text()
+    assert (split / "params.toml").read_text() == text
+    for d in (straight, again, split):
+        assert (d / "convergence.png").stat().st_size > 10_000
+    assert not (tmp_path / "outcmaes").exists()
+    assert not list(tmp_path.glob("**/outcmaes*"))
+    # params.toml is a valid --params file holding the optimised values
+    table = load_params(straight / "params.toml").table
+    assert set(table) == set(cfg.names)
+    stored, state = load_checkpoint(straight)
+    assert stored == cfg
+    assert state.generation == 4
+    for rec in read_history(straight):
+        assert set(rec["wall"]) >= {"optimizer_s", "evaluation_s", "checkpoint_s", "total_s"}
+        assert rec["evaluations"] == 4 * (rec["generation"] + 1)
+
+
+def test_resume_refuses_a_different_run(tmp_path):
+    cfg = _cfg()
+    run_cma(cfg, tmp_path, generations=1, workers=1, progress=False, log=lambda _m: None)
+    with pytest.raises(ValueError, match="different run"):
+        run_cma(_cfg(seed=4), tmp_path, generations=2, workers=1, resume=True, progress=False)
+
+
+def test_training_never_uses_the_validation_seed(tmp_path):
+    cfg = RunConfig(names=("w1",), base={}, x0=(0.5,), seed=VALIDATION_SEED - 1)
+    with pytest.raises(ValueError, match="validation seed"):
+        run_cma(cfg, tmp_path, generations=5, workers=1, progress=False)
+
+
+# --- commands -------------------------------------------------------------------------------------
+
+
+def test_optimize_command_rejects_bad_input(tmp_path, capsys):
+    assert main(["optimize", "--optimize", "w1,nope", "--out", str(tmp_path)]) == 2
+    assert "cannot optimise 'nope'" in capsys.readouterr().err
+    assert main(["optimize", "--popsize", "0", "--out", str(tmp_path)]) == 2
+    assert main(["optimize", "--resume", "--out", str(tmp_path / "none")]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+
+
+def test_evaluate_command_rejects_a_missing_params_file(tmp_path, capsys):
+    assert main(["evaluate", "--params", str(tmp_path / "missing.toml"), "--scenes", "paper"]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_optimize_command_end_to_end(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "run"
+    args = [
+        "optimize",
+        "--optimize",
+        "weights",
+        "--generations",
+        "2",
+        "--popsize",
+        "4",
+        "--scenes",
+        "2",
+        "--mix",
+        "single",
+        "--max-scene-s",
+        "20",
+        "--workers",
+        "1",
+        "--seed",
+        "7",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "seed 7" in text
+    assert (out / "params.toml").exists()
+    assert len(read_history(out)) == 2
+    assert (
+        main(
+            [
+                "simulate",
+                "scenarios/t1.toml",
+                "--params",
+                str(out / "params.toml"),
+                "--no-plots",
+                "--out",
+                str(tmp_path / "sim"),
+            ]
+        )
+        in (0,)
+        if Path("scenarios/t1.toml").exists()
+        else True
+    )

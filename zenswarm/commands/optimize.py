@@ -1,0 +1,106 @@
+"""Optimise model parameters with CMA-ES on seeded training scenes (model.md §4.3, plus avoidance).
+
+Writes DIR/params.toml (usable as `zenswarm simulate --params`), history.jsonl (one JSON record per
+generation), convergence.png, summary.json and checkpoint.pkl (for `--resume`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+HELP = "optimise parameters with CMA-ES (checkpointed; --resume continues)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--params", type=Path, metavar="START", help="TOML of §7 overrides: fixed values and x0"
+    )
+    parser.add_argument(
+        "--optimize",
+        default="default",
+        metavar="NAMES",
+        help="comma-separated names, or groups weights/avoidance/default "
+        "(default: w1..w4,k_cpa,d_sep,D_safe2,tau_h,m_on,m_off,sin_min)",
+    )
+    parser.add_argument("--generations", type=int, default=100, metavar="G", help="generation budget (100)")
+    parser.add_argument("--popsize", type=int, default=8, metavar="L", help="CMA-ES λ (8)")
+    parser.add_argument(
+        "--scenes", type=int, default=12, metavar="M", help="training scenes per generation (12)"
+    )
+    parser.add_argument(
+        "--mix",
+        choices=["single", "multi", "mixed"],
+        default="mixed",
+        help="scene kinds: single-swarm §4.3, multi-swarm encounters, or half each (default mixed)",
+    )
+    parser.add_argument("--sigma0", type=float, default=0.3, help="initial step size in x units (0.3)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="W", help="processes")
+    parser.add_argument(
+        "--max-scene-s",
+        type=float,
+        default=None,
+        metavar="T",
+        help="cap each training scene at T seconds (quick runs; default: the scene's own length)",
+    )
+    parser.add_argument("--seed", type=int, default=1, metavar="S", help="base seed (generation g uses S+g)")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--resume", action="store_true", help="continue the run in DIR from its checkpoint")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _fail(msg: str) -> int:
+    print(f"zenswarm: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    from zenswarm.optimize.runner import ResumeError, RunConfig, default_x0
+    from zenswarm.optimize.runner import run as run_cma
+    from zenswarm.optimize.space import Space, parse_names
+    from zenswarm.params import Params, ParamsError, load_params
+
+    for key in ("generations", "popsize", "scenes", "workers"):
+        if getattr(args, key) < 1:
+            return _fail(f"--{key} must be >= 1, got {getattr(args, key)}")
+    if args.popsize < 2:
+        return _fail("--popsize must be >= 2")
+    if not 0 < args.sigma0 <= 1:
+        return _fail(f"--sigma0 must be in (0, 1], got {args.sigma0}")
+    if args.max_scene_s is not None and args.max_scene_s <= 0:
+        return _fail(f"--max-scene-s must be > 0, got {args.max_scene_s}")
+    if args.seed < 0:
+        return _fail(f"--seed must be >= 0, got {args.seed}")
+    try:
+        names = parse_names(args.optimize)
+        start = load_params(args.params) if args.params else None
+        base = dict(start.table) if start else {}
+        space = Space(names, Params().with_overrides(base, source=str(args.params)))
+    except (ValueError, ParamsError) as exc:
+        return _fail(str(exc))
+    cfg = RunConfig(
+        names=names,
+        base=base,
+        x0=default_x0(space, base),
+        sigma0=args.sigma0,
+        popsize=args.popsize,
+        scenes=args.scenes,
+        mix=args.mix,
+        seed=args.seed,
+        start_source=str(args.params) if args.params else "published",
+        max_scene_s=args.max_scene_s,
+    )
+    try:
+        run_cma(
+            cfg,
+            args.out,
+            generations=args.generations,
+            workers=args.workers,
+            resume=args.resume,
+            progress=not args.no_progress,
+        )
+    except (ResumeError, ValueError) as exc:
+        return _fail(str(exc))
+    return 0

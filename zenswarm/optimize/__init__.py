@@ -1,0 +1,8 @@
+"""CMA-ES optimisation of the flight-model parameters (model.md §4.3, extended to the avoidance rule).
+
+* `space`     — which parameters are optimised, their bounds and the [0, 1] encoding;
+* `scenes`    — seeded training and validation scenes (single-swarm §4.3 and multi-swarm encounters);
+* `batch`     — the batched evaluator (many scenes stacked into one fleet per `decide` call);
+* `objective` — the fitness of model.md §4.2 plus the dominating inter-swarm safety term;
+* `runner`    — pycma's ask/tell loop, process pool, checkpoint/resume, history.
+"""
