@@ -160,7 +160,9 @@ def test_battery_and_battery_run_end_to_end(tmp_path: Path, capsys: pytest.Captu
     capsys.readouterr()
     report = tmp_path / "res.json"
     assert main(["battery-run", str(out), "--workers", "2", "--json", str(report)]) == 0
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
+    assert "[3/3]" in captured.err  # one progress line per finished scene when stderr is not a terminal
     for f in files:
         assert f.stem in text
     assert "pass rate" in text

@@ -257,13 +257,19 @@ def run(args: argparse.Namespace) -> int:
     print(f"battery-run {args.dir}: {len(paths)} scenes, {args.workers} workers", flush=True)
     log_lines = not sys.stderr.isatty()  # no progress bar in a log file: one line per finished scene
     with tqdm(total=len(paths), unit="scene", disable=None, leave=False, file=sys.stderr) as bar:
+        finished = [0]  # a disabled tqdm does not count, so count here
 
         def done(row: Row) -> None:
             bar.update(1)
+            finished[0] += 1
             if log_lines:
                 d = row.get("min_inter_swarm_distance_m")
                 status = "ERROR" if "error" in row else "pass" if row["passed"] else "FAIL"
-                print(f"[{bar.n}/{len(paths)}] {row['scene']}: {d} m, {status}", file=sys.stderr, flush=True)
+                print(
+                    f"[{finished[0]}/{len(paths)}] {row['scene']}: {d} m, {status}",
+                    file=sys.stderr,
+                    flush=True,
+                )
 
         rows = run_battery(paths, overrides, args.workers, on_done=done)
     summary = summarise(rows)
