@@ -1,21 +1,40 @@
 """Convergence plot of a `zenswarm optimize` run: objective per generation and each parameter's path.
 
-Top: best and median objective J per generation (J = mean F − safety term; see
-zenswarm.optimize.objective), plus the best-so-far. Below: one panel per optimised parameter in
-natural units — the generation's best candidate (dots) and the CMA-ES mean (line), the search bounds
-dashed, the published default dotted; weights on a log scale. Imports matplotlib (Agg) on call.
+Top: best and median objective J per generation (J = mean F − safety terms, inter- and intra-swarm;
+see zenswarm.optimize.objective), plus the best-so-far. Below: one panel per optimised parameter in
+natural units — the generation's best candidate (dots), the CMA-ES mean (line) and the start (star),
+the search bounds dashed, the published value dotted (weights scaled to the run's w4, since the model
+is scale-invariant in w); weights on a log scale. Each panel's title gives the final mean, marked when it
+sits on a bound. Imports matplotlib (Agg) on call.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+_WEIGHTS = ("w1", "w2", "w3", "w4")
 
-def plot_convergence(history: Sequence[dict[str, Any]], names: Sequence[str], path: Path) -> Path:
-    """Write the figure to `path` (PNG) and return it."""
+
+def _fmt(v: float) -> str:
+    return f"{v:.3g}" if 1e-2 <= abs(v) < 1e4 or v == 0 else f"{v:.1e}"
+
+
+def plot_convergence(
+    history: Sequence[dict[str, Any]],
+    names: Sequence[str],
+    path: Path,
+    *,
+    start: Mapping[str, float] | None = None,
+    w4: float | None = None,
+) -> Path:
+    """Write the figure to `path` (PNG) and return it.
+
+    `start`: the decoded x0 (drawn as a star before generation 0); `w4`: the run's w4 when it is held
+    fixed, to scale the published weights to it.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -41,28 +60,52 @@ def plot_convergence(history: Sequence[dict[str, Any]], names: Sequence[str], pa
     if lo < -0.5:  # violations push J below −2: symlog keeps the F ∈ [0, 1] range readable
         ax.set_yscale("symlog", linthresh=1.0, linscale=4.0)
         ax.yaxis.set_major_formatter(ScalarFormatter())
-    ax.set_xlabel("generation")
+        ax.axhspan(lo * 1.5, -1.0, color="tab:red", alpha=0.06, lw=0)
+        ax.text(
+            0.01,
+            0.04,
+            "J < −1: some scene violates d0 = 15 m",
+            transform=ax.transAxes,
+            fontsize=7,
+            color="tab:red",
+        )
+    ax.set_xlabel("generation (each sees new seeded scenes, so J is noisy)")
     ax.set_ylabel("objective J")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(
-        f"CMA-ES convergence, {len(history)} generations; J = mean F − 2·(violating scenes) − depth term",
+        f"CMA-ES convergence, {len(history)} generations; "
+        "J = mean F − 2·(scenes with inter- or intra-swarm violations) − depth term",
         fontsize=10,
     )
     published = Params()
+    w_scale = 1.0 if w4 is None else w4 / published.w4
     for n, name in enumerate(names):
         b = BOUNDS[name]
         a = fig.add_subplot(grid[1 + n // ncols, n % ncols])
         a.plot(gens, [h["best_params"][name] for h in history], ".", ms=4, alpha=0.6, label="best candidate")
         a.plot(gens, [h["mean_params"][name] for h in history], "-", lw=1.4, label="CMA-ES mean")
+        if start is not None and name in start:
+            a.plot([gens[0] - 0.5], [start[name]], "*", ms=8, color="tab:purple", label="start")
         ref = published.k_cpa_effective if name == "k_cpa" else float(getattr(published, name))
-        a.axhline(ref, color="tab:green", ls=":", lw=1.2, label="published/default")
+        scaled = name in _WEIGHTS and w_scale != 1.0
+        ref = ref * w_scale if scaled else ref
+        label = "published (scaled to w4)" if scaled else "published/default"
+        a.axhline(ref, color="tab:green", ls=":", lw=1.2, label=label)
         for edge in (b.lo, b.hi):
             a.axhline(edge, color="gray", ls="--", lw=0.6)
         if b.scale == "log":
             a.set_yscale("log")
-        a.set_title(f"{name} [{b.unit}]", fontsize=9)
+        final = float(history[-1]["mean_params"][name])
+        span = (math.log10(b.hi) - math.log10(b.lo)) if b.scale == "log" else b.hi - b.lo
+        at = [
+            e
+            for e in (b.lo, b.hi)
+            if abs((math.log10(final) - math.log10(e)) if b.scale == "log" else final - e) <= 1e-6 * span
+        ]
+        tag = " (on bound)" if at else ""
+        a.set_title(f"{name} [{b.unit}] → {_fmt(final)}{tag}", fontsize=9, color="tab:red" if at else "black")
         a.tick_params(labelsize=7)
         a.xaxis.set_major_locator(MaxNLocator(integer=True, nbins=5))
         a.grid(alpha=0.3)

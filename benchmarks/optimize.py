@@ -2,14 +2,19 @@
 
     python -m benchmarks.optimize [--generations 10] [--full] [--workers 2]
 
-1. A model.md §4.3 run (w1..w4, single-swarm scenes, M = 5, λ = 8, seed 1) for `--generations`
-   generations (`--full`: 100, the spec's budget) through `zenswarm.optimize.runner.run`, with the
-   time split of its history: optimizer (ask/tell/bookkeeping), evaluation (pool), checkpoint.
-2. One generation's worth of 9-UAV scenes (8 candidates × 5 scenes of N = 9, 1000 steps) through the
-   same pool and batched evaluator: agent-steps/s over wall time and per CPU-second of the workers.
+1. A real optimisation on 9-UAV scenes: model.md §4.3 set-up (w1..w4, λ = 8, M = 5 single-swarm
+   scenes of 100 s) with N fixed at 9, 10 generations through `zenswarm.optimize.runner.run`
+   (360 UAVs per generation, stacked across candidates and split over the workers); and the same
+   with M = 40 scenes (2880 UAVs per generation), to show how throughput grows with the stack.
+2. The model.md §4.3 run itself (N ~ U{3..9}, seed 1) for `--generations` generations (`--full`: 100,
+   the spec's budget; the wall time is then measured, not projected), with the time split of its
+   history: optimizer (ask/tell/bookkeeping), evaluation (pool), checkpoint. Early stopping is off
+   (`patience = 0`) so that the budget is really flown; with the spec's rule (20 generations without a
+   better best J) this seed stops after 25 generations.
 
 Prints the figures and writes benchmarks/results/optimize.json. The machine is shared: the load
-average is recorded, and CPU-second figures are given beside wall-clock ones. Not a timed test.
+average is recorded before and after every part, and CPU-second figures are given beside wall-clock
+ones. Not a timed test.
 """
 
 from __future__ import annotations
@@ -26,11 +31,24 @@ from typing import Any
 RESULTS = Path(__file__).resolve().parent / "results" / "optimize.json"
 
 
-def _run_43(generations: int, workers: int) -> dict[str, Any]:
+def _run(
+    generations: int, workers: int, scenes: int, n_uavs: int | None, label: str, patience: int = 0
+) -> dict[str, Any]:
     from zenswarm.optimize.runner import RunConfig, read_history, run
     from zenswarm.optimize.space import WEIGHTS
 
-    cfg = RunConfig(names=WEIGHTS, base={}, x0=(0.5,) * 4, popsize=8, scenes=5, mix="single", seed=1)
+    cfg = RunConfig(
+        names=WEIGHTS,
+        base={},
+        x0=(0.5,) * 4,
+        popsize=8,
+        scenes=scenes,
+        mix="single",
+        seed=1,
+        n_uavs=n_uavs,
+        patience=patience,
+    )
+    load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         run(cfg, Path(tmp), generations=generations, workers=workers, progress=False, log=lambda _m: None)
@@ -40,9 +58,13 @@ def _run_43(generations: int, workers: int) -> dict[str, Any]:
     total = sum(x["total_s"] for x in w)
     evals = sum(x["evaluation_s"] for x in w)
     steps = sum(h["agent_steps"] for h in hist)
+    calls = sum(h["work"]["decide_calls"] for h in hist)
+    sim_cpu = sum(x["worker_cpu_s"] for x in w)
     sims = hist[-1]["simulations"]
     return {
-        "config": "model.md §4.3: w1..w4, single-swarm scenes, M=5, popsize 8, seed 1",
+        "config": label,
+        "patience": patience,
+        "stop": hist[-1]["stop"],
         "generations": len(hist),
         "wall_s_including_startup": wall,
         "generation_wall_s_mean": total / len(hist),
@@ -51,58 +73,37 @@ def _run_43(generations: int, workers: int) -> dict[str, Any]:
         "simulations_per_s": sims / total,
         "agent_steps": steps,
         "agent_steps_per_s": steps / total,
-        "agent_steps_per_worker_cpu_s": steps / max(sum(x.get("worker_cpu_s", 0.0) for x in w), 1e-9),
+        "agent_steps_per_simulation_cpu_s": steps / max(sim_cpu, 1e-9),
+        "uavs_per_decide_call": steps / max(calls, 1),
+        "decide_calls_per_generation": calls / len(hist),
         "share": {
             "optimizer": sum(x["optimizer_s"] for x in w) / total,
             "evaluation": evals / total,
             "checkpoint_and_io": sum(x["checkpoint_s"] for x in w) / total,
         },
         "worker_time_s": {
-            "simulation": sum(x["worker_sim_s"] for x in w),
-            "scoring": sum(x["worker_score_s"] for x in w),
+            "simulation_wall": sum(x["worker_sim_s"] for x in w),
+            "simulation_cpu": sim_cpu,
+            "scoring_wall": sum(x["worker_score_s"] for x in w),
         },
         "best_J_last": hist[-1]["best"],
+        "load_avg_before": load0,
+        "load_avg_after": os.getloadavg(),
     }
 
 
-def _nine_uav(workers: int) -> dict[str, Any]:
-    import numpy as np
-
-    from zenswarm.optimize.runner import TaskResult, _scenes_task, worker_pool
-    from zenswarm.optimize.scenes import Scene, single_swarm_scene
-    from zenswarm.optimize.space import WEIGHTS, Space
-    from zenswarm.params import Params
-
-    scenes = [
-        Scene("single", i, 77, single_swarm_scene(np.random.default_rng(77 + i), name=f"n9-{i}", n_uavs=9))
-        for i in range(5)
-    ]
-    space = Space(WEIGHTS, Params())
-    rng = np.random.default_rng(5)
-    cands = [space.params(rng.uniform(0.3, 0.9, 4)) for _ in range(8)]
-    with worker_pool(workers) as pool:
-        if pool is not None:  # warm the workers (imports) outside the timing
-            list(pool.map(_scenes_task, [(cands[0], scenes[:1])] * workers))
-        t0 = time.perf_counter()
-        tasks = [(c, scenes) for c in cands]
-        outs: list[TaskResult] = (
-            list(pool.map(_scenes_task, tasks)) if pool else [_scenes_task(t) for t in tasks]
-        )
-        wall = time.perf_counter() - t0
-    steps = sum(o.stats.agent_steps for o in outs)
-    cpu = sum(o.stats.cpu_s for o in outs)
-    calls = sum(o.stats.calls for o in outs)
-    return {
-        "config": "8 candidates × 5 single-swarm scenes of 9 UAVs (45 UAVs per decide call), 1000 steps",
-        "wall_s": wall,
-        "simulations_per_s": 40 / wall,
-        "agent_steps": steps,
-        "agent_steps_per_s": steps / wall,
-        "agent_steps_per_worker_cpu_s": steps / cpu,
-        "decide_calls": calls,
-        "cpu_us_per_decide_call": cpu / calls * 1e6,
-        "uavs_per_call": steps / calls,
-    }
+def _line(name: str, r: dict[str, Any]) -> str:
+    s = r["share"]
+    return (
+        f"{name}: {r['generations']} generations, {r['generation_wall_s_mean']:.2f} s/generation, "
+        f"{r['agent_steps_per_s'] / 1e3:.0f} k agent-steps/s wall "
+        f"({r['agent_steps_per_simulation_cpu_s'] / 1e3:.0f} k per simulation CPU-s, "
+        f"{r['uavs_per_decide_call']:.0f} UAVs per decide call), {r['simulations_per_s']:.1f} simulations/s; "
+        f"optimizer {s['optimizer']:.3%}, checkpoint {s['checkpoint_and_io']:.2%}; "
+        f"wall incl. start-up {r['wall_s_including_startup']:.0f} s "
+        f"(100 generations ≈ {r['projected_100_generations_s']:.0f} s); "
+        f"load {r['load_avg_before'][0]:.1f} → {r['load_avg_after'][0]:.1f}"
+    )
 
 
 def main() -> int:
@@ -113,8 +114,12 @@ def main() -> int:
     args = parser.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     load0 = os.getloadavg()
-    nine = _nine_uav(args.workers)
-    run43 = _run_43(100 if args.full else args.generations, args.workers)
+    nine = _run(10, args.workers, 5, 9, "§4.3 set-up with N = 9: w1..w4, λ = 8, M = 5 scenes of 100 s")
+    nine40 = _run(5, args.workers, 40, 9, "N = 9, λ = 8, M = 40 scenes of 100 s (2880 UAVs per generation)")
+    gens = 100 if args.full else args.generations
+    run43 = _run(
+        gens, args.workers, 5, None, "model.md §4.3: w1..w4, single-swarm scenes, M=5, popsize 8, seed 1"
+    )
     doc = {
         "machine": {
             "cpus": os.cpu_count(),
@@ -123,27 +128,16 @@ def main() -> int:
             "load_avg_after": os.getloadavg(),
         },
         "workers": args.workers,
-        "nine_uav_generation": nine,
+        "nine_uav_run": nine,
+        "nine_uav_run_m40": nine40,
         "section_4_3_run": run43,
     }
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
-    print(f"load average {load0[0]:.1f} before, {doc['machine']['load_avg_after'][0]:.1f} after (2 cores)")
-    print(
-        f"9-UAV generation: {nine['agent_steps_per_s'] / 1e3:.0f} k agent-steps/s wall, "
-        f"{nine['agent_steps_per_worker_cpu_s'] / 1e3:.0f} k per worker CPU-s, "
-        f"{nine['simulations_per_s']:.1f} simulations/s, "
-        f"{nine['cpu_us_per_decide_call']:.0f} µs CPU per call "
-        f"({nine['uavs_per_call']:.0f} UAVs)"
-    )
-    s = run43["share"]
-    print(
-        f"§4.3 run, {run43['generations']} generations: {run43['generation_wall_s_mean']:.2f} s/generation, "
-        f"{run43['agent_steps_per_s'] / 1e3:.0f} k agent-steps/s, "
-        f"{run43['simulations_per_s']:.1f} simulations/s; optimizer {s['optimizer']:.2%}, "
-        f"evaluation {s['evaluation']:.1%}, checkpoint {s['checkpoint_and_io']:.2%}; "
-        f"100 generations ≈ {run43['projected_100_generations_s']:.0f} s"
-    )
+    print(f"{args.workers} workers, {os.cpu_count()} CPUs (shared machine; load averages per part)")
+    print(_line("9-UAV §4.3 run", nine))
+    print(_line("9-UAV run, M = 40", nine40))
+    print(_line("§4.3 run", run43))
     print(f"wrote {RESULTS}")
     return 0
 

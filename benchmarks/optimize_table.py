@@ -23,33 +23,39 @@ OPTIMIZED = ROOT / "zenswarm" / "optimize" / "optimized.toml"
 OUT = ROOT / "benchmarks" / "results"
 
 
-def _cells(s: dict[str, Any]) -> tuple[str, str, str, str]:
+def _cells(s: dict[str, Any]) -> tuple[str, str, str, str, str]:
     zero = 1.0 - s["violating_scenes"] / s["scenes"]
     dmin = "–" if s["min_inter_m"] is None else f"{s['min_inter_m']:.2f}"
+    umin = "–" if s.get("min_intra_m") is None else f"{s['min_intra_m']:.2f}"
     return (
         f"{s['F_mean']:.3f}",
         f"{zero:.0%} ({s['scenes'] - s['violating_scenes']}/{s['scenes']})",
         dmin,
-        str(s["violations"]),
+        f"{s.get('intra_violating_scenes', 0)}/{s['scenes']}",
+        umin,
     )
 
 
 def markdown(pub: dict[str, Any], opt: dict[str, Any], opt_name: str) -> str:
     """The table: one row per set, published | optimized columns."""
     head = (
-        "| scenes | F published | F optimized | zero-violation scenes published | optimized "
+        "| scenes | F published | F optimized | zero inter-swarm violation scenes published | optimized "
         "| worst inter-swarm distance [m] published | optimized "
-        "| violating pair-steps published | optimized |"
+        "| A2 intra-swarm violating scenes published | optimized "
+        "| worst intra-swarm distance t ≥ 20 s [m] published | optimized |"
     )
-    lines = [head, "|" + "---|" * 9]
+    lines = [head, "|" + "---|" * 11]
     for name in pub["sets"]:
         a, b = _cells(pub["sets"][name]["summary"]), _cells(opt["sets"][name]["summary"])
-        lines.append(f"| {name} | {a[0]} | {b[0]} | {a[1]} | {b[1]} | {a[2]} | {b[2]} | {a[3]} | {b[3]} |")
+        cells = " | ".join(f"{x} | {y}" for x, y in zip(a, b, strict=True))
+        lines.append(f"| {name} | {cells} |")
     lines.append("")
     lines.append(
         f"Validation: 50 single-swarm (§4.3) + 50 multi-swarm encounter scenes, seed {VALIDATION_SEED} "
-        f"(never trained on); optimized = `{opt_name}`. F = model.md eq 23 (mean over scenes); a violation "
-        "is an inter-swarm pair closer than d0 = 15 m at a sample. "
+        f"(never trained on); optimized = `{opt_name}`. F = model.md eq 23 × goal-progress factor (mean over "
+        "scenes; see zenswarm/optimize/objective.py); an inter-swarm violation is a pair of different swarms "
+        "closer than d0 = 15 m at a sample; an A2 violation a pair of the same swarm closer than 15 m at "
+        "t ≥ 20 s (model.md §5.3 A2; paper-2 starts at 10 m, so its t < 20 s is excluded). "
         "Produced by `python -m benchmarks.optimize_table`."
     )
     return "\n".join(lines)

@@ -11,14 +11,21 @@ import pytest
 from analysis.fitness import fitness, safety
 from zenswarm.cli import main
 from zenswarm.engine import simulate
-from zenswarm.optimize.batch import BatchStats, run_batch
-from zenswarm.optimize.objective import VIOLATION_COST, SceneResult, score_trajectory, summarize
+from zenswarm.optimize.batch import BatchStats, run_batch, run_blocks
+from zenswarm.optimize.objective import (
+    VIOLATION_COST,
+    SceneResult,
+    intra_safety,
+    score_trajectory,
+    summarize,
+)
 from zenswarm.optimize.runner import (
     RunConfig,
     capped,
     history_without_timing,
     load_checkpoint,
     read_history,
+    split_blocks,
 )
 from zenswarm.optimize.runner import run as run_cma
 from zenswarm.optimize.scenes import VALIDATION_SEED, make_scene, make_scenes, split_mix
@@ -80,44 +87,74 @@ def test_single_swarm_scenes_follow_section_4_3_and_are_seeded():
 # --- batched evaluator ------------------------------------------------------------------------------
 
 
-def _after_arrival_as_nan(tr_batch: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """`ref` with NaN where the batch has NaN, after checking that `ref` is NaN or frozen there.
-
-    model.md §3.7: an arrived UAV is neither simulated nor sensed, and its rows are NaN after the
-    arrival sample. The engine's `simulate` (at the time of writing) repeats the frozen last state
-    of an arrived UAV in every later sample; both are accepted here, the batch writes NaN.
-    """
-    gone = np.isnan(tr_batch[..., 0])
-    for k, n in zip(*np.nonzero(gone & ~np.isnan(ref[..., 0])), strict=True):
-        np.testing.assert_array_equal(ref[k, n], ref[k - 1, n])  # frozen, not flying
-    return np.where(gone[..., None], np.nan, ref)
+def _assert_same_run(tr, ref):
+    assert tr.steps == ref.steps
+    assert tr.arrival_time == ref.arrival_time
+    np.testing.assert_array_equal(tr.position, ref.position)  # NaN after the arrival sample in both
+    np.testing.assert_array_equal(tr.velocity, ref.velocity)
 
 
-def test_batched_scenes_are_bit_equal_to_simulating_each_alone():
-    """Stacked scenes (single + multi-swarm, with arrivals) reproduce `simulate` bit for bit, and F."""
-    scenes = [make_scene(11, "single", 0), make_scene(11, "multi", 1), make_scene(11, "single", 1)]
-    scenes = [capped(scenes[0], 40.0), scenes[1], capped(scenes[2], 30.0)]  # multi: arrivals at 67-71 s
-    p = Params()
+def test_a_generation_stacked_across_candidates_is_bit_equal_to_simulating_each_block_alone():
+    """(candidate, scene) blocks with distinct weights/gains per candidate, stacked per structure group,
+    reproduce `simulate` with that candidate's Params bit for bit (NaN after arrival included)."""
+    scenes = [
+        capped(make_scene(11, "single", 0), 30.0),
+        make_scene(11, "multi", 1),  # 3 swarms; CPA threats; arrivals at 67-71 s
+        capped(make_scene(11, "multi", 0), 40.0),
+    ]
+    base = Params()
+    cands = [
+        base,
+        base.with_overrides({"w1": 100.0, "w2": 2.0, "w3": 0.01, "w4": 300.0}),
+        base.with_overrides({"k_cpa": 60.0}),  # same weights as `base`, other CPA gain
+        base.with_overrides({"k": 5.0, "w2": 0.05}),
+        base.with_overrides({"D_safe2": 100.0}),  # another structure group: its own stack
+    ]
+    blocks = [(s.scenario, c) for c in cands for s in scenes]
     stats = BatchStats()
-    batch = run_batch([s.scenario for s in scenes], p, stats)
-    assert stats.calls == max(tr.steps for tr in batch)
-    for s, tr in zip(scenes, batch, strict=True):
-        ref = simulate(s.scenario.with_params(p.with_overrides({"t_max": s.scenario.params.t_max})))
-        assert tr.steps == ref.steps
-        assert tr.arrival_time == ref.arrival_time
-        pos = _after_arrival_as_nan(tr.position, ref.position)
-        vel = _after_arrival_as_nan(tr.velocity, ref.velocity)
-        np.testing.assert_array_equal(tr.position, pos)
-        np.testing.assert_array_equal(tr.velocity, vel)
-        res = score_trajectory(tr, s.kind)
-        assert res.F_paper == fitness(pos, vel, ref.swarm, ref.params).F
-        assert 0.9 < res.eta <= 1.0  # published parameters fly to the goal: goal factor 1
-        assert res.F_paper == res.F
-        assert res.violations == safety(pos, ref.swarm, p.d0).violations
-    arrivals = [t for t in batch[1].arrival_time.values() if t is not None]
-    assert arrivals  # the multi-swarm scene had a swarm arriving mid-run
-    k = round(min(arrivals) / p.dt)
-    assert np.isnan(batch[1].position[k + 1 :]).any()  # and its rows are NaN after the arrival sample
+    batch = run_blocks(blocks, stats)
+    assert stats.stacks == 2
+    assert stats.agent_steps == sum(
+        int(np.isfinite(tr.position[1:, :, 0]).sum()) for tr in batch
+    )  # every flying UAV-step went through one decide call
+    for (sc, c), tr in zip(blocks, batch, strict=True):
+        ref = simulate(sc.with_params(c.with_overrides({"t_max": sc.params.t_max})))
+        _assert_same_run(tr, ref)
+        res = score_trajectory(tr, "multi" if len(sc.labels) > 1 else "single")
+        assert res.F_paper == fitness(ref.position, ref.velocity, ref.swarm, ref.params).F
+        assert res.violations == safety(ref.position, ref.swarm, c.d0).violations
+    multi = {
+        id(c): tr for (sc, c), tr in zip(blocks, batch, strict=True) if sc.name == scenes[1].scenario.name
+    }
+    arrivals = [t for t in multi[id(cands[0])].arrival_time.values() if t is not None]
+    assert len(arrivals) == 3  # every swarm arrived, at different steps
+    k = round(min(arrivals) / base.dt)
+    assert np.isnan(multi[id(cands[0])].position[k + 1 :]).any()
+    # the per-row CPA gain acted: same weights, other k_cpa, another trajectory
+    assert not np.array_equal(multi[id(cands[0])].position, multi[id(cands[2])].position, equal_nan=True)
+
+
+def test_blocks_are_split_over_processes_by_work_keeping_stacks_large():
+    scenes = make_scenes(4, 3, 1)
+    p = Params()
+    weights_only = [p.with_overrides({"w2": 0.1 * (c + 1)}) for c in range(4)]
+    pairs = [(c, s) for c in range(4) for s in range(4)]
+    parts = split_blocks(weights_only, scenes, pairs, 2)
+    assert sorted(cs for pt in parts for cs in pt) == pairs
+    assert len(parts) == 2 and all(len(pt) >= 6 for pt in parts)  # one group: split evenly
+    structural = [p.with_overrides({"D_safe2": 100.0 + 10 * c}) for c in range(4)]
+    parts = split_blocks(structural, scenes, pairs, 2)
+    assert sorted(len({c for c, _ in pt}) for pt in parts) == [2, 2]  # whole candidates per part
+
+
+def test_intra_swarm_safety_counts_same_swarm_pairs_after_settling():
+    scene = capped(make_scene(11, "multi", 1), 30.0).scenario
+    tr = run_batch([scene], Params())[0]
+    n, pen, dmin = intra_safety(tr, 15.0)
+    assert (n, pen) == (0, 0.0) and dmin > 15.0
+    n2, pen2, dmin2 = intra_safety(tr, dmin + 1.0)  # a threshold above the closest approach counts it
+    assert n2 >= 1 and pen2 > 0 and dmin2 == dmin
+    assert intra_safety(tr, 15.0, settle_s=1e9) == (0, 0.0, math.inf)
 
 
 def test_published_fitness_is_invariant_to_scaling_on_single_swarm_scenes():
@@ -146,6 +183,11 @@ def test_violations_dominate_the_objective():
     deep = summarize([_res(0.5, 3, 5.0)])
     assert shallow.J > deep.J > 0.5 - VIOLATION_COST - 1
     assert pytest.approx(0.7) == summarize([_res(0.8), _res(0.6)]).J
+    squeezed = summarize(
+        [_res(1.0), SceneResult("s", "multi", 6, 10, 1.0, 0, 0.0, 20.0, 1.0, 1.0, 3, 0.2, 12.0)]
+    )
+    assert squeezed.J < safe_but_poor.J  # an A2 (intra-swarm) violation dominates like an inter-swarm one
+    assert (squeezed.violating_scenes, squeezed.intra_violating_scenes, squeezed.min_intra_m) == (0, 1, 12.0)
 
 
 # --- runner ---------------------------------------------------------------------------------------
@@ -218,6 +260,7 @@ def test_optimize_command_rejects_bad_input(tmp_path, capsys):
     assert main(["optimize", "--optimize", "w1,nope", "--out", str(tmp_path)]) == 2
     assert "cannot optimise 'nope'" in capsys.readouterr().err
     assert main(["optimize", "--popsize", "0", "--out", str(tmp_path)]) == 2
+    assert main(["optimize", "--patience", "-1", "--out", str(tmp_path)]) == 2
     assert main(["optimize", "--resume", "--out", str(tmp_path / "none")]) == 2
     assert "no checkpoint" in capsys.readouterr().err
 

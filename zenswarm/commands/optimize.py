@@ -22,8 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--optimize",
         default="default",
         metavar="NAMES",
-        help="comma-separated names, or groups weights/avoidance/default "
-        "(default: w1..w4,k_cpa,d_sep,D_safe2,tau_h,m_on,m_off,sin_min)",
+        help="comma-separated names, or groups weights (w1..w4, model.md §4.3), relative (w1..w3, w4 fixed: "
+        "the weights are scale-invariant), avoidance, default "
+        "(default: w1,w2,w3,k_cpa,d_sep,D_safe2,tau_h,m_on,m_off,sin_min)",
     )
     parser.add_argument("--generations", type=int, default=100, metavar="G", help="generation budget (100)")
     parser.add_argument("--popsize", type=int, default=8, metavar="L", help="CMA-ES λ (8)")
@@ -44,6 +45,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         metavar="T",
         help="cap each training scene at T seconds (quick runs; default: the scene's own length)",
+    )
+    parser.add_argument(
+        "--patience",
+        type=int,
+        default=20,
+        metavar="P",
+        help="stop after P generations without a better best J (20, model.md §4.3); 0 = run the whole budget",
     )
     parser.add_argument("--seed", type=int, default=1, metavar="S", help="base seed (generation g uses S+g)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
@@ -73,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--max-scene-s must be > 0, got {args.max_scene_s}")
     if args.seed < 0:
         return _fail(f"--seed must be >= 0, got {args.seed}")
+    if args.patience < 0:
+        return _fail(f"--patience must be >= 0, got {args.patience}")
     try:
         names = parse_names(args.optimize)
         start = load_params(args.params) if args.params else None
@@ -91,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         start_source=str(args.params) if args.params else "published",
         max_scene_s=args.max_scene_s,
+        patience=args.patience,
     )
     try:
         run_cma(

@@ -2,7 +2,8 @@
 
 * `space`     — which parameters are optimised, their bounds and the [0, 1] encoding;
 * `scenes`    — seeded training and validation scenes (single-swarm §4.3 and multi-swarm encounters);
-* `batch`     — the batched evaluator (many scenes stacked into one fleet per `decide` call);
-* `objective` — the fitness of model.md §4.2 plus the dominating inter-swarm safety term;
+* `batch`     — the batched evaluator (all candidates × scenes of a generation stacked into one fleet
+                per `decide` call, per-row weights and gains);
+* `objective` — the fitness of model.md §4.2 plus dominating inter- and intra-swarm safety terms;
 * `runner`    — pycma's ask/tell loop, process pool, checkpoint/resume, history.
 """

@@ -1,31 +1,43 @@
-"""Batched evaluator: many scenes stepped together as one stacked fleet, one `decide` call per step.
+"""Batched evaluator: all (candidate, scene) blocks of a generation stepped as one fleet per `decide` call.
 
-Scene s occupies rows `offset[s] : offset[s] + n_s` of the stacked fleet; its swarm codes are shifted
-so that every swarm of the stack has its own code (the order within a scene, which the overtaking
-tie-break uses, is kept). Candidate pairs are the dense pairs of each scene, shifted by the offset:
-the concatenation stays sorted by (i, j) and a UAV sees exactly the pairs, in the same order, that it
-sees when its scene runs alone. `decide` sums pair terms per focal UAV in pair order, so each scene's
-trajectory is bit-equal to `zenswarm.engine.simulate` of that scene (tested).
+A *block* is one scene flown with one candidate's `Params`. Blocks whose parameters differ only in
+the per-row gains of `zenswarm.model.Gains` (w1..w4, k, k_cpa; and t_max, which each block keeps for
+itself) share one *stack*; parameters that change pair sets or thresholds (d_sep, D_safe2, tau_h,
+m_on, m_off, sin_min, …) cannot vary per row, so blocks are grouped by those (`structure_key`): one
+stack per distinct group, i.e. one stack for a whole generation of a weights-only run.
 
-Arrived swarms leave the stack as in the engine (neither stepped nor sensed); a scene stops at its own
-`t_max`. Physics comes only from `zenswarm.model` (`decide`, `swarm_goal_distance`); this module only
-does the bookkeeping.
+Block b occupies consecutive rows of its stack; its swarm codes are shifted so that every swarm of the
+stack has its own code (the order within a block, which the overtaking tie-break uses, is kept).
+Candidate pairs are the dense pairs of each block, shifted by its offset: the concatenation stays
+sorted by (i, j) and a UAV sees exactly the pairs, in the same order, that it sees when its scene runs
+alone. `decide` sums pair terms per focal UAV in pair order and each row's gains are the same IEEE
+operands as that candidate's scalars, so every block's trajectory is bit-equal to
+`zenswarm.engine.simulate` of that scene with that candidate's `Params` (tested).
 
-**Per-row parameters.** All rows of one stack share one `Params`. `_step_velocities` is the only place
-that calls the model, so switching to per-row weights (the planned `forces`/`combine` split) is local.
+Only the flying rows are passed to `decide` (the stack is compacted whenever a swarm arrives or a block
+ends). Arrival is decided per swarm with `swarm_goal_distance` over the flying rows in canonical order,
+which sums each swarm's centroid exactly as the engine does; an arrived swarm is neither stepped nor
+sensed, and its rows are NaN after the arrival sample (as `simulate` writes them). Each block stops at
+its own t_max; CPA latches are kept per pair, so per block. Physics comes only from `zenswarm.model`.
 """
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
-from zenswarm.model import F64, I64, Bool, Fleet, decide, dense_pairs, swarm_goal_distance
+from zenswarm.model import F64, I64, Fleet, Gains, decide, dense_pairs, swarm_goal_distance
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
+
+ROW_GAINS = ("w1", "w2", "w3", "w4", "k", "k_cpa")
+"""Parameters that may differ between the blocks of one stack (per-row `Gains`)."""
 
 
 @dataclass(slots=True)
@@ -37,6 +49,7 @@ class BatchStats:
     wall_s: float = 0.0
     uavs: int = 0
     cpu_s: float = 0.0
+    stacks: int = 0
 
     def add(self, other: BatchStats) -> None:
         self.calls += other.calls
@@ -44,162 +57,187 @@ class BatchStats:
         self.wall_s += other.wall_s
         self.uavs += other.uavs
         self.cpu_s += other.cpu_s
+        self.stacks += other.stacks
 
 
-@dataclass(slots=True)
-class _Stack:
-    """Static structure of the stacked scenes."""
-
-    fleet: Fleet
-    offsets: I64  # (S + 1,)
-    horizon: I64  # (S,) maximum steps per scene
-    pair_i: I64
-    pair_j: I64
-    scene_of: I64  # (N,)
-    labels: list[list[str]] = field(default_factory=list)
+def structure_key(p: Params) -> Params:
+    """`p` with the per-row gains and t_max neutralised: blocks with equal keys can share a stack."""
+    return msgspec.structs.replace(p, w1=0.0, w2=0.0, w3=0.0, w4=0.0, k=0.0, k_cpa=0.0, t_max=1.0)
 
 
-def _build(scenarios: list[Scenario]) -> _Stack:
+def end_step(t_max: float, dt: float) -> int:
+    """The step count at which the engine stops a run of `t_max` (`Engine.done`)."""
+    k = max(0, math.floor(t_max / dt) - 2)
+    while k * dt < t_max - 1e-9:
+        k += 1
+    return k
+
+
+def run_batch(
+    scenarios: Sequence[Scenario], params: Params, stats: BatchStats | None = None
+) -> list[Trajectory]:
+    """Fly every scenario with `params` (each keeps its own t_max) in one stack; one Trajectory each."""
+    return run_blocks([(sc, params) for sc in scenarios], stats)
+
+
+def run_blocks(
+    blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | None = None
+) -> list[Trajectory]:
+    """Fly each (scenario, params) block; blocks are grouped into stacks by `structure_key`.
+
+    A block's params supply everything but t_max, which comes from its scenario. Trajectories are
+    returned in block order.
+    """
+    groups: dict[Params, list[int]] = {}
+    for b, (sc, p) in enumerate(blocks):
+        if sc.params.dt != p.dt:
+            raise ValueError(f"scene {sc.name} has dt {sc.params.dt}, params have {p.dt}")
+        groups.setdefault(structure_key(p), []).append(b)
+    out: list[Trajectory | None] = [None] * len(blocks)
+    for members in groups.values():
+        for b, tr in zip(members, _run_stack([blocks[b] for b in members], stats), strict=True):
+            out[b] = tr
+    return [tr for tr in out if tr is not None]
+
+
+def _gains(params: Sequence[Params], sizes: I64) -> Gains:
+    w = np.array([[p.w1, p.w2, p.w3, p.w4] for p in params], dtype=np.float64).T  # (4, B)
+    k = np.array([p.k for p in params], dtype=np.float64)
+    k_cpa = np.array([p.k_cpa_effective for p in params], dtype=np.float64)
+    return Gains(w=np.repeat(w, sizes, axis=1), k=np.repeat(k, sizes), k_cpa=np.repeat(k_cpa, sizes))
+
+
+def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | None) -> list[Trajectory]:
+    """Fly blocks that share a `structure_key` as one stacked fleet (see the module docstring)."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    p = blocks[0][1]  # every scalar but the per-row gains is the same for all blocks
+    dt = p.dt
+    scenarios = [sc for sc, _ in blocks]
     fleets = [sc.fleet() for sc in scenarios]
+    n_blocks = len(blocks)
     sizes = np.array([len(f.pos) for f in fleets], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     swarm_shift = np.concatenate([[0], np.cumsum([len(sc.labels) for sc in scenarios])]).astype(np.int64)
-    fleet = Fleet(
-        pos=np.concatenate([f.pos for f in fleets]),
-        vel=np.concatenate([f.vel for f in fleets]),
-        swarm=np.concatenate([f.swarm + swarm_shift[s] for s, f in enumerate(fleets)]),
-        goal=np.concatenate([f.goal for f in fleets]),
-        fixed_wing=np.concatenate([f.fixed_wing for f in fleets]),
-    )
+    n_tot = int(offsets[-1])
+    swarm = np.concatenate([f.swarm + swarm_shift[b] for b, f in enumerate(fleets)]).astype(np.int64)
+    goal = np.concatenate([f.goal for f in fleets])
+    fixed_wing = np.concatenate([f.fixed_wing for f in fleets])
+    gains = _gains([q for _, q in blocks], sizes)
+    block_of_swarm = np.repeat(np.arange(n_blocks), [len(sc.labels) for sc in scenarios])
     pi_parts, pj_parts = [], []
-    for s, n in enumerate(sizes):
-        i, j = dense_pairs(int(n), np.arange(int(n), dtype=np.int64))
-        pi_parts.append(i + offsets[s])
-        pj_parts.append(j + offsets[s])
-    horizon = np.array([round(sc.params.t_max / sc.params.dt) for sc in scenarios], dtype=np.int64)
-    scene_of = np.repeat(np.arange(len(scenarios), dtype=np.int64), sizes)
-    return _Stack(
-        fleet=fleet,
-        offsets=offsets,
-        horizon=horizon,
-        pair_i=np.concatenate(pi_parts).astype(np.int64),
-        pair_j=np.concatenate(pj_parts).astype(np.int64),
-        scene_of=scene_of,
-        labels=[sc.labels for sc in scenarios],
-    )
+    for b, n in enumerate(sizes.tolist()):
+        i, j = dense_pairs(n, np.arange(n, dtype=np.int64))
+        pi_parts.append(i + offsets[b])
+        pj_parts.append(j + offsets[b])
+    pair_i = np.concatenate(pi_parts).astype(np.int64)
+    pair_j = np.concatenate(pj_parts).astype(np.int64)
+    ends = np.array([end_step(sc.params.t_max, dt) for sc in scenarios], dtype=np.int64)
+    total = int(ends.max()) if n_blocks else 0
 
-
-def _step_velocities(
-    fleet: Fleet, focal: I64, pi: I64, pj: I64, latched: Bool, p: Params
-) -> tuple[F64, Bool]:
-    """New velocities (len(focal), 3) [m/s] and pair latches: the single call into the model."""
-    d = decide(fleet, focal, pi, pj, latched, p)
-    return d.vel, d.latched
-
-
-def run_batch(scenarios: list[Scenario], params: Params, stats: BatchStats | None = None) -> list[Trajectory]:
-    """Fly every scenario with `params` (each keeps its own t_max), stacked; one Trajectory per scene.
-
-    `params` must share dt with the scenes; the scenes' own params supply only t_max.
-    """
-    if not scenarios:
-        return []
-    t0, c0 = time.perf_counter(), time.process_time()
-    for sc in scenarios:
-        if sc.params.dt != params.dt:
-            raise ValueError(f"scene {sc.name} has dt {sc.params.dt}, params have {params.dt}")
-    st = _build(scenarios)
-    f0 = st.fleet
-    n_tot = len(f0.pos)
-    pos, vel = f0.pos.copy(), f0.vel.copy()
-    active = np.ones(n_tot, dtype=np.bool_)
-    scene_alive = np.ones(len(scenarios), dtype=np.bool_)
-    steps_done = np.zeros(len(scenarios), dtype=np.int64)
-    total = int(st.horizon.max())
+    pos_all = np.concatenate([f.pos for f in fleets])
+    vel_all = np.concatenate([f.vel for f in fleets])
     positions = np.full((total + 1, n_tot, 3), np.nan)
     velocities = np.full((total + 1, n_tot, 3), np.nan)
-    positions[0], velocities[0] = pos, vel
-    latched_full = np.zeros(len(st.pair_i), dtype=np.bool_)
-    arrival: list[dict[str, float | None]] = [dict.fromkeys(lab) for lab in st.labels]
-    speeds = np.sqrt((vel * vel).sum(axis=1))
-    v_bound = 1.01 * max(params.v0, float(speeds.max()))
-    next_check = 1
-    changed = True
+    positions[0], velocities[0] = pos_all, vel_all
+    active = np.repeat(ends > 0, sizes)
+    alive = ends > 0
+    steps_done = np.zeros(n_blocks, dtype=np.int64)
+    latched_full = np.zeros(len(pair_i), dtype=np.bool_)
+    arrival: list[dict[str, float | None]] = [dict.fromkeys(sc.labels) for sc in scenarios]
+    speeds = np.sqrt((vel_all * vel_all).sum(axis=1)) if n_tot else np.zeros(1)
+    v_bound = 1.01 * max(p.v0, float(speeds.max()) if n_tot else 0.0)
     calls = agent_steps = 0
+
+    def compact() -> tuple[I64, I64, I64, Fleet, Gains, I64, I64]:
+        rows = np.flatnonzero(active)
+        sel = np.flatnonzero(active[pair_i] & active[pair_j])
+        where = np.full(n_tot, -1, dtype=np.int64)
+        where[rows] = np.arange(len(rows), dtype=np.int64)
+        static = Fleet(pos_all[rows], vel_all[rows], swarm[rows], goal[rows], fixed_wing[rows])
+        g = Gains(w=gains.w[:, rows], k=gains.k[rows], k_cpa=gains.k_cpa[rows])
+        inverse = np.unique(static.swarm, return_inverse=True)[1].astype(np.int64)
+        return rows, sel, where, static, g, inverse, where[pair_i[sel]]
+
+    rows, sel, where, cur, g_rows, inverse, pi = compact()
+    pj = where[pair_j[sel]]
+    latched = latched_full[sel]
+    focal = np.arange(len(rows), dtype=np.int64)
+    pos, vel = cur.pos, cur.vel
+    whole = len(rows) == n_tot
     k = 0
-    no_one = np.zeros(n_tot, dtype=np.bool_)  # shared "nobody leaves", never written
-    end_step = st.horizon.copy()  # the step at which each scene stops at the latest
-    next_end = int(end_step.min())
-    sel = focal = pi = pj = np.empty(0, dtype=np.int64)
-    while scene_alive.any():
-        if changed:
-            focal = np.flatnonzero(active)
-            sel = np.flatnonzero(active[st.pair_i] & active[st.pair_j])
-            pi, pj = st.pair_i[sel], st.pair_j[sel]
-            inverse = np.unique(f0.swarm[focal], return_inverse=True)[1]
-            changed = False
-        fleet = Fleet(pos, vel, f0.swarm, f0.goal, f0.fixed_wing)
-        new_vel, new_latch = _step_velocities(fleet, focal, pi, pj, latched_full[sel], params)
-        latched_full[:] = False
-        latched_full[sel] = new_latch
-        new_pos = pos[focal] + new_vel * params.dt
-        vel[focal] = new_vel
-        pos[focal] = new_pos
+    next_check = 1
+    next_end = int(ends[alive].min()) if alive.any() else 0
+    while alive.any():
+        fleet = Fleet(pos, vel, cur.swarm, cur.goal, cur.fixed_wing)
+        d = decide(fleet, focal, pi, pj, latched, p, g_rows)
+        latched = d.latched
+        vel = d.vel
+        pos = pos + vel * dt  # the engine's update: new_pos = pos + decision.vel * dt
         k += 1
         calls += 1
-        agent_steps += len(focal)
-        positions[k, focal], velocities[k, focal] = new_pos, new_vel
-        leaving = no_one
-        if k >= next_check:  # arrival (as the engine: only when a centroid can have reached its goal)
-            sub = Fleet(new_pos, new_vel, f0.swarm[focal], f0.goal[focal], f0.fixed_wing[focal])
-            dist = swarm_goal_distance(sub, inverse)
-            arrived = dist < params.goal_radius
+        agent_steps += len(rows)
+        if whole:
+            positions[k], velocities[k] = pos, vel
+        else:
+            positions[k, rows], velocities[k, rows] = pos, vel
+        leaving: np.ndarray | None = None
+        if k >= next_check:  # as the engine: only once some centroid can have reached its goal
+            dist = swarm_goal_distance(Fleet(pos, vel, cur.swarm, cur.goal, cur.fixed_wing), inverse)
+            arrived = dist < p.goal_radius
             if arrived.any():
-                for code in np.unique(sub.swarm[arrived]):
-                    s = int(st.scene_of[focal[np.flatnonzero(sub.swarm == code)[0]]])
-                    label = st.labels[s][int(code) - int(f0.swarm[st.offsets[s] : st.offsets[s + 1]].min())]
-                    arrival[s][label] = k * params.dt
+                for code in np.unique(cur.swarm[arrived]).tolist():
+                    b = int(block_of_swarm[code])
+                    arrival[b][scenarios[b].labels[code - int(swarm_shift[b])]] = k * dt
                 leaving = np.zeros(n_tot, dtype=np.bool_)
-                leaving[focal[arrived]] = True
+                leaving[rows[arrived]] = True
+                next_check = k + 1
             else:
-                next_check = k + max(int((float(dist.min()) - params.goal_radius) / (v_bound * params.dt)), 1)
-        # scenes that end now: every swarm arrived, or t_max reached (checked only when one can end)
-        if k >= next_end or leaving is not no_one:
-            still = active & ~leaving
-            for s in np.flatnonzero(scene_alive).tolist():
-                a, b = int(st.offsets[s]), int(st.offsets[s + 1])
-                if not still[a:b].any() or k * params.dt >= st.horizon[s] * params.dt - 1e-9:
-                    scene_alive[s] = False
-                    steps_done[s] = k
-                    if leaving is no_one:
+                next_check = k + max(int((float(dist.min()) - p.goal_radius) / (v_bound * dt)), 1)
+        if k >= next_end or leaving is not None:  # blocks end: every swarm arrived, or t_max reached
+            still = active if leaving is None else active & ~leaving
+            for b in np.flatnonzero(alive).tolist():
+                a, e = int(offsets[b]), int(offsets[b + 1])
+                if k >= ends[b] or not still[a:e].any():
+                    alive[b] = False
+                    steps_done[b] = k
+                    if leaving is None:
                         leaving = np.zeros(n_tot, dtype=np.bool_)
-                    leaving[a:b] |= active[a:b]
-                    end_step[s] = k
-            alive_ends = end_step[scene_alive]
-            next_end = int(alive_ends.min()) if len(alive_ends) else k + 1
-        if leaving is not no_one:
+                    leaving[a:e] = True
+            next_end = int(ends[alive].min()) if alive.any() else k + 1
+        if leaving is not None and alive.any():
+            pos_all[rows], vel_all[rows] = pos, vel
+            latched_full[sel] = latched
             active &= ~leaving
-            changed = True
-            next_check = k + 1
+            rows, sel, where, cur, g_rows, inverse, pi = compact()
+            pj = where[pair_j[sel]]
+            latched = latched_full[sel]
+            focal = np.arange(len(rows), dtype=np.int64)
+            pos, vel = cur.pos, cur.vel
+            whole = False
     out = []
-    for s, sc in enumerate(scenarios):
-        a, b, n_s = st.offsets[s], st.offsets[s + 1], int(steps_done[s])
-        p_s = params.with_overrides({"t_max": sc.params.t_max}, source=sc.name)
+    for b, (sc, q) in enumerate(blocks):
+        a, e, n_s = int(offsets[b]), int(offsets[b + 1]), int(steps_done[b])
         out.append(
             Trajectory(
                 scenario=sc.name,
                 engine="numpy-batch",
-                params=p_s,
-                t=np.arange(n_s + 1, dtype=np.float64) * params.dt,
+                params=msgspec.structs.replace(q, t_max=sc.params.t_max),
+                t=np.arange(n_s + 1, dtype=np.float64) * dt,
                 ids=sc.ids,
                 swarm=[u.swarm for u in sc.uavs],
                 uav_type=[u.uav_type for u in sc.uavs],
                 target=np.array([u.target for u in sc.uavs], dtype=np.float64).reshape(-1, 3),
-                position=positions[: n_s + 1, a:b].copy(),
-                velocity=velocities[: n_s + 1, a:b].copy(),
-                arrival_time=arrival[s],
+                position=positions[: n_s + 1, a:e].copy(),
+                velocity=velocities[: n_s + 1, a:e].copy(),
+                arrival_time=arrival[b],
             )
         )
     if stats is not None:
-        stats.add(BatchStats(calls, agent_steps, time.perf_counter() - t0, n_tot, time.process_time() - c0))
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        stats.add(BatchStats(calls, agent_steps, wall, n_tot, cpu, 1))
     return out
+
+
+def block_sizes(blocks: Sequence[tuple[Scenario, Params]]) -> F64:
+    """Work estimate per block: UAVs × steps (for balancing blocks over processes)."""
+    return np.array([len(sc.uavs) * end_step(sc.params.t_max, sc.params.dt) for sc, _ in blocks], dtype=float)

@@ -1,20 +1,29 @@
-"""The optimisation objective: model.md §4.2 fitness plus a dominating inter-swarm safety term.
+"""The optimisation objective: model.md §4.2 fitness plus dominating inter- and intra-swarm safety terms.
 
-Per scene s: F_s (analysis.fitness.fitness, eq 23–24) and the inter-swarm safety of
-analysis.fitness.safety: V_s pair-steps with d_ij < d0 and the penalty P_s = Σ (d0 − d_ij)/d0 over
-them. Over the M scenes of an evaluation (maximised):
+Per scene s: F_s (analysis.fitness.fitness, eq 23–24); the inter-swarm safety of
+analysis.fitness.safety (V_s pair-steps of different swarms with d_ij < d0, penalty
+P_s = Σ (d0 − d_ij)/d0 over them); and the intra-swarm safety of `intra_safety` (U_s pair-steps of
+the *same* swarm with d_ij < d0 at t ≥ INTRA_SETTLE_S, acceptance A2 of model.md §5.3, penalty Q_s
+likewise). Over the M scenes of an evaluation (maximised):
 
-    J = mean_s F_s − 2·n_v − mean_s σ(P_s),    n_v = #{s : V_s > 0},   σ(P) = P/(1 + P) ∈ [0, 1)
+    J = mean_s F_s − 2·(n_v + n_u) − mean_s σ(P_s + Q_s),    σ(P) = P/(1 + P) ∈ [0, 1)
 
-with F_s = F_eq23 · G_s, where G_s = F1(η_s, 0.9, 0.3) (eq 20) rewards progress to the goal:
-η_s is the mean over UAVs of (|p(0) − g| − |p(last) − g|) / (v0 · flight time), 1 for a straight
-flight at cruise speed. Without G the §4.2 fitness is maximal for a flock that ignores its target
-(w4 → 0, alignment ≫): a first 30-generation run found exactly that.
+with n_v = #{s : V_s > 0}, n_u = #{s : U_s > 0}, and F_s = F_eq23 · G_s, where G_s = F1(η_s, 0.9, 0.3)
+(eq 20) rewards progress to the goal: η_s is the mean over UAVs of (|p(0) − g| − |p(last) − g|) /
+(v0 · flight time), 1 for a straight flight at cruise speed. Without G the §4.2 fitness is maximal for a
+flock that ignores its target (w4 → 0, alignment ≫): a first 30-generation run found exactly that.
+
+**Why an intra-swarm term.** ξ_col of eq 16 already counts intra-swarm pairs inside d_col, but only as
+a mean over all pairs and samples: a brief squeeze of one swarm during an avoidance manoeuvre costs
+F (F2 is sharp) on *that* scene only, which the mean over many scenes dilutes. A run that guarded only
+inter-swarm pairs learnt an aggressive CPA response (k_cpa, D_safe2, tau_h on their upper bounds)
+that pushed members of one swarm to 5.8 m of each other in paper-4 (F 0.996 → 0.001). Counting
+intra-swarm intrusions after the self-organisation phase like inter-swarm ones forbids that trade.
 
 Because F̄ ∈ [0, 1] and σ̄ ∈ [0, 1), each extra violating scene costs more than any possible gain in
-F̄ and depth: J is lexicographic in (fewer violating scenes, then F̄ − σ̄). σ(P) is 0 iff the scene is
+F̄ and depth: J is lexicographic in (fewer violating scenes, then F̄ − σ̄). σ is 0 iff the scene is
 safe and grows with the depth and duration of the intrusion, which gives CMA-ES a gradient inside a
-violation plateau. Single-swarm scenes have no inter-swarm pairs, so there J = F̄.
+violation plateau.
 """
 
 from __future__ import annotations
@@ -32,6 +41,8 @@ GOAL_ETA = (0.9, 0.3)
 """G = F1(η, 0.9, 0.3): 1 at η ≥ 0.9, 0 at η ≤ 0.6 (η = goal progress per distance flown at v0)."""
 VIOLATION_COST = 2.0
 """Cost of one violating scene in J (> the range of F̄ − σ̄, i.e. dominating)."""
+INTRA_SETTLE_S = 20.0
+"""Intra-swarm pairs count from this time on [s] (A2: after self-organisation; paper-2 starts at 10 m)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,11 +61,40 @@ class SceneResult:
     """The eq 23 fitness alone (F = F_paper · goal factor)."""
     eta: float = math.nan
     """Goal progress η (see module docstring)."""
+    intra_violations: int = 0
+    """Same-swarm pair-steps with d_ij < d0 at t ≥ INTRA_SETTLE_S."""
+    intra_penalty: float = 0.0
+    min_intra_m: float = math.inf
+    """Smallest same-swarm distance at t ≥ INTRA_SETTLE_S [m] (inf if no such pair)."""
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["min_inter_m"] = None if math.isinf(self.min_inter_m) else self.min_inter_m
+        d["min_intra_m"] = None if math.isinf(self.min_intra_m) else self.min_intra_m
         return d
+
+
+def intra_safety(traj: Trajectory, d0: float, settle_s: float = INTRA_SETTLE_S) -> tuple[int, float, float]:
+    """Same-swarm (violations, penalty Σ (d0 − d)/d0, min distance [m]) over samples t ≥ settle_s.
+
+    Unordered pairs; NaN rows (arrived UAVs) do not count.
+    """
+    codes = np.unique(np.asarray(traj.swarm), return_inverse=True)[1]
+    n = len(codes)
+    iu, ju = np.triu_indices(n, 1)
+    keep = codes[iu] == codes[ju]
+    iu, ju = iu[keep], ju[keep]
+    pos = traj.position[traj.t >= settle_s - 1e-9]
+    if len(iu) == 0 or len(pos) == 0:
+        return 0, 0.0, math.inf
+    diff = pos[:, ju] - pos[:, iu]  # (T, P, 3)
+    dist = np.sqrt((diff * diff).sum(axis=-1))
+    ok = np.isfinite(dist)
+    if not ok.any():
+        return 0, 0.0, math.inf
+    d = dist[ok]
+    close = d[d < d0]
+    return len(close), float(((d0 - close) / d0).sum()), float(d.min())
 
 
 def goal_progress(traj: Trajectory) -> float:
@@ -79,6 +119,7 @@ def score_trajectory(traj: Trajectory, kind: str) -> SceneResult:
     eta = goal_progress(traj)
     g = 0.0 if math.isnan(eta) else float(F1(eta, *GOAL_ETA))
     s = safety(traj.position, traj.swarm, p.d0)
+    u_n, u_pen, u_min = intra_safety(traj, p.d0)
     return SceneResult(
         name=traj.scenario,
         kind=kind,
@@ -90,12 +131,18 @@ def score_trajectory(traj: Trajectory, kind: str) -> SceneResult:
         min_inter_m=s.min_distance,
         F_paper=f,
         eta=eta,
+        intra_violations=u_n,
+        intra_penalty=u_pen,
+        min_intra_m=u_min,
     )
 
 
 @dataclass(frozen=True, slots=True)
 class Summary:
-    """Aggregate over scenes: objective J, mean F, violating scenes, worst inter-swarm distance [m]."""
+    """Aggregate over scenes: objective J, mean F, violating scenes, worst inter/intra-swarm distance [m].
+
+    `violating_scenes` counts inter-swarm violations only; `intra_violating_scenes` the A2 ones.
+    """
 
     J: float
     F_mean: float
@@ -105,10 +152,14 @@ class Summary:
     violations: int
     safety_mean: float
     min_inter_m: float
+    intra_violating_scenes: int = 0
+    intra_violations: int = 0
+    min_intra_m: float = math.inf
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
-        d["min_inter_m"] = None if math.isinf(self.min_inter_m) else self.min_inter_m
+        for key in ("min_inter_m", "min_intra_m"):
+            d[key] = None if math.isinf(d[key]) else d[key]
         return d
 
 
@@ -118,10 +169,12 @@ def summarize(results: list[SceneResult]) -> Summary:
     if m == 0:
         return Summary(math.nan, math.nan, math.nan, 0, 0, 0, 0.0, math.inf)
     f_mean = math.fsum(r.F for r in results) / m
-    s_mean = math.fsum(r.penalty / (1.0 + r.penalty) for r in results) / m
+    pen = [r.penalty + r.intra_penalty for r in results]
+    s_mean = math.fsum(x / (1.0 + x) for x in pen) / m
     n_v = sum(1 for r in results if r.violations > 0)
+    n_u = sum(1 for r in results if r.intra_violations > 0)
     return Summary(
-        J=f_mean - VIOLATION_COST * n_v - s_mean,
+        J=f_mean - VIOLATION_COST * (n_v + n_u) - s_mean,
         F_mean=f_mean,
         F_paper_mean=math.fsum(r.F_paper for r in results) / m,
         scenes=m,
@@ -129,4 +182,7 @@ def summarize(results: list[SceneResult]) -> Summary:
         violations=sum(r.violations for r in results),
         safety_mean=s_mean,
         min_inter_m=min((r.min_inter_m for r in results), default=math.inf),
+        intra_violating_scenes=n_u,
+        intra_violations=sum(r.intra_violations for r in results),
+        min_intra_m=min((r.min_intra_m for r in results), default=math.inf),
     )

@@ -1,13 +1,18 @@
 """pycma's ask/tell loop, owned here: seeded, quiet (no files from cma), checkpointed, resumable.
 
-Generation g: `es.ask()` → λ points x (clipped and decoded by `Space`) → each candidate flies the
-generation's M scenes (seed `base_seed + g`, `scenes.make_scenes`) stacked in one batch, candidates
-spread over a spawn process pool → `es.tell(x, −J)` (J of `objective.summarize`, maximised).
-After every generation the run directory gets `checkpoint.pkl` (the pickled `es`, numpy's global RNG
-state — pycma samples from it — and the history) and `history.jsonl`; `resume` continues from the
-checkpoint and gives the same history and parameters as an uninterrupted run.
+Generation g: `es.ask()` → λ points x (clipped and decoded by `Space`) → all λ × M (candidate, scene)
+blocks of the generation's M scenes (seed `base_seed + g`, `scenes.make_scenes`) are stacked into as
+few fleets as the parameters allow (`batch.run_blocks`: one stack per group of equal non-gain
+parameters, so one stack for a weights-only run) and split over a spawn process pool by work
+(`split_blocks`); workers rebuild the scenes from their seed, so only parameters travel →
+`es.tell(x, −J)` (J of `objective.summarize`, maximised). After every generation the run directory
+gets `checkpoint.pkl` (the pickled `es`, numpy's global RNG state — pycma samples from it — and the
+history) and `history.jsonl`; `resume` continues from the checkpoint and gives the same history and
+parameters as an uninterrupted run, with any number of workers.
 
-Stops at the generation budget, when σ < 1e-3, or after 20 generations without improving the best J.
+Stops at the generation budget, when σ < 1e-3, or after 20 (`patience`) generations without improving
+the best J. Every generation sees new scenes, so the best J is noisy: one easy generation can set a
+record that ends the run 20 generations later; `patience = 0` runs the whole budget.
 The final parameters are CMA-ES's distribution mean (`es.result.xfavorite`), the usual estimate
 under noise (every generation sees new scenes); the best single candidate is kept in the history.
 """
@@ -31,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from zenswarm.optimize.batch import BatchStats, run_batch
+from zenswarm.optimize.batch import BatchStats, block_sizes, run_blocks, structure_key
 from zenswarm.optimize.objective import SceneResult, score_trajectory, summarize
 from zenswarm.optimize.scenes import VALIDATION_SEED, Scene, make_scenes, split_mix
 from zenswarm.optimize.space import BOUNDS, Space
@@ -43,8 +48,8 @@ PARAMS_FILE = "params.toml"
 SUMMARY = "summary.json"
 SIGMA_STOP = 1e-3
 PATIENCE = 20
-TIMING_KEYS = ("wall",)
-"""History keys that depend on the machine, not on the seed (left out when comparing runs)."""
+TIMING_KEYS = ("wall", "work")
+"""History keys that depend on the machine or the worker count, not on the seed (ignored in comparisons)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +68,10 @@ class RunConfig:
     start_source: str = "published"
     max_scene_s: float | None = None
     """Cap on each training scene's run length [s] (quick runs and tests); None = the scene's own."""
+    n_uavs: int | None = None
+    """Fixed N of the single-swarm training scenes (benchmarks); None = N ~ U{3..9} (§4.3)."""
+    patience: int = PATIENCE
+    """Stop after this many generations without improving the best J (§4.3: 20); 0 = never."""
 
     def space(self) -> Space:
         return Space(self.names, Params().with_overrides(self.base, source=self.start_source))
@@ -72,8 +81,10 @@ class RunConfig:
 
 
 @lru_cache(maxsize=8)
-def _scenes(seed: int, n_single: int, n_multi: int, max_s: float | None) -> tuple[Scene, ...]:
-    scenes = make_scenes(seed, n_single, n_multi)
+def _scenes(
+    seed: int, n_single: int, n_multi: int, max_s: float | None, n_uavs: int | None = None
+) -> tuple[Scene, ...]:
+    scenes = make_scenes(seed, n_single, n_multi, n_uavs)
     if max_s is None:
         return tuple(scenes)
     return tuple(capped(s, max_s) for s in scenes)
@@ -90,29 +101,38 @@ def capped(scene: Scene, max_s: float) -> Scene:
 
 @dataclass(slots=True)
 class TaskResult:
-    """Per-scene results of one task, and the work it did (simulation and scoring wall time [s])."""
+    """Per-block results of one task, and the work it did (simulation and scoring wall time [s])."""
 
     results: list[SceneResult]
     stats: BatchStats = field(default_factory=BatchStats)
     score_s: float = 0.0
 
 
-def evaluate_scenes(params: Params, scenes: list[Scene] | tuple[Scene, ...]) -> TaskResult:
-    """Fly `scenes` stacked with `params` and score each (objective.score_trajectory)."""
+SceneRef = tuple[int, int, int, float | None, int | None]
+"""(seed, n_single, n_multi, max_scene_s, n_uavs): a generation's training scenes, rebuilt (cached) in a
+worker, so only parameters travel to the processes."""
+Work = tuple[list[Params], SceneRef | list[Scene], list[tuple[int, int]]]
+"""A task: candidate params, the scenes, and the (candidate, scene) blocks to fly."""
+
+
+def fly_blocks(blocks: list[tuple[Params, Scene]]) -> TaskResult:
+    """Fly (params, scene) blocks stacked (`batch.run_blocks`) and score each (objective.score_trajectory)."""
     stats = BatchStats()
-    trajs = run_batch([s.scenario for s in scenes], params, stats)
+    trajs = run_blocks([(s.scenario, p) for p, s in blocks], stats)
     t0 = time.perf_counter()
-    results = [score_trajectory(tr, s.kind) for tr, s in zip(trajs, scenes, strict=True)]
+    results = [score_trajectory(tr, s.kind) for tr, (_, s) in zip(trajs, blocks, strict=True)]
     return TaskResult(results, stats, time.perf_counter() - t0)
 
 
-def _training_task(args: tuple[Params, int, int, int, float | None]) -> TaskResult:
-    params, seed, n_single, n_multi, max_s = args
-    return evaluate_scenes(params, _scenes(seed, n_single, n_multi, max_s))
+def _work_task(work: Work) -> TaskResult:
+    cands, ref, pairs = work
+    scenes = ref if isinstance(ref, list) else _scenes(*ref)
+    return fly_blocks([(cands[c], scenes[s]) for c, s in pairs])
 
 
-def _scenes_task(args: tuple[Params, list[Scene]]) -> TaskResult:
-    return evaluate_scenes(*args)
+def evaluate_scenes(params: Params, scenes: list[Scene] | tuple[Scene, ...]) -> TaskResult:
+    """Fly `scenes` stacked with `params` and score each, in this process."""
+    return fly_blocks([(params, s) for s in scenes])
 
 
 @contextmanager
@@ -135,26 +155,86 @@ def _map(pool: Executor | None, fn: Callable[[Any], TaskResult], tasks: list[Any
     return list(pool.map(fn, tasks))
 
 
+def split_blocks(
+    cands: list[Params], scenes: list[Scene] | tuple[Scene, ...], pairs: list[tuple[int, int]], chunks: int
+) -> list[list[tuple[int, int]]]:
+    """Partition (candidate, scene) blocks into ≤ `chunks` parts of about equal work (UAVs × steps).
+
+    Blocks that can share a stack (`batch.structure_key`) are kept together where possible: with at least
+    2·chunks groups whole groups are dealt out (longest first), otherwise every group is split over
+    all parts, so each part flies few, large stacks.
+    """
+    chunks = max(1, min(chunks, len(pairs)))
+    load = {cs: float(block_sizes([(scenes[cs[1]].scenario, cands[cs[0]])])[0]) for cs in pairs}
+    groups: dict[Params, list[tuple[int, int]]] = {}
+    for cs in pairs:
+        groups.setdefault(structure_key(cands[cs[0]]), []).append(cs)
+    parts: list[list[tuple[int, int]]] = [[] for _ in range(chunks)]
+    weight = [0.0] * chunks
+    units = (
+        list(groups.values())
+        if len(groups) >= 2 * chunks
+        else [[cs] for grp in groups.values() for cs in grp]
+    )
+    units.sort(key=lambda u: -sum(load[cs] for cs in u))
+    for u in units:
+        lightest = weight.index(min(weight))
+        parts[lightest].extend(u)
+        weight[lightest] += sum(load[cs] for cs in u)
+    return [sorted(pt) for pt in parts if pt]
+
+
+def evaluate_grid(
+    cands: list[Params],
+    scenes: list[Scene] | tuple[Scene, ...],
+    pool: Executor | None,
+    chunks: int,
+    ref: SceneRef | None = None,
+) -> tuple[list[list[SceneResult]], BatchStats, float]:
+    """Every candidate on every scene, as stacked blocks over `chunks` tasks.
+
+    Returns the results per candidate (in scene order), the merged work and the scoring time.
+    `ref` lets workers rebuild the scenes from their seed instead of receiving them.
+    """
+    pairs = [(c, s) for c in range(len(cands)) for s in range(len(scenes))]
+    parts = split_blocks(cands, scenes, pairs, chunks)
+    src: SceneRef | list[Scene] = ref if ref is not None else list(scenes)
+    outs = _map(pool, _work_task, [(cands, src, pt) for pt in parts])
+    by: dict[tuple[int, int], SceneResult] = {}
+    stats = BatchStats()
+    score_s = 0.0
+    for pt, out in zip(parts, outs, strict=True):
+        by.update(zip(pt, out.results, strict=True))
+        stats.add(out.stats)
+        score_s += out.score_s
+    return [[by[(c, s)] for s in range(len(scenes))] for c in range(len(cands))], stats, score_s
+
+
 def evaluate_many(params: Params, scenes: list[Scene], pool: Executor | None, chunks: int = 1) -> TaskResult:
     """`scenes` with `params` in `chunks` stacked batches (balanced by UAV·steps); results in scene order."""
-    order = sorted(
-        range(len(scenes)), key=lambda i: -len(scenes[i].scenario.uavs) * scenes[i].scenario.params.t_max
-    )
-    groups: list[list[int]] = [[] for _ in range(max(1, min(chunks, len(scenes))))]
-    load = [0.0] * len(groups)
-    for i in order:
-        lightest = load.index(min(load))
-        groups[lightest].append(i)
-        load[lightest] += len(scenes[i].scenario.uavs) * scenes[i].scenario.params.t_max
-    outs = _map(pool, _scenes_task, [(params, [scenes[i] for i in sorted(g)]) for g in groups])
-    by_index: dict[int, SceneResult] = {}
+    res, stats, score_s = evaluate_grid([params], scenes, pool, chunks)
+    return TaskResult(res[0], stats, score_s)
+
+
+def evaluate_blocks(blocks: list[tuple[Params, Scene]], pool: Executor | None, chunks: int = 1) -> TaskResult:
+    """(params, scene) blocks with their own params, stacked where possible; results in block order."""
+    cands: list[Params] = []
+    index: dict[Params, int] = {}
+    for p, _ in blocks:
+        if p not in index:
+            index[p] = len(cands)
+            cands.append(p)
+    pairs = [(index[p], b) for b, (p, _) in enumerate(blocks)]
+    scenes = [s for _, s in blocks]
+    parts = split_blocks(cands, scenes, pairs, chunks)
+    outs = _map(pool, _work_task, [(cands, scenes, pt) for pt in parts])
+    by: dict[int, SceneResult] = {}
     merged = TaskResult([])
-    for group, out in zip(groups, outs, strict=True):
-        for i, r in zip(sorted(group), out.results, strict=True):
-            by_index[i] = r
+    for pt, out in zip(parts, outs, strict=True):
+        by.update({b: r for (_, b), r in zip(pt, out.results, strict=True)})
         merged.stats.add(out.stats)
         merged.score_s += out.score_s
-    merged.results = [by_index[i] for i in range(len(scenes))]
+    merged.results = [by[b] for b in range(len(blocks))]
     return merged
 
 
@@ -283,11 +363,10 @@ def run(
             xs = es.ask()
             cand = [space.params(x) for x in xs]
             t1 = time.perf_counter()
-            outs = _map(
-                pool, _training_task, [(p, cfg.seed + g, n_single, n_multi, cfg.max_scene_s) for p in cand]
-            )
+            ref = (cfg.seed + g, n_single, n_multi, cfg.max_scene_s, cfg.n_uavs)
+            per_cand, work, score_s = evaluate_grid(cand, _scenes(*ref), pool, workers, ref)
             t2 = time.perf_counter()
-            sums = [summarize(o.results) for o in outs]
+            sums = [summarize(r) for r in per_cand]
             js = [s.J for s in sums]
             es.tell(xs, [-j for j in js])
             t3 = time.perf_counter()
@@ -295,15 +374,12 @@ def run(
             b = int(np.argmax(js))
             if js[b] > st.best_J:
                 st.best_J, st.best_gen, st.best_x = js[b], g, [float(v) for v in xs[b]]
-            work = BatchStats()
-            for o in outs:
-                work.add(o.stats)
             st.generation = g + 1
             sigma = float(es.sigma)
             if sigma < SIGMA_STOP:
                 st.stop = f"sigma {sigma:.2e} < {SIGMA_STOP}"
-            elif g - st.best_gen >= PATIENCE:
-                st.stop = f"no improvement in {PATIENCE} generations"
+            elif cfg.patience and g - st.best_gen >= cfg.patience:
+                st.stop = f"no improvement in {cfg.patience} generations"
             elif es.stop():
                 st.stop = f"cma: {dict(es.stop())}"
             rec = {
@@ -323,8 +399,8 @@ def run(
                 "evaluations": evaluations,
                 "simulations": evaluations * cfg.scenes,
                 "agent_steps": work.agent_steps,
-                "decide_calls": work.calls,
                 "stop": st.stop,
+                "work": {"decide_calls": work.calls, "stacks": work.stacks, "uavs": work.uavs},
                 "wall": {},
             }
             st.history.append(rec)
@@ -336,7 +412,7 @@ def run(
                 "evaluation_s": t2 - t1,
                 "worker_sim_s": work.wall_s,
                 "worker_cpu_s": work.cpu_s,
-                "worker_score_s": sum(o.score_s for o in outs),
+                "worker_score_s": score_s,
                 "checkpoint_s": t5 - t4,
                 "total_s": t5 - t0,
             }
@@ -391,7 +467,14 @@ def finish(cfg: RunConfig, st: _State, out: Path) -> dict[str, Any]:
     if st.history:
         from analysis.convergence import plot_convergence
 
-        plot_convergence(st.history, cfg.names, out / "convergence.png")
+        space = cfg.space()
+        plot_convergence(
+            st.history,
+            cfg.names,
+            out / "convergence.png",
+            start=_named(space, cfg.x0),
+            w4=None if "w4" in cfg.names else space.base.w4,
+        )
     return summary
 
 

@@ -99,20 +99,20 @@ def single_swarm_scene(
     return Scenario(name, f"single-swarm §4.3 scene, {n} UAVs, seed {seed}", p, tuple(uavs), seed)
 
 
-def make_scene(seed: int, kind: Kind, index: int) -> Scene:
-    """Scene `index` of `kind` for `seed` (independent of any other scene)."""
+def make_scene(seed: int, kind: Kind, index: int, n_uavs: int | None = None) -> Scene:
+    """Scene `index` of `kind` for `seed` (independent of any other); `n_uavs` fixes a single-swarm N."""
     rng = _rng(seed, kind, index)
     name = f"{kind}-s{seed}-{index:03d}"
     if kind == "single":
-        scenario = single_swarm_scene(rng, name=name, seed=seed)
+        scenario = single_swarm_scene(rng, name=name, seed=seed, n_uavs=n_uavs)
     else:
         scenario = generate_encounter(rng, TRAINING_ENCOUNTERS, name=name, seed=seed).scenario
     return Scene(kind, index, seed, scenario)
 
 
-def make_scenes(seed: int, n_single: int, n_multi: int) -> list[Scene]:
-    """`n_single` single-swarm then `n_multi` multi-swarm scenes of `seed`."""
-    out = [make_scene(seed, "single", i) for i in range(n_single)]
+def make_scenes(seed: int, n_single: int, n_multi: int, n_uavs: int | None = None) -> list[Scene]:
+    """`n_single` single-swarm (of `n_uavs` UAVs if given) then `n_multi` multi-swarm scenes of `seed`."""
+    out = [make_scene(seed, "single", i, n_uavs) for i in range(n_single)]
     return out + [make_scene(seed, "multi", i) for i in range(n_multi)]
 
 

@@ -44,13 +44,39 @@ BOUNDS: dict[str, Bound] = {
             "k", 2.0, 80.0, "linear", "m^0.5 m/s", "repulsion gain; f_sep ∝ w1·k, so k is redundant with w1"
         ),
         Bound(
-            "k_cpa", 2.0, 80.0, "linear", "m^0.5 m/s", "CPA gain (relative to k: the CPA/separation ratio)"
+            "k_cpa",
+            2.0,
+            200.0,
+            "linear",
+            "m^0.5 m/s",
+            "CPA gain (relative to k: the CPA/separation ratio); widened from 80, where a run ended",
         ),
         Bound("d_sep", 15.0, 50.0, "linear", "m", "intra-swarm repulsion range, at least d0"),
-        Bound("D_safe2", 50.0, 300.0, "linear", "m", "inter-swarm range; 10-60 s before contact at 5-10 m/s"),
-        Bound("tau_h", 5.0, 60.0, "linear", "s", "CPA look-ahead horizon"),
+        Bound(
+            "D_safe2",
+            50.0,
+            300.0,
+            "linear",
+            "m",
+            "inter-swarm range; 10-60 s before contact at 5-10 m/s (300 m: a plausible radio range)",
+        ),
+        Bound(
+            "tau_h",
+            5.0,
+            60.0,
+            "linear",
+            "s",
+            "CPA look-ahead; 60 s ≥ D_safe2/closing speed at ≥ 5 m/s, i.e. no horizon limit",
+        ),
         Bound("m_on", 0.0, 5.0, "linear", "m", "CPA switch-on margin over d0"),
-        Bound("m_off", 0.0, 10.0, "linear", "m", "CPA latched margin over d0 (decoded as max(m_off, m_on))"),
+        Bound(
+            "m_off",
+            0.0,
+            20.0,
+            "linear",
+            "m",
+            "CPA latched margin over d0 (decoded as max(m_off, m_on)); widened from 10, where a run ended",
+        ),
         Bound("sin_min", 0.1, 0.9, "linear", "-", "encounter-class threshold: 6°..64°"),
         Bound("overtake_miss_min", 0.1, 5.0, "linear", "m", "overtaking tie-break threshold"),
         Bound("D_safe1", 30.0, 150.0, "linear", "m", "flocking-neighbour range"),
@@ -58,9 +84,14 @@ BOUNDS: dict[str, Bound] = {
 }
 
 WEIGHTS: tuple[str, ...] = ("w1", "w2", "w3", "w4")
+RELATIVE: tuple[str, ...] = ("w1", "w2", "w3")
+"""w1..w3 with w4 held at its base value: v_des = Σ w f is scale-invariant for fixed-wing UAVs
+(model.md §2.6, §4.4), so optimising all four leaves a flat ray along which CMA-ES drifts to the
+bounds (a run ended with w1 = w4 = 1000, both on the upper bound)."""
 AVOIDANCE: tuple[str, ...] = ("k_cpa", "d_sep", "D_safe2", "tau_h", "m_on", "m_off", "sin_min")
-DEFAULT_NAMES: tuple[str, ...] = WEIGHTS + AVOIDANCE
-"""Default `--optimize` set: the four weights and the avoidance parameters (k is redundant with w1)."""
+DEFAULT_NAMES: tuple[str, ...] = RELATIVE + AVOIDANCE
+"""Default `--optimize` set: w1..w3 relative to a fixed w4, and the avoidance parameters
+(k is redundant with w1)."""
 
 
 def parse_names(text: str) -> tuple[str, ...]:
@@ -69,7 +100,12 @@ def parse_names(text: str) -> tuple[str, ...]:
     for tok in (t.strip() for t in text.split(",")):
         if not tok:
             continue
-        group = {"weights": WEIGHTS, "avoidance": AVOIDANCE, "default": DEFAULT_NAMES}.get(tok)
+        group = {
+            "weights": WEIGHTS,
+            "relative": RELATIVE,
+            "avoidance": AVOIDANCE,
+            "default": DEFAULT_NAMES,
+        }.get(tok)
         for name in group or (tok,):
             if name not in BOUNDS:
                 raise ValueError(f"cannot optimise {name!r}; choose from {', '.join(BOUNDS)}")
