@@ -221,6 +221,7 @@ def forces(
     _, (sep, cpa, ali, cen, tar, new_latched, threats) = _forces(
         fleet, focal, pair_i, pair_j, latched, p, gains
     )
+
     def rows(x: F64) -> F64:
         return np.ascontiguousarray(x.T)
 
