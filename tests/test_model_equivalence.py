@@ -35,6 +35,22 @@ VARIANTS: dict[str, dict[str, object]] = {
     "no_alignment": {"w2": 0.0},
     # wide envelope: quadrotors change speed and turn hard, so the turn/pitch/acceleration branches run
     "agile": {"theta_max": 0.6, "a_max": 20.0, "pitch_max": 0.3, "pitch_min": -0.3, "tau_c": 0.3},
+    # the turn-aware joint velocity selection rule (zenswarm.avoidance) and its code paths
+    "vo": {"avoidance": "vo"},
+    "vo_tau_c": {"avoidance": "vo", "tau_c": 1.0},
+    "vo_exclusive": {"avoidance": "vo", "combine": "exclusive"},
+    "vo_raw_target": {"avoidance": "vo", "target_mode": "raw"},
+    "vo_no_safety_net": {"avoidance": "vo", "inter_sep_net": False},
+    "vo_wide_buffer": {"avoidance": "vo", "vo_b_on": 40.0, "vo_b_off": 60.0},  # most pairs latched
+    "vo_agile": {
+        "avoidance": "vo",
+        "theta_max": 0.6,
+        "a_max": 20.0,
+        "pitch_max": 0.3,
+        "pitch_min": -0.3,
+        "vo_yaw_count": 3,
+        "vo_pitch_count": 1,
+    },
 }
 
 
@@ -161,6 +177,15 @@ def _same(a: Trajectory, b: Trajectory) -> bool:
 def test_dense_and_kdtree_trajectories_are_bit_equal() -> None:
     sc = grid_scene(100, quadrotor_every=3, seed=2)
     sc = sc.with_params(sc.params.with_overrides({"t_max": 20.0}, source="test"))
+    dense = simulate(sc, neighbours="dense")
+    kdtree = simulate(sc, neighbours="kdtree")
+    assert dense.steps == 200
+    assert _same(dense, kdtree)
+
+
+def test_dense_and_kdtree_trajectories_are_bit_equal_with_the_vo_rule() -> None:
+    sc = grid_scene(100, quadrotor_every=3, seed=2)
+    sc = sc.with_params(sc.params.with_overrides({"t_max": 20.0, "avoidance": "vo"}, source="test"))
     dense = simulate(sc, neighbours="dense")
     kdtree = simulate(sc, neighbours="kdtree")
     assert dense.steps == 200

@@ -23,6 +23,7 @@ from typing import Final, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from zenswarm import avoidance
 from zenswarm.params import Params
 
 F64 = NDArray[np.float64]
@@ -252,7 +253,9 @@ def _combine(own_vel: F64, terms: _Terms, p: Params, weights: F64 | None) -> F64
     repulsion = f_sep + f_cpa
     v_des: F64 = w1 * repulsion + w2 * f_ali + w3 * f_cen + w4 * f_tar
     if p.combine == "exclusive":
-        v_des = np.where(threats > 0, own_vel + w1 * repulsion, v_des)
+        # 'vo': while in conflict, only repulsion and the chosen direction (no flocking)
+        conflict = own_vel + w1 * repulsion if p.avoidance == "paper" else w1 * repulsion + w4 * f_tar
+        v_des = np.where(threats > 0, conflict, v_des)
     return v_des
 
 
@@ -278,10 +281,26 @@ def _forces(
     other = (~same & (r < p.D_safe2)).nonzero()[0]
     in_o = np.zeros(len(r), dtype=np.bool_)  # O_i, the CPA threats
 
+    # target (eq 12): the unit direction is also the preferred direction of the 'vo' rule
+    own = state.take(focal, axis=1)
+    own_vel = own[:3]
+    to_goal = fleet.goal.take(focal, axis=0).T - own[3:]
+    goal_dir = _unit(to_goal)
+    f_tar = goal_dir if p.target_mode == "unit" else to_goal
+
     # inter-swarm CPA rule (§3.1-3.5) on the other-swarm pairs in range
     f_cpa = np.zeros((3, n))
     n_threats = np.zeros(n, dtype=np.int64)
-    if len(other):
+    if p.avoidance == "vo":
+        # turn-aware joint velocity selection: it only replaces the target direction
+        direction, in_o, threats_m = avoidance.select(
+            state[:3], fleet.fixed_wing, goal_dir, focal, pair_i, pair_j, other, diff, latched, p
+        )
+        n_threats[focal] = threats_m
+        f_tar = direction if p.target_mode == "unit" else direction * _norm(to_goal)
+        if p.inter_sep_net and len(other):  # the net acts on every other-swarm pair inside d0
+            repulse[other[r[other] < p.d0]] = True
+    elif len(other):
         d_o = diff.take(other, axis=1)
         v_rel, rel_o = d_o[:3], d_o[3:]
         vv_o = vv[other]
@@ -330,11 +349,7 @@ def _forces(
         a_ij *= gain
     flock, _ = _mean_per_focal(pair_i[s], terms, n)
 
-    # target (eq 12) and combination (eq 15, Algorithm 1)
-    own = state.take(focal, axis=1)
-    own_vel = own[:3]
-    to_goal = fleet.goal.take(focal, axis=0).T - own[3:]
-    f_tar = _unit(to_goal) if p.target_mode == "unit" else to_goal
+    # combination (eq 15, Algorithm 1)
     flock = flock.take(focal, axis=1)
     f_ali, f_cen = flock[:3], flock[3:]
     terms = (

@@ -24,6 +24,7 @@ TargetMode = Literal["unit", "raw"]
 Combine = Literal["additive", "exclusive"]
 CpaDirection = Literal["spec", "h_only"]
 CpaMagnitude = Literal["psi", "eq32_literal"]
+Avoidance = Literal["paper", "vo"]
 
 
 class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -96,6 +97,33 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     """Diagnostic ablation: 'h_only' is the paper-literal eq 32 direction without fallbacks."""
     cpa_magnitude: CpaMagnitude = "psi"
     """Diagnostic ablation: 'eq32_literal' multiplies by sin α · d_line / |p| (collides)."""
+    # inter-swarm avoidance rule (zenswarm.avoidance; docs/avoidance-study/results.md)
+    avoidance: Avoidance = "paper"
+    """'paper': the CPA push of §3; 'vo': turn-aware joint velocity selection (zenswarm.avoidance)."""
+    vo_b_on: NonNegative = 5.0
+    """'vo': buffer over d0 of the planned miss; a pair latches below d0 + vo_b_on [m]."""
+    vo_b_off: NonNegative = 8.0
+    """'vo': buffer over d0 that keeps a latched pair latched (hysteresis) [m]."""
+    vo_yaw_step: Annotated[float, msgspec.Meta(gt=0, le=math.pi)] = math.radians(15.0)
+    """'vo': yaw spacing Δψ of the candidate grid [rad]."""
+    vo_yaw_count: Annotated[int, msgspec.Meta(ge=0, le=24)] = 8
+    """'vo': candidate yaw offsets per side, δ ∈ {0, ±Δψ, …, ±count·Δψ}."""
+    vo_pitch_step: Annotated[float, msgspec.Meta(gt=0, lt=math.pi / 2)] = 0.25
+    """'vo': flight-path-angle spacing Δγ of the grid [rad] (clipped to the pitch limits)."""
+    vo_pitch_count: Annotated[int, msgspec.Meta(ge=0, le=6)] = 2
+    """'vo': candidate flight-path angles per side, γ ∈ {0, ±Δγ, …, ±count·Δγ}."""
+    vo_w_dev: NonNegative = 2.0
+    """'vo': cost weight of 1 − cos(angle to the target direction)."""
+    vo_w_smooth: NonNegative = 0.6
+    """'vo': cost weight of 1 − cos(turn from the current velocity)."""
+    vo_w_port: NonNegative = 0.2
+    """'vo': cost per rad of yaw offset to port (right-of-way: prefer starboard) [1/rad]."""
+    vo_w_pitch: NonNegative = 0.5
+    """'vo': cost per rad² of flight-path angle [1/rad²]."""
+    vo_w_unsafe: NonNegative = 1000.0
+    """'vo': cost of a candidate whose joint miss is below d0 + vo_b_on."""
+    vo_k_unsafe: NonNegative = 100.0
+    """'vo': extra cost per metre of that shortfall [1/m]."""
     # fitness (eq 16-24)
     d_col: Positive = 15.0
     a_up: Positive = 1e-4
@@ -105,6 +133,10 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     def __post_init__(self) -> None:
         if self.m_off < self.m_on:
             raise ValueError(f"m_off ({self.m_off}) must be >= m_on ({self.m_on}) for the hysteresis")
+        if self.vo_b_off < self.vo_b_on:
+            raise ValueError(
+                f"vo_b_off ({self.vo_b_off}) must be >= vo_b_on ({self.vo_b_on}) for the hysteresis"
+            )
 
     @property
     def k_cpa_effective(self) -> float:

@@ -1,0 +1,255 @@
+"""The turn-aware joint velocity selection rule (`avoidance = "vo"`, zenswarm.avoidance).
+
+* unit tests of its pieces (acos proxy, candidate grid, closed-form turn-aware miss, latching,
+  right-of-way);
+* acceptance A1-A5/A7 of model.md §5.3 on the paper scenarios and T1-T6 flown with the rule;
+* the battery regression in small form: fixed-seed encounters of `zenswarm battery --seed 0` that
+  the paper rule fails and the new rule must pass (benchmarks/battery.py runs the full battery).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from functools import cache
+
+import numpy as np
+import pytest
+
+from tests.helpers import (
+    PAPER,
+    SCENARIOS,
+    min_inter_swarm,
+    min_intra_swarm,
+    pitch_angles,
+    turn_angles,
+)
+from zenswarm.avoidance import acos_approx, candidate_grid, miss2, select
+from zenswarm.battery import generate_encounter, scene_seed
+from zenswarm.engine import simulate
+from zenswarm.model import Fleet, decide, dense_pairs
+from zenswarm.params import Params, ParamsError
+from zenswarm.scenario import Scenario, load_scenario
+from zenswarm.trajectory import Trajectory
+
+VO = {"avoidance": "vo"}
+
+
+def with_rule(sc: Scenario, rule: str) -> Scenario:
+    return sc.with_params(sc.params.with_overrides({"avoidance": rule}, source="test"))
+
+
+@cache
+def run(name: str, rule: str = "vo") -> Trajectory:
+    return simulate(with_rule(load_scenario(SCENARIOS / f"{name}.toml"), rule))
+
+
+# --- pieces -------------------------------------------------------------------------------------
+
+
+def test_acos_proxy_is_within_7e_5_rad_and_monotone() -> None:
+    c = np.linspace(-1.0, 1.0, 20001)
+    a = acos_approx(c)
+    assert np.max(np.abs(a - np.arccos(c))) < 7e-5
+    assert np.all(np.diff(a) < 0)
+
+
+def test_candidate_grid_is_unit_ordered_and_clipped_to_the_pitch_limits() -> None:
+    a, b, g, delta, gamma = candidate_grid(math.radians(15), 8, 0.25, 2, -0.3, 0.3)
+    assert len(a) == 17 * 5
+    assert np.allclose(a * a + b * b + g * g, 1.0)
+    assert delta[0] == 0.0 and gamma[0] == 0.0  # straight to the target first
+    assert delta[5] < 0.0  # the first yaw offset after 0 is to starboard (ties go right)
+    assert gamma.max() == pytest.approx(0.3) and gamma.min() == pytest.approx(-0.3)
+
+
+def brute_miss(
+    rel: np.ndarray, vi: np.ndarray, vj: np.ndarray, u: np.ndarray, turn: float, h: float
+) -> float:
+    t = np.linspace(0.0, h, 300001)
+    pi = np.where(
+        (t <= turn)[:, None], 0.5 * (vi + u) * t[:, None], 0.5 * (vi + u) * turn + u * (t - turn)[:, None]
+    )
+    pj = rel + vj * t[:, None]
+    return float(np.min(np.linalg.norm(pj - pi, axis=1)))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_closed_form_miss_matches_a_sampled_trajectory(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    rel = rng.uniform(-120, 120, 3)
+    vi, vj, u = (rng.normal(size=3) for _ in range(3))
+    vi, vj, u = 5 * vi / np.linalg.norm(vi), 5 * vj / np.linalg.norm(vj), 5 * u / np.linalg.norm(u)
+    turn = float(rng.uniform(0, 6))
+    w = vj - 0.5 * vi
+
+    def a(x: object) -> np.ndarray:
+        return np.asarray(x, dtype=np.float64)
+
+    mu2 = miss2(
+        a(rel @ rel),
+        a(rel @ w),
+        a(rel @ vj),
+        a(w @ w),
+        a(w @ vj),
+        a(vj @ vj),
+        a(rel @ u),
+        a(w @ u),
+        a(vj @ u),
+        float(u @ u),
+        a(turn),
+        30.0,
+    )
+    got = math.sqrt(float(mu2))
+    assert got == pytest.approx(brute_miss(rel, vi, vj, u, turn, 30.0), abs=1e-3)
+
+
+def head_on(offset: float, gap: float = 120.0) -> Fleet:
+    """Two fixed-wing UAVs of different swarms flying at each other, `offset` m apart laterally."""
+    return Fleet(
+        pos=np.array([[0.0, 0.0, 0.0], [gap, offset, 0.0]]),
+        vel=np.array([[5.0, 0.0, 0.0], [-5.0, 0.0, 0.0]]),
+        swarm=np.array([0, 1], dtype=np.int64),
+        goal=np.array([[1000.0, 0.0, 0.0], [-1000.0, offset, 0.0]]),
+        fixed_wing=np.array([True, True]),
+    )
+
+
+def test_latch_uses_the_turn_aware_miss_of_the_preferred_velocity_with_hysteresis() -> None:
+    p = Params(avoidance="vo")
+    focal = np.arange(2, dtype=np.int64)
+    pi, pj = dense_pairs(2, focal)
+    off = np.zeros(2, dtype=np.bool_)
+    assert decide(head_on(0.0), focal, pi, pj, off, p).latched.all()  # a collision course
+    assert not decide(head_on(40.0), focal, pi, pj, off, p).latched.any()  # passes 40 m apart
+    between = head_on(21.5)  # 21.5 m: above d0 + b_on = 20 m, below d0 + b_off = 23 m
+    assert not decide(between, focal, pi, pj, off, p).latched.any()
+    assert decide(between, focal, pi, pj, ~off, p).latched.all()
+
+
+def test_head_on_pair_both_turn_to_starboard() -> None:
+    p = Params(avoidance="vo")
+    fleet = head_on(0.0)
+    focal = np.arange(2, dtype=np.int64)
+    pi, pj = dense_pairs(2, focal)
+    vel, fw = fleet.vel.T.copy(), fleet.fixed_wing
+    goal_dir = (fleet.goal - fleet.pos).T / np.linalg.norm(fleet.goal - fleet.pos, axis=1)
+    diff = np.concatenate((vel[:, pj] - vel[:, pi], fleet.pos.T[:, pj] - fleet.pos.T[:, pi]))
+    other = np.arange(2, dtype=np.int64)
+    direction, latched, threats = select(vel, fw, goal_dir, focal, pi, pj, other, diff, np.zeros(2, bool), p)
+    assert threats.tolist() == [1, 1] and latched.all()
+    right = np.cross(fleet.vel, [0.0, 0.0, 1.0])  # starboard of each UAV
+    assert all(float(direction[:, k] @ right[k]) > 0.5 for k in range(2))  # both turn right, ≥ 30°
+
+
+def test_vo_parameters_are_validated() -> None:
+    with pytest.raises(ParamsError, match="vo_b_off"):
+        Params().with_overrides({"avoidance": "vo", "vo_b_on": 9.0, "vo_b_off": 8.0})
+    with pytest.raises(ParamsError, match="avoidance"):
+        Params().with_overrides({"avoidance": "orca"})
+
+
+# --- acceptance with the new rule -------------------------------------------------------------------
+
+PAPER_NAMES = [p.stem for p in PAPER]
+
+
+@pytest.mark.parametrize("name", PAPER_NAMES + [f"paper-{n}-printed" for n in (1, 2, 4)])
+def test_vo_paper_scenarios_a1_a2_a4_a5(name: str) -> None:
+    traj = run(name)
+    assert min_inter_swarm(traj) >= 15.0  # A1
+    assert min_intra_swarm(traj, after_s=20.0) >= 15.0  # A2
+    for n in range(len(traj.ids)):  # A4
+        track = traj.position[:, n]
+        track = track[~np.isnan(track[:, 0])]
+        flown = np.sum(np.linalg.norm(np.diff(track, axis=0), axis=1))
+        direct = np.linalg.norm(track[0] - traj.target[n])
+        assert (flown + np.linalg.norm(track[-1] - traj.target[n])) / direct - 1 <= 0.05, traj.ids[n]
+    assert all(t is not None for t in traj.arrival_time.values())  # A5
+    assert max(t for t in traj.arrival_time.values() if t is not None) < 170.0
+
+
+@pytest.mark.parametrize("name", [*PAPER_NAMES, "t1", "t2", "t3", "t4", "t5", "t6"])
+def test_vo_a3_hard_constraints_hold_at_every_step(name: str) -> None:
+    traj = run(name)
+    p = traj.params
+    assert np.nanmax(turn_angles(traj)) <= p.theta_max + 1e-9
+    pitch = pitch_angles(traj)
+    assert np.nanmax(pitch) <= p.pitch_max + 1e-9 and np.nanmin(pitch) >= p.pitch_min - 1e-9
+    speed = np.linalg.norm(traj.velocity[1:], axis=-1)  # the initial velocity is the scenario's
+    assert np.nanmax(np.abs(speed - p.v0)) <= 1e-9  # all fixed-wing
+
+
+VARIANTS: dict[str, dict[str, object] | None] = {
+    "quadrotor": None,  # every swarm made a quadrotor swarm (spec §8 variant C)
+    "tau_c=1": {"tau_c": 1.0},
+    "exclusive": {"combine": "exclusive"},
+}
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+@pytest.mark.parametrize("name", PAPER_NAMES)
+def test_vo_paper_variants_a1_a3_a5(name: str, variant: str) -> None:
+    sc = load_scenario(SCENARIOS / f"{name}.toml")
+    overrides = VARIANTS[variant]
+    if overrides is None:
+        sc = Scenario(
+            sc.name, sc.description, sc.params, tuple(replace(u, uav_type="quadrotor") for u in sc.uavs)
+        )
+        overrides = {}
+    traj = simulate(sc.with_params(sc.params.with_overrides({**overrides, **VO}, source=variant)))
+    p = traj.params
+    assert min_inter_swarm(traj) >= 15.0
+    assert np.nanmax(turn_angles(traj)) <= p.theta_max + 1e-9
+    pitch = pitch_angles(traj)
+    assert np.nanmax(pitch) <= p.pitch_max + 1e-9 and np.nanmin(pitch) >= p.pitch_min - 1e-9
+    speed = np.linalg.norm(traj.velocity, axis=-1)
+    assert np.nanmax(speed) <= p.v0 + 1e-9
+    dv = np.linalg.norm(np.diff(traj.velocity, axis=0), axis=-1)
+    assert np.nanmax(dv) <= p.a_max * p.dt + 1e-9
+    assert all(t is not None for t in traj.arrival_time.values())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", PAPER_NAMES)
+def test_vo_a6_robust_to_one_metre_jitter_twenty_seeds(name: str) -> None:
+    sc = with_rule(load_scenario(SCENARIOS / f"{name}.toml"), "vo")
+    for seed in range(20):
+        assert min_inter_swarm(simulate(sc.jittered(1.0, seed))) >= 15.0, f"seed {seed}"
+
+
+@pytest.mark.parametrize("name", ["t1", "t2", "t3", "t4", "t5"])
+def test_vo_a7_synthetic_encounters_keep_the_safe_distance(name: str) -> None:
+    assert min_inter_swarm(run(name)) >= 15.0
+
+
+def test_vo_a7_t6_merge_separates() -> None:
+    traj = run("t6")
+    assert np.linalg.norm(traj.position[-1, 0] - traj.position[-1, 1]) >= 15.0
+
+
+# --- battery regression (small form of benchmarks/battery.py) -----------------------------------------
+
+# scenes of `zenswarm battery --count 250 --seed 0` that the paper rule fails (its min inter-swarm
+# distance in m, from the full battery), chosen small enough to fly in a few seconds each
+REGRESSION = {52: 14.89, 237: 13.88, 186: 14.35, 113: 14.24, 162: 5.71, 55: 11.10, 143: 12.71, 140: 6.88}
+
+
+@cache
+def encounter(index: int) -> Scenario:
+    seed = scene_seed(0, index)
+    return generate_encounter(np.random.default_rng(seed), name=f"enc-s0-{index:04d}", seed=seed).scenario
+
+
+@pytest.mark.parametrize("index", sorted(REGRESSION))
+def test_battery_scenes_failed_by_the_paper_rule_pass_with_vo(index: int) -> None:
+    traj = simulate(with_rule(encounter(index), "vo"))
+    assert min_inter_swarm(traj) >= 15.0
+    assert all(t is not None for t in traj.arrival_time.values()), traj.arrival_time
+
+
+@pytest.mark.parametrize("index", sorted(REGRESSION))
+def test_the_same_scenes_fail_with_the_paper_rule(index: int) -> None:
+    traj = simulate(with_rule(encounter(index), "paper"))
+    assert min_inter_swarm(traj) == pytest.approx(REGRESSION[index], abs=0.01)
+    assert min_inter_swarm(traj) < 15.0

@@ -1,0 +1,283 @@
+"""Turn-aware joint velocity selection (`avoidance = "vo"`), the alternative to the paper's CPA push.
+
+Frame and units as in `zenswarm.model`: metres, seconds, m/s, z up; arrays are component-major
+(3, K). The rule only chooses the *direction* that replaces the target term f_tar; the intra-swarm
+terms, the safety net and `constrain` are the model's, unchanged. Per focal UAV i:
+
+1. Preferred velocity u_pref = v0·ĝ_i, ĝ_i = unit(g_i − p_i).
+2. Candidates u_c = v0·(A_c ĥ + B_c ĥ⊥ + G_c e_z): ĥ the horizontal heading of ĝ_i, ĥ⊥ = e_z × ĥ
+   (port), A_c = cos γ cos δ, B_c = cos γ sin δ, G_c = sin γ for yaw offsets δ ∈ {0, ±Δψ, …,
+   ±n_ψ Δψ} and flight-path angles γ ∈ {0, ±Δγ, …, ±n_γ Δγ} (clipped to the pitch limits); plus u_pref
+   itself (index 0) and the current direction v0·v̂_i (index 1). The cos/sin are Python `math`
+   constants, so every per-pair operation is + − × ÷ √ only.
+3. Turn-aware miss: i reaches u after T(u) = acos~(v̂_i·û)/ω_max (ω_max = θ_max/dt; quadrotors:
+   max(that, |u − v_i|/a_max)), flying the chord (v_i + u)/2 meanwhile, then u; j flies straight
+   at v_j. μ_ij(u) = min over t ∈ [0, τ_h] of |p_j(t) − p_i(t)|, closed form on both segments.
+   acos~ is Abramowitz & Stegun 4.4.45 (|error| ≤ 7e-5 rad; a polynomial and one √).
+4. Latch (threat set O_i): pair (i, j) of different swarms within D_safe2 is latched when
+   μ_ij(u_pref) < d0 + b (b = vo_b_on, or vo_b_off if it was latched). Without a latched pair i
+   keeps u_pref, i.e. the ordinary target term.
+5. Joint choice for a latched UAV over every other-swarm UAV within D_safe2:
+   μ_i(u) = min_j μ_ij(u),
+   J(u) = w_dev (1 − û·ĝ) + w_smooth (1 − û·v̂_i) + w_port max(0, δ) + w_pitch γ²
+          + [μ_i(u) < d0 + b_on] (w_unsafe + k_unsafe (d0 + b_on − μ_i(u))),
+   u* = argmin J (the first candidate on ties). û* replaces f_tar.
+
+What it needs from the broadcasts: p_j, v_j and the swarm label of each peer (as the paper rule).
+
+**Bit-equality.** Per-pair terms are elementwise; the per-focal minimum over pairs is
+`np.minimum.reduceat` over the focal's contiguous block of pairs (min is exact, so any order gives
+the same value), and the argmin over candidates runs in the fixed candidate order.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from typing import Final, cast
+
+import numpy as np
+from numpy.typing import NDArray
+
+from zenswarm.params import Params
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+Bool = NDArray[np.bool_]
+
+_EPS: Final = 1e-9
+_N_EXTRA: Final = 2  # candidates 0 (u_pref) and 1 (current direction) precede the grid
+
+
+@lru_cache(maxsize=16)
+def candidate_grid(
+    yaw_step: float, yaw_count: int, pitch_step: float, pitch_count: int, pitch_min: float, pitch_max: float
+) -> tuple[F64, F64, F64, F64, F64]:
+    """The grid's constants (A, B, G, δ, γ), each (C,): order by |δ|, starboard first, then |γ|.
+
+    δ > 0 turns to port (counter-clockwise seen from above); γ is the flight-path angle [rad].
+    """
+    yaws = [0.0]
+    for k in range(1, yaw_count + 1):
+        yaws += [-k * yaw_step, k * yaw_step]
+    pitches = [0.0]
+    for k in range(1, pitch_count + 1):
+        pitches += [-k * pitch_step, k * pitch_step]
+    pitches = [min(max(g, pitch_min), pitch_max) for g in pitches]
+    delta = [d for d in yaws for _ in pitches]
+    gamma = [g for _ in yaws for g in pitches]
+    a = [math.cos(g) * math.cos(d) for d, g in zip(delta, gamma, strict=True)]
+    b = [math.cos(g) * math.sin(d) for d, g in zip(delta, gamma, strict=True)]
+    c = [math.sin(g) for g in gamma]
+    out = tuple(np.array(x, dtype=np.float64) for x in (a, b, c, delta, gamma))
+    for x in out:
+        x.flags.writeable = False
+    return cast(tuple[F64, F64, F64, F64, F64], out)
+
+
+def acos_approx(c: F64) -> F64:
+    """arccos(c) [rad] for c ∈ [−1, 1] by A&S 4.4.45 (|error| ≤ 7e-5), with + − × √ only."""
+    x = np.abs(c)
+    poly = 1.5707288 + x * (-0.2121144 + x * (0.0742610 + x * -0.0187293))
+    a = np.sqrt(np.maximum(1.0 - x, 0.0)) * poly
+    return np.where(c < 0.0, math.pi - a, a)
+
+
+def _seg_min2(pp: F64, pr: F64, rr: F64, t_end: F64) -> F64:
+    """min over t ∈ [0, t_end] of |p + r t|², given p·p, p·r, r·r (elementwise, broadcast)."""
+    t = np.where(rr > 1e-12, -pr / np.where(rr > 1e-12, rr, 1.0), 0.0)
+    t = np.minimum(np.maximum(t, 0.0), t_end)
+    out: F64 = pp + t * (2.0 * pr + t * rr)
+    return out
+
+
+def miss2(
+    pp: F64,
+    pw: F64,
+    pb: F64,
+    ww: F64,
+    wb: F64,
+    bb: F64,
+    pu: F64,
+    wu: F64,
+    bu: F64,
+    uu: F64 | float,
+    turn: F64,
+    horizon: float,
+) -> F64:
+    """Squared turn-aware miss μ² [m²] from dot products (elementwise, broadcast).
+
+    p = p_j − p_i, b = v_j, w = v_j − v_i/2, u the candidate; i flies (v_i + u)/2 for `turn` s, then
+    u, so the relative velocities are r1 = w − u/2 and r2 = b − u.
+    """
+    pr1 = pw - 0.5 * pu
+    rr1 = ww - wu + 0.25 * uu
+    d1 = _seg_min2(pp, pr1, rr1, turn)
+    p1p1 = pp + turn * (2.0 * pr1 + turn * rr1)  # |p(T)|²
+    r1r2 = wb - wu - 0.5 * bu + 0.5 * uu
+    p1r2 = (pb - pu) + turn * r1r2
+    rr2 = bb - 2.0 * bu + uu
+    d2 = _seg_min2(p1p1, p1r2, rr2, horizon - turn)
+    return np.maximum(np.minimum(d1, d2), 0.0)
+
+
+def _dot(a: F64, b: F64) -> F64:
+    ab = a * b
+    return cast(F64, ab[0] + ab[1] + ab[2])
+
+
+def select(
+    vel: F64,
+    fixed_wing: Bool,
+    goal_dir: F64,
+    focal: I64,
+    pair_i: I64,
+    pair_j: I64,
+    other: I64,
+    diff: F64,
+    latched: Bool,
+    p: Params,
+) -> tuple[F64, Bool, I64]:
+    """The rule for the `focal` UAVs: direction (3, M) unit, new latches (P,), threats (M,).
+
+    `vel` (3, N) [m/s] are all fleet velocities, `goal_dir` (3, M) the focal unit target
+    directions ĝ, `other` the indices of the other-swarm pairs within D_safe2 (sorted), `diff`
+    (6, P) the pair rows (v_j − v_i, p_j − p_i) of the model, `latched` (P,) the previous latches.
+    """
+    n, m = vel.shape[1], len(focal)
+    in_o = np.zeros(len(latched), dtype=np.bool_)
+    direction = goal_dir
+    threats = np.zeros(m, dtype=np.int64)
+    if not len(other):
+        return direction, in_o, threats
+    v0 = p.v0
+    omega = p.theta_max / p.dt
+    horizon = p.tau_h
+    slot = np.full(n, -1, dtype=np.int64)
+    slot[focal] = np.arange(m, dtype=np.int64)
+
+    # per focal: own velocity, its speed and unit, the preferred velocity
+    vi = vel.take(focal, axis=1)
+    vi_n = np.sqrt(_dot(vi, vi))
+    moving = vi_n > _EPS
+    vi_hat = vi / np.where(moving, vi_n, 1.0)
+    u_pref = v0 * goal_dir
+
+    def turn_time(cos_turn: F64, vu: F64, fw: Bool, speed2: F64) -> F64:
+        """Time [s] to reach u: turn at ω_max (and, for quadrotors, accelerate at a_max)."""
+        t = acos_approx(np.minimum(np.maximum(cos_turn, -1.0), 1.0)) / omega
+        dv = np.sqrt(np.maximum(speed2 - 2.0 * vu + v0 * v0, 0.0))
+        t = np.where(fw, t, np.maximum(t, dv / p.a_max))
+        return np.minimum(t, horizon)
+
+    # 1) latch test with the preferred velocity, on every other-swarm pair in range
+    q_slot = slot.take(pair_i.take(other))
+    d = diff.take(other, axis=1)
+    rel = d[3:]
+    vj = vel.take(pair_j.take(other), axis=1)
+    vi_q = vi.take(q_slot, axis=1)
+    w = vj - 0.5 * vi_q
+    pp, pw, pb = _dot(rel, rel), _dot(rel, w), _dot(rel, vj)
+    ww, wb, bb = _dot(w, w), _dot(w, vj), _dot(vj, vj)
+    vu_pref = _dot(vi, u_pref)
+    cos_pref = np.where(moving, vu_pref / (np.where(moving, vi_n, 1.0) * v0), 1.0)
+    t_pref = turn_time(cos_pref, vu_pref, fixed_wing.take(focal), vi_n * vi_n)
+    up_q = u_pref.take(q_slot, axis=1)
+    mu2_pref = miss2(
+        pp,
+        pw,
+        pb,
+        ww,
+        wb,
+        bb,
+        _dot(rel, up_q),
+        _dot(w, up_q),
+        _dot(vj, up_q),
+        v0 * v0,
+        t_pref.take(q_slot),
+        horizon,
+    )
+    thr = p.d0 + np.where(latched.take(other), p.vo_b_off, p.vo_b_on)
+    bad = mu2_pref < thr * thr
+    in_o[other[bad]] = True
+    threats = np.bincount(q_slot[bad], minlength=m).astype(np.int64, copy=False)
+    conflicted = np.flatnonzero(threats > 0)
+    if not len(conflicted):
+        return direction, in_o, threats
+
+    # 2) joint selection for the conflicted focal UAVs, against all their other-swarm pairs
+    use = np.flatnonzero(threats.take(q_slot) > 0)  # pairs are sorted by focal: blocks stay contiguous
+    qs = q_slot.take(use)
+    a_c, b_c, g_c, delta, gamma = candidate_grid(
+        p.vo_yaw_step, p.vo_yaw_count, p.vo_pitch_step, p.vo_pitch_count, p.pitch_min, p.pitch_max
+    )
+    g_dir = goal_dir.take(conflicted, axis=1)
+    h = np.stack((g_dir[0], g_dir[1], np.zeros(len(conflicted))))
+    h_n = np.sqrt(_dot(h, h))
+    vh = vi_hat.take(conflicted, axis=1)
+    v_h = np.stack((vh[0], vh[1], np.zeros(len(conflicted))))
+    v_hn = np.sqrt(_dot(v_h, v_h))
+    level = h_n > 1e-6
+    fallback = np.where(v_hn > 1e-6, v_h / np.where(v_hn > 1e-6, v_hn, 1.0), np.array([[1.0], [0.0], [0.0]]))
+    h = np.where(level, h / np.where(level, h_n, 1.0), fallback)
+    port = np.stack((-h[1], h[0], np.zeros(len(conflicted))))
+
+    def grid_dot(x: F64, at: I64) -> F64:
+        """(K, C) dots x·u_c/v0 of columns x (3, K) with the grid of conflicted slot `at` (K,)."""
+        xh = _dot(x, h.take(at, axis=1))
+        xl = _dot(x, port.take(at, axis=1))
+        return cast(F64, xh[:, None] * a_c + xl[:, None] * b_c + x[2][:, None] * g_c)
+
+    def all_dot(x: F64, at: I64) -> F64:
+        """(K, C_all) dots x·u [m·m/s]: u_pref, the current direction, then the grid."""
+        extra = np.stack(
+            (_dot(x, u_pref.take(conflicted.take(at), axis=1)), v0 * _dot(x, cur.take(at, axis=1))), axis=1
+        )
+        return np.concatenate((extra, v0 * grid_dot(x, at)), axis=1)
+
+    cur = np.where(moving.take(conflicted), vh, g_dir)  # current direction (goal if hovering)
+    k_all = np.arange(len(conflicted), dtype=np.int64)
+    # focal terms (M', C): turn time, smoothness, deviation from the goal direction
+    vu = all_dot(vi.take(conflicted, axis=1), k_all)
+    vn = vi_n.take(conflicted)
+    mov = moving.take(conflicted)
+    cos_turn = np.where(mov[:, None], vu / (np.where(mov, vn, 1.0)[:, None] * v0), 1.0)
+    turn = turn_time(cos_turn, vu, fixed_wing.take(focal).take(conflicted)[:, None], (vn * vn)[:, None])
+    dev = 1.0 - all_dot(g_dir, k_all) / v0
+
+    # pair terms (Q', C): the squared miss of every candidate
+    k_q = np.searchsorted(conflicted, qs)  # conflicted index of each used pair
+    rel_u, w_u, vj_u = rel.take(use, axis=1), w.take(use, axis=1), vj.take(use, axis=1)
+    mu2 = miss2(
+        pp.take(use)[:, None],
+        pw.take(use)[:, None],
+        pb.take(use)[:, None],
+        ww.take(use)[:, None],
+        wb.take(use)[:, None],
+        bb.take(use)[:, None],
+        all_dot(rel_u, k_q),
+        all_dot(w_u, k_q),
+        all_dot(vj_u, k_q),
+        v0 * v0,
+        turn.take(k_q, axis=0),
+        horizon,
+    )
+    starts = np.flatnonzero(np.r_[True, k_q[1:] != k_q[:-1]])
+    mu = np.sqrt(np.minimum.reduceat(mu2, starts, axis=0))  # (M', C) joint miss
+
+    const = np.concatenate(
+        (np.zeros(_N_EXTRA), p.vo_w_port * np.maximum(delta, 0.0) + p.vo_w_pitch * gamma * gamma)
+    )
+    safe_d = p.d0 + p.vo_b_on
+    cost = p.vo_w_dev * dev + p.vo_w_smooth * (1.0 - cos_turn) + const
+    cost = cost + np.where(mu < safe_d, p.vo_w_unsafe + p.vo_k_unsafe * (safe_d - mu), 0.0)
+    best = np.argmin(cost, axis=1)
+    # the chosen direction (3, M'): rebuild the candidate from its constants
+    grid_k = np.maximum(best - _N_EXTRA, 0)
+    chosen = (
+        a_c.take(grid_k) * h + b_c.take(grid_k) * port + g_c.take(grid_k) * np.array([[0.0], [0.0], [1.0]])
+    )
+    chosen = np.where(best == 0, g_dir, np.where(best == 1, cur, chosen))
+    direction = goal_dir.copy()
+    direction[:, conflicted] = chosen
+    return direction, in_o, threats
