@@ -30,6 +30,11 @@ def _scenario(
         "seed = 0",
         "",
     ]
+    lines += [
+        "[params]",
+        'avoidance = "paper"  # the paper\'s method, as in the paper; omit for the default',
+        "",
+    ]
     if extra:
         lines += [extra, ""]
     for s in sorted(swarms):

@@ -51,7 +51,7 @@ FREE = {"a_max": 1e6, "theta_max": 3.14, "pitch_max": math.pi / 2 - 1e-9, "pitch
 
 
 def only(**weights: float) -> Params:
-    base = {"w1": 0.0, "w2": 0.0, "w3": 0.0, "w4": 0.0}
+    base = {"w1": 0.0, "w2": 0.0, "w3": 0.0, "w4": 0.0, "avoidance": "paper"}
     return Params().with_overrides({**FREE, **base, **weights}, source="test")
 
 

@@ -30,7 +30,7 @@ from zenswarm.optimize.runner import (
 from zenswarm.optimize.runner import run as run_cma
 from zenswarm.optimize.scenes import VALIDATION_SEED, make_scene, make_scenes, split_mix
 from zenswarm.optimize.space import DEFAULT_NAMES, Space, parse_names
-from zenswarm.params import Params, load_params
+from zenswarm.params import PAPER_METHOD, Params, load_params
 
 # --- search space ---------------------------------------------------------------------------------
 
@@ -102,7 +102,7 @@ def test_a_generation_stacked_across_candidates_is_bit_equal_to_simulating_each_
         make_scene(11, "multi", 1),  # 3 swarms; CPA threats; arrivals at 67-71 s
         capped(make_scene(11, "multi", 0), 40.0),
     ]
-    base = Params()
+    base = Params().with_overrides(PAPER_METHOD, source="test")  # the method the optimiser tunes
     cands = [
         base,
         base.with_overrides({"w1": 100.0, "w2": 2.0, "w3": 0.01, "w4": 300.0}),

@@ -98,8 +98,9 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     cpa_magnitude: CpaMagnitude = "psi"
     """Diagnostic ablation: 'eq32_literal' multiplies by sin α · d_line / |p| (collides)."""
     # inter-swarm avoidance rule (zenswarm.avoidance; docs/avoidance-study/results.md)
-    avoidance: Avoidance = "paper"
-    """'paper': the CPA push of §3; 'vo': turn-aware joint velocity selection (zenswarm.avoidance)."""
+    avoidance: Avoidance = "vo"
+    """'vo' (default): turn-aware joint velocity selection (zenswarm.avoidance), safe in dense
+    encounters; 'paper': the paper's CPA push exactly as model.md §3 specifies it."""
     vo_b_on: NonNegative = 5.0
     """'vo': buffer over d0 of the planned miss; a pair latches below d0 + vo_b_on [m]."""
     vo_b_off: NonNegative = 8.0
@@ -148,6 +149,9 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
         merged = {**msgspec.structs.asdict(self), **overrides}
         return params_from_dict(merged, source=source)
 
+
+PAPER_METHOD: dict[str, Any] = {"avoidance": "paper"}
+"""Overrides that select the paper's method (with the published weights, the §7 defaults)."""
 
 PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in msgspec.structs.fields(Params))
 

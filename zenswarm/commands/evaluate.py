@@ -44,14 +44,16 @@ def evaluate(params_arg: str, which: str, workers: int) -> dict[str, Any]:
     from zenswarm.optimize.objective import summarize
     from zenswarm.optimize.runner import evaluate_blocks, evaluate_many, worker_pool
     from zenswarm.optimize.scenes import VALIDATION_SEED, VALIDATION_SIZE, Scene, validation_scenes
-    from zenswarm.params import Params, load_params
+    from zenswarm.params import PAPER_METHOD, Params, load_params
     from zenswarm.scenario import load_scenario
 
     if params_arg == "optimized":
         params_arg = str(OPTIMIZED)
     overrides = None if params_arg == "published" else load_params(params_arg)
+    # 'published' is the paper's method; a parameter file picks its own rule (the default is 'vo')
+    published = Params().with_overrides(PAPER_METHOD, source="published")
     params = (
-        Params() if overrides is None else Params().with_overrides(overrides.table, source=overrides.source)
+        published if overrides is None else Params().with_overrides(overrides.table, source=overrides.source)
     )
     doc: dict[str, Any] = {"params": params_arg, "sets": {}}
     with worker_pool(workers) as pool:

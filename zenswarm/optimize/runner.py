@@ -40,7 +40,7 @@ from zenswarm.optimize.batch import BatchStats, block_sizes, run_blocks, structu
 from zenswarm.optimize.objective import SceneResult, score_trajectory, summarize
 from zenswarm.optimize.scenes import VALIDATION_SEED, Scene, make_scenes, split_mix
 from zenswarm.optimize.space import BOUNDS, Space
-from zenswarm.params import Params
+from zenswarm.params import PAPER_METHOD, Params
 
 CHECKPOINT = "checkpoint.pkl"
 HISTORY = "history.jsonl"
@@ -74,7 +74,8 @@ class RunConfig:
     """Stop after this many generations without improving the best J (§4.3: 20); 0 = never."""
 
     def space(self) -> Space:
-        return Space(self.names, Params().with_overrides(self.base, source=self.start_source))
+        base = {**PAPER_METHOD, **self.base}  # the optimiser tunes the paper's method unless told otherwise
+        return Space(self.names, Params().with_overrides(base, source=self.start_source))
 
 
 # --- evaluation (runs in the worker processes) ----------------------------------------------------
