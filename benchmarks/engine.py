@@ -31,7 +31,11 @@ import scipy
 from benchmarks.baseline_loop import LoopEngine
 from benchmarks.scenes import grid_scene
 from zenswarm.engine import DENSE_MAX_N, Engine, Neighbours, candidate_pairs, simulate
+from zenswarm.params import PAPER_METHOD, Params
 from zenswarm.scenario import Scenario, load_scenario
+
+PAPER_RULE = Params().with_overrides(PAPER_METHOD, source="benchmark")
+"""The baseline loop implements the paper's rule, so both sides fly it."""
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_4 = ROOT / "scenarios" / "paper-4.toml"
@@ -55,7 +59,7 @@ def scene(n: int) -> tuple[Scenario, int]:
     """The scenario for size n and its number of warm-up steps."""
     if n == 9:
         return load_scenario(PAPER_4), 250
-    return grid_scene(n), 50
+    return grid_scene(n, params=PAPER_RULE), 50
 
 
 def warmed_engine(n: int, neighbours: Neighbours = "auto") -> Engine:
@@ -178,7 +182,7 @@ def paper4_whole_run(reps: int) -> dict[str, Any]:
 
 def dense_vs_kdtree(n: int = 100, t_max: float = 30.0) -> dict[str, Any]:
     """Whole trajectories of a mixed fixed-wing/quadrotor grid scene, dense vs KD-tree pairs."""
-    sc = grid_scene(n, quadrotor_every=3)
+    sc = grid_scene(n, quadrotor_every=3, params=PAPER_RULE)
     sc = sc.with_params(sc.params.with_overrides({"t_max": t_max}))
     a, b = simulate(sc, neighbours="dense"), simulate(sc, neighbours="kdtree")
     equal = np.array_equal(a.position, b.position, equal_nan=True) and np.array_equal(
