@@ -68,7 +68,7 @@ def rss_mb(pid: int) -> float | None:
 
 
 def clock_rate(log: Path) -> float:
-    m = re.search(r"(\d+) ticks/s", log.read_text())
+    m = re.search(r"(\d+(?:\.\d+)?) ticks/s", log.read_text())
     return float(m.group(1)) if m else float("nan")
 
 

@@ -262,7 +262,7 @@ async def run_clock(cfg: ClockConfig, *, watch_parent: bool = False) -> int:
         lag = sum(report.misses.values())
         print(
             f"clock: {cfg.mode} run ended after tick {f.tick} ({f.reason}); {report.wall_s:.1f} s wall, "
-            f"{rate:.0f} ticks/s; lost: {lost}; missed ticks: {lag}; rejected messages: {report.rejected}",
+            f"{rate:.1f} ticks/s; lost: {lost}; missed ticks: {lag}; rejected messages: {report.rejected}",
             file=sys.stderr,
         )
         return 1 if report.lost else 0

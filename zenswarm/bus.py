@@ -201,12 +201,14 @@ class Bus:
         return self._session
 
     def publish(self, key: str, payload: bytes) -> None:
-        """Put `payload` on `key` through a declared publisher (reliable: congestion BLOCK)."""
+        """Put `payload` on `key` through a declared publisher (reliable: congestion BLOCK; batched)."""
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK, express=True
-            )
+            # not `express`: an express message bypasses batching and goes out as its own frame,
+            # so the router forwards a tick's N states to each subscriber as N separate writes and
+            # every client wakes (rx thread, callback thread, event loop) once per message instead
+            # of once per burst; in lockstep fan-out that cost ~3x the tick rate (N=30: 13 vs 44/s)
+            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
             self._publishers[key] = pub
         pub.put(payload)
 
