@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from zenswarm.optimize.objective import (
     VIOLATION_COST,
     SceneResult,
     intra_safety,
+    score_trajectories,
     score_trajectory,
     summarize,
 )
@@ -117,12 +119,17 @@ def test_a_generation_stacked_across_candidates_is_bit_equal_to_simulating_each_
     assert stats.agent_steps == sum(
         int(np.isfinite(tr.position[1:, :, 0]).sum()) for tr in batch
     )  # every flying UAV-step went through one decide call
-    for (sc, c), tr in zip(blocks, batch, strict=True):
+    kinds = ["multi" if len(sc.labels) > 1 else "single" for sc, _ in blocks]
+    batched = score_trajectories(batch, kinds)  # the optimiser's scoring path
+    for (sc, c), tr, kind, got in zip(blocks, batch, kinds, batched, strict=True):
         ref = simulate(sc.with_params(c.with_overrides({"t_max": sc.params.t_max})))
         _assert_same_run(tr, ref)
-        res = score_trajectory(tr, "multi" if len(sc.labels) > 1 else "single")
+        res = score_trajectory(tr, kind)
+        assert got == res  # bit-equal, field by field
         assert res.F_paper == fitness(ref.position, ref.velocity, ref.swarm, ref.params).F
-        assert res.violations == safety(ref.position, ref.swarm, c.d0).violations
+        s = safety(ref.position, ref.swarm, c.d0)
+        assert (res.violations, res.penalty, res.min_inter_m) == (s.violations, s.penalty, s.min_distance)
+        assert (res.intra_violations, res.intra_penalty, res.min_intra_m) == intra_safety(ref, c.d0)
     multi = {
         id(c): tr for (sc, c), tr in zip(blocks, batch, strict=True) if sc.name == scenes[1].scenario.name
     }
@@ -155,6 +162,48 @@ def test_intra_swarm_safety_counts_same_swarm_pairs_after_settling():
     n2, pen2, dmin2 = intra_safety(tr, dmin + 1.0)  # a threshold above the closest approach counts it
     assert n2 >= 1 and pen2 > 0 and dmin2 == dmin
     assert intra_safety(tr, 15.0, settle_s=1e9) == (0, 0.0, math.inf)
+
+
+def test_numpy_pairwise_summation_is_reproduced():
+    from zenswarm.optimize.objective import _pairwise
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 5, 9, 11, 12, 15, 23):
+        a = rng.standard_normal((50, n, n)) * 10.0 ** rng.uniform(-8, 8, (50, n, n))
+        a[:, rng.random((n, n)) < 0.3] = 0.0  # structural zeros are skipped
+        flat = a.reshape(50, -1)
+        nz = np.flatnonzero(flat.any(axis=0))
+
+        def entry(f, flat=flat, nz=nz):
+            return flat[:, f] if f in nz else None
+
+        got = _pairwise(entry, 0, n * n)
+        np.testing.assert_array_equal(np.zeros(50) if got is None else got, a.sum(axis=(1, 2)))
+
+
+def test_batched_scoring_equals_the_reference_on_violations_ties_and_missing_rows():
+    """Inter- and intra-swarm violations, d_ij = d_col exactly, NaN rows, a position without velocity."""
+    scenes = [capped(make_scene(11, "multi", s), 30.0).scenario for s in (0, 1)]
+    scenes.append(capped(make_scene(11, "single", 2), 30.0).scenario)
+    p = Params().with_overrides({"d0": 60.0, "d_col": 40.0})  # wide thresholds: many violations
+    trajs = run_batch(scenes, p)
+    t0 = trajs[0]
+    pos, vel = t0.position.copy(), t0.velocity.copy()
+    pos[5, 0], pos[5, 1] = [100.0, 0.0, 0.0], [140.0, 0.0, 0.0]  # a tie: d_01 = d_col exactly
+    pos[7:9, 2] = np.nan  # missing rows mid-run
+    vel[7:9, 2] = np.nan
+    vel[10, 3] = np.nan  # a position without a velocity: not active for the fitness
+    relabelled = [f"{s}-{i % 2}" for i, s in enumerate(t0.swarm)]  # neighbours in other swarms: inter hits
+    trajs.append(dataclasses.replace(t0, position=pos, velocity=vel, swarm=relabelled))
+    kinds = ["multi", "multi", "single", "multi"]
+    got = score_trajectories(trajs, kinds)
+    ref = [score_trajectory(tr, k) for tr, k in zip(trajs, kinds, strict=True)]
+    assert got == ref
+    assert sum(r.violations for r in ref) > 0 and sum(r.intra_violations for r in ref) > 0
+    for tr, r in zip(trajs, got, strict=True):
+        assert r.F_paper == fitness(tr.position, tr.velocity, tr.swarm, tr.params).F
+        s = safety(tr.position, tr.swarm, tr.params.d0)
+        assert (r.violations, r.penalty, r.min_inter_m) == (s.violations, s.penalty, s.min_distance)
 
 
 def test_published_fitness_is_invariant_to_scaling_on_single_swarm_scenes():

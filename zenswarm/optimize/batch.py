@@ -227,8 +227,8 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
                 swarm=[u.swarm for u in sc.uavs],
                 uav_type=[u.uav_type for u in sc.uavs],
                 target=np.array([u.target for u in sc.uavs], dtype=np.float64).reshape(-1, 3),
-                position=positions[: n_s + 1, a:e].copy(),
-                velocity=velocities[: n_s + 1, a:e].copy(),
+                position=positions[: n_s + 1, a:e],  # views of the stack's arrays (disjoint per block)
+                velocity=velocities[: n_s + 1, a:e],
                 arrival_time=arrival[b],
             )
         )

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from zenswarm.optimize.batch import BatchStats, block_sizes, run_blocks, structure_key
-from zenswarm.optimize.objective import SceneResult, score_trajectory, summarize
+from zenswarm.optimize.objective import SceneResult, score_trajectories, summarize
 from zenswarm.optimize.scenes import VALIDATION_SEED, Scene, make_scenes, split_mix
 from zenswarm.optimize.space import BOUNDS, Space
 from zenswarm.params import PAPER_METHOD, Params
@@ -117,11 +117,11 @@ Work = tuple[list[Params], SceneRef | list[Scene], list[tuple[int, int]]]
 
 
 def fly_blocks(blocks: list[tuple[Params, Scene]]) -> TaskResult:
-    """Fly (params, scene) blocks stacked (`batch.run_blocks`) and score each (objective.score_trajectory)."""
+    """Fly (params, scene) blocks stacked (`batch.run_blocks`), score them (`score_trajectories`)."""
     stats = BatchStats()
     trajs = run_blocks([(s.scenario, p) for p, s in blocks], stats)
     t0 = time.perf_counter()
-    results = [score_trajectory(tr, s.kind) for tr, (_, s) in zip(trajs, blocks, strict=True)]
+    results = score_trajectories(trajs, [s.kind for _, s in blocks])  # = score_trajectory of each
     return TaskResult(results, stats, time.perf_counter() - t0)
 
 
