@@ -13,9 +13,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from zenswarm.bus import BusError
+from zenswarm.commands.common import load_run_scenario
 from zenswarm.keys import KeyChunkError
-from zenswarm.params import ParamsError, load_params
-from zenswarm.scenario import ScenarioError, load_scenario
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,11 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        overrides = load_params(args.params) if args.params is not None else None
-        scenario = load_scenario(args.scenario, overrides)
-    except (ScenarioError, ParamsError) as exc:
-        print(f"uav {args.uav_id}: error: {exc}", file=sys.stderr)
+    scenario = load_run_scenario(args.scenario, args.params, prog=f"uav {args.uav_id}")
+    if scenario is None:
         return 2
     me = next((u for u in scenario.uavs if u.id == args.uav_id), None)
     if me is None:

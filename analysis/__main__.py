@@ -38,14 +38,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         return report_dir(args.dir, plots=not args.no_plots)
     from zenswarm.bus import BusError
-    from zenswarm.params import ParamsError, load_params
-    from zenswarm.scenario import ScenarioError, load_scenario
+    from zenswarm.commands.common import load_run_scenario
 
-    try:
-        overrides = load_params(args.params) if args.params is not None else None
-        scenario = load_scenario(args.scenario, overrides)
-    except (ScenarioError, ParamsError) as exc:
-        print(f"recorder: error: {exc}", file=sys.stderr)
+    scenario = load_run_scenario(args.scenario, args.params, prog="recorder")
+    if scenario is None:
         return 2
     from analysis.recorder import RecorderConfig, run_recorder
 

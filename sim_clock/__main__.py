@@ -12,8 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from zenswarm.bus import BusError
-from zenswarm.params import ParamsError, load_params
-from zenswarm.scenario import ScenarioError, load_scenario
+from zenswarm.commands.common import load_run_scenario
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,11 +39,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.rate <= 0:
         print(f"clock: error: --rate must be > 0, got {args.rate}", file=sys.stderr)
         return 2
-    try:
-        overrides = load_params(args.params) if args.params is not None else None
-        scenario = load_scenario(args.scenario, overrides)
-    except (ScenarioError, ParamsError) as exc:
-        print(f"clock: error: {exc}", file=sys.stderr)
+    scenario = load_run_scenario(args.scenario, args.params, prog="clock")
+    if scenario is None:
         return 2
     from sim_clock.service import ClockConfig, run_clock
 
