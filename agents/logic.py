@@ -20,11 +20,15 @@ from dataclasses import dataclass
 
 import msgspec
 import numpy as np
+from numpy.typing import NDArray
 
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState, vec3
 from zenswarm.model import Fleet, canonical_order, decide, dense_pairs, swarm_arrived
 from zenswarm.params import Params
 from zenswarm.scenario import Uav
+
+PRUNE_EVERY = 16
+"""Ticks between prunes of the neighbour table (amortises its cost; answers are unaffected)."""
 
 
 class NeighbourTable:
@@ -99,6 +103,7 @@ class UavLogic:
         self.stale_total = 0
         self._seq = 0
         self._order: dict[tuple[str, ...], list[int]] = {}
+        self._pair_cache: dict[tuple[int, int], tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
         self.state = self._make_state(0, me.position, me.velocity)
 
     # -- inputs ---------------------------------------------------------------------------------
@@ -176,7 +181,8 @@ class UavLogic:
         states, row = snap.states, snap.row
         fleet = fleet_of(states)
         if tick.tick - 1 > 0:
-            arrived = swarm_arrived(fleet, p)
+            # fleet_of codes the swarms present as 0..S-1, which is the inverse np.unique would give
+            arrived = swarm_arrived(fleet, p, fleet.swarm)
             if arrived[row]:
                 return self._left(tick, "arrived")
             if arrived.any():
@@ -187,17 +193,29 @@ class UavLogic:
                 row = int(np.flatnonzero(keep == row)[0])
                 fleet = fleet_of(states)
         focal = np.array([row], dtype=np.int64)
-        pair_i, pair_j = dense_pairs(len(states), focal)
-        ids = [s.sender for s in states]
-        latched = np.array([ids[int(j)] in self.latched for j in pair_j], dtype=np.bool_)
+        pair_i, pair_j = self._pairs(len(states), row)
+        others = [s.sender for n, s in enumerate(states) if n != row]  # the ids of pair_j, in order
+        latched = (
+            np.array([u in self.latched for u in others], dtype=np.bool_)
+            if self.latched
+            else np.zeros(len(others), dtype=np.bool_)
+        )
         decision = decide(fleet, focal, pair_i, pair_j, latched, p)
-        self.latched = {ids[int(j)] for j, on in zip(pair_j, decision.latched, strict=True) if on}
+        self.latched = {others[k] for k in np.flatnonzero(decision.latched).tolist()}
         # (latches toward UAVs that are not in this fleet are dropped, as the engine clears them)
         vel = decision.vel  # (1, 3)
         pos = fleet.pos[focal] + vel * p.dt  # the engine's `pos[g] + decision.vel * dt`
         self.state = self._make_state(tick.tick, vec3(pos[0]), vec3(vel[0]))
-        self.peers.prune(tick.tick - 1)
+        if tick.tick % PRUNE_EVERY == 0:  # pruning only frees memory: it never changes a snapshot
+            self.peers.prune(tick.tick - 1)
         return self.state
+
+    def _pairs(self, n: int, row: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """`dense_pairs(n, [row])`, cached: (row, j) for every j != row, in j order."""
+        pairs = self._pair_cache.get((n, row))
+        if pairs is None:
+            pairs = self._pair_cache[(n, row)] = dense_pairs(n, np.array([row], dtype=np.int64))
+        return pairs
 
     def _left(self, tick: Tick, reason: str) -> Left:
         return Left(
@@ -239,10 +257,11 @@ def fleet_of(states: list[UavState]) -> Fleet:
     """A `Fleet` of `states` (already in canonical order); swarm codes rank the labels present."""
     labels = sorted({s.swarm for s in states})
     code = {label: n for n, label in enumerate(labels)}
+    rows = np.array([(*s.pos, *s.vel, *s.goal) for s in states], dtype=np.float64).reshape(-1, 9)
     return Fleet(
-        pos=np.array([s.pos for s in states], dtype=np.float64).reshape(-1, 3),
-        vel=np.array([s.vel for s in states], dtype=np.float64).reshape(-1, 3),
+        pos=np.ascontiguousarray(rows[:, 0:3]),
+        vel=np.ascontiguousarray(rows[:, 3:6]),
         swarm=np.array([code[s.swarm] for s in states], dtype=np.int64),
-        goal=np.array([s.goal for s in states], dtype=np.float64).reshape(-1, 3),
+        goal=np.ascontiguousarray(rows[:, 6:9]),
         fixed_wing=np.array([s.uav_type == "fixed_wing" for s in states], dtype=np.bool_),
     )

@@ -7,7 +7,9 @@ publish `Left` and exit when our swarm arrived. Exits on `Stop`, SIGTERM/SIGINT,
 or (with `--watch-parent`) when the launcher that started it is gone.
 
 One subscription covers the whole run (`zenswarm/v1/{run}/**`), so messages reach this process in
-the order the router forwarded them (a peer's tick-k state before the tick that follows it).
+the order the router forwarded them (a peer's tick-k state before the tick that follows it). It is
+lazy: peer states queue without waking the event loop; the tick wakes it, and the states are
+handled in the same batch (while a tick waits for late states, every state wakes it).
 """
 
 from __future__ import annotations
@@ -71,7 +73,14 @@ class UavProcess:
 
     async def run(self) -> Outcome:
         async with Bus(self.connect) as bus:
-            sub = bus.subscribe(f"{keys.run_root(self.run_id)}/**", remote_only=True)
+            # lazy: peer states only queue; the clock's tick (which follows them on the router's
+            # link to us) or a control message wakes us, unless we are waiting for late states
+            states = f"{keys.run_root(self.run_id)}/state/"
+            sub = bus.subscribe(
+                f"{keys.run_root(self.run_id)}/**",
+                remote_only=True,
+                urgent=lambda sample: not sample.key.startswith(states),
+            )
             bus.declare_token(keys.alive(self.run_id, "uav", self.me.id))
             self._control(bus, Joined, tick=0, t=0.0, swarm=self.me.swarm)
             return await self._loop(bus, sub)
@@ -93,9 +102,9 @@ class UavProcess:
                 if waiting_since is None:
                     waiting_since = loop.time()
                 timeout = max(0.0, waiting_since + limit - loop.time())
+            sub.eager = bool(self._ticks)  # a tick waits for states: wake for each of them
             try:
-                first = await sub.next(timeout)
-                batch = [first, *sub.pending()]
+                batch = await sub.batch(timeout)
             except TimeoutError:
                 batch = []
                 if not self._ticks:

@@ -13,6 +13,7 @@ Times in the dict are rounded to 1e−6 s (they are multiples of dt); NaN/inf be
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -156,7 +157,7 @@ class _Separation:
     def add(self, t: F64, position: F64, codes: I64, ids: Sequence[str]) -> None:
         """Samples t (Tc,), positions (Tc, M, 3) of UAVs `ids` (canonical order) with label codes (M,)."""
         m = position.shape[1]
-        ia, ja = np.triu_indices(m, 1)
+        ia, ja = _upper_pairs(m)
         if ia.size == 0:
             return
         dist = pair_distance_matrix(position)[:, ia, ja]  # (Tc, P)
@@ -168,6 +169,17 @@ class _Separation:
         if late.any():
             self.intra.offer(d_intra[late], t[late], ia[~inter], ja[~inter], ids)
         self.violations += int((np.where(np.isfinite(d_inter), d_inter, np.inf) < self.d0).sum())
+
+
+_Members = tuple[list[int], list[str], I64, I64]
+
+
+@functools.lru_cache(maxsize=64)
+def _upper_pairs(m: int) -> tuple[I64, I64]:
+    """`np.triu_indices(m, 1)`, cached (a live recorder asks for the same m every tick); read-only."""
+    ia, ja = np.triu_indices(m, 1)
+    ia.flags.writeable = ja.flags.writeable = False
+    return ia, ja
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -369,6 +381,8 @@ class RunningMetrics:
         self._reversals = np.zeros(cap, dtype=np.int64)
         self._order_sum = (ExactSum(), ExactSum(), ExactSum())
         self._order_n = [0, 0, 0]
+        # (ids, labels) as given -> (canonical order, ordered ids, label codes, slots)
+        self._members: dict[tuple[tuple[str, ...], tuple[str, ...]], _Members] = {}
 
     def _slots(self, ids: Sequence[str]) -> I64:
         for uid in ids:
@@ -406,17 +420,21 @@ class RunningMetrics:
         vel = np.asarray(velocity, dtype=np.float64).reshape(-1, 3)
         if not (len(ids) == len(swarm) == len(pos) == len(vel)):
             raise ValueError("ids, swarm, position and velocity must have the same length")
-        order = canonical_order(list(ids))
-        ids = [ids[k] for k in order]
-        labels = [swarm[k] for k in order]
+        member = (tuple(ids), tuple(swarm))
+        cached = self._members.get(member)
+        if cached is None:  # the membership changes rarely: order and code it once per distinct set
+            order = canonical_order(list(ids))
+            ordered = [ids[k] for k in order]
+            labels = [swarm[k] for k in order]
+            for lab in labels:
+                self._arrival.setdefault(lab, None)
+            codes = label_codes(np.asarray(labels, dtype=str)) if labels else np.zeros(0, dtype=np.int64)
+            cached = self._members[member] = (order, ordered, codes, self._slots(ordered))
+        order, ids, codes, s = cached
         pos, vel = pos[order], vel[order]
-        for lab in labels:
-            self._arrival.setdefault(lab, None)
         self._tick += 1
         k = self._tick
         self._t_last = float(t)
-        s = self._slots(ids)
-        codes = label_codes(np.asarray(labels, dtype=str)) if labels else np.zeros(0, dtype=np.int64)
 
         # separation and order parameters (same code paths as run_metrics, one sample)
         self._sep.add(np.array([float(t)]), pos[None], codes, ids)

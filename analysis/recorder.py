@@ -31,7 +31,7 @@ import numpy as np
 from analysis.metrics import RunningMetrics
 from zenswarm import keys
 from zenswarm.bus import Bus
-from zenswarm.launch.lifecycle import run_service
+from zenswarm.launch.lifecycle import ServiceError, run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
     Inbox,
@@ -290,11 +290,22 @@ async def record_run(cfg: RecorderConfig) -> int:
     last_pub = -1e9
     try:
         async with Bus(cfg.connect) as bus:
-            sub = bus.subscribe(f"{keys.run_root(cfg.run_id)}/**", remote_only=True)
+            # lazy: UAV states queue until the clock's next tick (or a control message) wakes us
+            states = f"{keys.run_root(cfg.run_id)}/state/"
+            ours = keys.all_metrics(cfg.run_id).removesuffix("*")
+            sub = bus.subscribe(
+                f"{keys.run_root(cfg.run_id)}/**",
+                remote_only=True,
+                urgent=lambda sample: not sample.key.startswith(states),
+            )
             bus.declare_token(keys.alive(cfg.run_id, "recorder", RECORDER_ID))
-            async for first in sub:
-                for sample in [first, *sub.pending()]:
-                    if keys.kind(cfg.run_id, sample.key) == "metrics":
+            while True:
+                try:
+                    batch = await sub.batch(None)  # no deadline: the clock may start much later
+                except StopAsyncIteration:
+                    raise ServiceError("the subscription closed (session lost)") from None
+                for sample in batch:
+                    if sample.key.startswith(ours):
                         continue
                     msg = inbox.accept(sample.key, sample.payload)
                     if msg is None:

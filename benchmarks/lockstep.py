@@ -163,10 +163,14 @@ async def floor_agent(ep: str, run_id: str, uav_id: str) -> None:
         )
 
     async with Bus(ep) as bus:
-        sub = bus.subscribe(f"{keys.run_root(run_id)}/**", remote_only=True)
+        # subscribed exactly like a UAV: peer states queue, the tick wakes the loop
+        states = f"{keys.run_root(run_id)}/state/"
+        sub = bus.subscribe(
+            f"{keys.run_root(run_id)}/**", remote_only=True, urgent=lambda s: not s.key.startswith(states)
+        )
         bus.declare_token(keys.alive(run_id, "uav", uav_id))
-        async for first in sub:
-            for sample in [first, *sub.pending()]:
+        while True:
+            for sample in await sub.batch(600.0):
                 msg = inbox.accept(sample.key, sample.payload)
                 if isinstance(msg, Start):
                     bus.publish(key, state(0))

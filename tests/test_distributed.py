@@ -220,3 +220,33 @@ def test_bus_pub_sub_liveliness_and_forgery_through_the_router(router: str) -> N
             assert await members.next(5) == (keys.alive(run, "uav", "uav3"), False)
 
     asyncio.run(scenario())
+
+
+def test_a_lazy_subscription_wakes_only_for_urgent_keys_and_keeps_the_order(router: str) -> None:
+    """States queue without waking the consumer; the tick that follows them wakes it, and the
+    batch holds everything in arrival order. Made eager, any state wakes it."""
+    run = "lazy-test"
+    states = keys.run_root(run) + "/state/"
+
+    async def scenario() -> None:
+        async with Bus(router) as a, Bus(router) as b:
+            sub = b.subscribe(f"{keys.run_root(run)}/**", urgent=lambda s: not s.key.startswith(states))
+            state_key, tick_key = keys.state(run, "A", "uav1"), keys.tick(run)
+            async with asyncio.timeout(10):  # the subscription is live once a sample gets through
+                while not sub.pending():
+                    a.publish(state_key, b"warm-up")
+                    await asyncio.sleep(0.05)
+            await asyncio.sleep(0.2)
+            sub.pending()
+            for n in range(5):
+                a.publish(state_key, b"s%d" % n)
+            with pytest.raises(TimeoutError):  # states alone do not wake a lazy subscription
+                await sub.batch(0.5)
+            a.publish(tick_key, b"tick")
+            batch = await sub.batch(5.0)
+            assert [s.payload for s in batch] == [b"s0", b"s1", b"s2", b"s3", b"s4", b"tick"]
+            sub.eager = True
+            a.publish(state_key, b"late")
+            assert [s.payload for s in await sub.batch(5.0)] == [b"late"]
+
+    asyncio.run(scenario())

@@ -20,7 +20,7 @@ import contextlib
 import json
 import signal
 import threading
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from types import TracebackType
 from typing import Any, Generic, NamedTuple, Self, TypeVar
 
@@ -64,17 +64,29 @@ def _config(name: str, **endpoints: str) -> Any:
 
 
 class _Bridge(Generic[T]):
-    """zenoh thread → event loop: deque + coalesced wake-up; ends when the entity is dropped."""
+    """zenoh thread → event loop: deque + coalesced wake-up; ends when the entity is dropped.
 
-    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+    With an `urgent` predicate the bridge is *lazy*: while `eager` is False only urgent items wake
+    the loop, the others just queue (a lockstep UAV needs waking for the clock's tick, not for
+    each of the N peer states that precede it on the same link).
+    """
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, urgent: Callable[[T], bool] | None = None) -> None:
         self._loop = loop
         self._items: collections.deque[T] = collections.deque()
         self._event = asyncio.Event()
+        self._urgent = urgent
+        self.eager = urgent is None
+        self._flag = False  # an urgent item was queued since the consumer last woke
         self.closed = False
 
     def push(self, item: T) -> None:  # zenoh thread
         self._items.append(item)
-        if len(self._items) == 1:  # append-then-test: testing before appending can lose a wake-up
+        if self.eager:
+            if len(self._items) == 1:  # append-then-test: testing before appending can lose a wake-up
+                self._wake()
+        elif self._urgent is not None and self._urgent(item):
+            self._flag = True  # set after the append, so a consumer that sees it finds the item
             self._wake()
 
     def close(self) -> None:  # zenoh thread (drop callback) or loop thread
@@ -84,6 +96,22 @@ class _Bridge(Generic[T]):
     def _wake(self) -> None:
         with contextlib.suppress(RuntimeError):  # the loop is already closed during shutdown
             self._loop.call_soon_threadsafe(self._event.set)
+
+    def _due(self) -> bool:
+        if self._flag:
+            self._flag = False
+            return True
+        return self.eager and bool(self._items)
+
+    async def ready(self) -> None:
+        """Return once there is something to act on (any item when eager, else an urgent one)."""
+        while not self._due():
+            if self.closed:
+                raise StopAsyncIteration
+            self._event.clear()
+            if self._due():  # re-test after clearing: a push in between has set the event already
+                break
+            await self._event.wait()
 
     async def get(self) -> T:
         while not self._items:
@@ -122,6 +150,22 @@ class Subscription(Generic[T]):
         """The next item; raises TimeoutError after `timeout` s, StopAsyncIteration when closed."""
         async with asyncio.timeout(timeout):
             return await self._bridge.get()
+
+    async def batch(self, timeout: float | None) -> list[T]:
+        """Everything queued once there is something to act on (see `eager`); raises
+        TimeoutError after `timeout` s (None: never) and StopAsyncIteration when closed. May be empty."""
+        async with asyncio.timeout(timeout):
+            await self._bridge.ready()
+        return self._bridge.drain()
+
+    @property
+    def eager(self) -> bool:
+        """Whether every arriving item wakes `batch` (always True without an `urgent` predicate)."""
+        return self._bridge.eager
+
+    @eager.setter
+    def eager(self, value: bool) -> None:
+        self._bridge.eager = value or self._bridge._urgent is None
 
     def pending(self) -> list[T]:
         """Items already received, without waiting (for batch processing after a wake-up)."""
@@ -212,9 +256,15 @@ class Bus:
             self._publishers[key] = pub
         pub.put(payload)
 
-    def subscribe(self, key_expr: str, *, remote_only: bool = False) -> Subscription[Sample]:
-        """All samples on `key_expr` (PUTs only); `remote_only` skips this session's own puts."""
-        bridge: _Bridge[Sample] = _Bridge(asyncio.get_running_loop())
+    def subscribe(
+        self, key_expr: str, *, remote_only: bool = False, urgent: Callable[[Sample], bool] | None = None
+    ) -> Subscription[Sample]:
+        """All samples on `key_expr` (PUTs only); `remote_only` skips this session's own puts.
+
+        `urgent` makes the subscription lazy (see `_Bridge`): it runs on zenoh's callback thread,
+        so it must be cheap and must not call zenoh.
+        """
+        bridge: _Bridge[Sample] = _Bridge(asyncio.get_running_loop(), urgent)
         push = bridge.push
         put_kind = zenoh.SampleKind.PUT
 

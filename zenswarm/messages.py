@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Sequence
-from typing import Final, Literal
+from typing import Final, Literal, NamedTuple
 
 import msgspec
 import numpy as np
@@ -142,25 +142,49 @@ def vec3(values: Sequence[float] | NDArray[np.float64]) -> Vec3:
     return (float(values[0]), float(values[1]), float(values[2]))
 
 
+class _Route(NamedTuple):
+    """What a key allows (parsed once per distinct key): its message types, the one sender allowed
+    on it, and for state keys the swarm chunk. `allowed` None: the key is not this run's."""
+
+    allowed: tuple[type[_Msg], ...] | None
+    reject: str  # the drop reason when `allowed` is None
+    sender: str
+    swarm: str | None
+
+
 class Inbox:
     """Validates incoming payloads for one run; counts what it drops in `rejected[reason]`."""
+
+    MAX_ROUTES: Final = 100_000
+    """Cached key verdicts; beyond this (a flood of distinct forged keys) keys are parsed anew."""
 
     def __init__(self, run_id: str) -> None:
         self.run_id = run_id
         self.rejected: Counter[str] = Counter()
+        self._routes: dict[str, _Route] = {}
 
     @property
     def n_rejected(self) -> int:
         return sum(self.rejected.values())
 
+    def _route(self, key: str) -> _Route:
+        route = self._routes.get(key)
+        if route is None:
+            kind = keys.kind(self.run_id, key)
+            allowed = None if kind is None else _ALLOWED.get(kind)
+            reject = "wrong_run_key" if kind is None else "unknown_key"
+            swarm = keys.last_chunks(key, 2)[0] if kind == "state" else None
+            route = _Route(allowed, reject, keys.sender_of(key), swarm)
+            if len(self._routes) < self.MAX_ROUTES:
+                self._routes[key] = route
+        return route
+
     def accept(self, key: str, payload: bytes) -> Message | None:
         """The decoded message if it is genuine for this run, else None (and counted)."""
-        kind = keys.kind(self.run_id, key)
-        if kind is None:
-            return self._dropped("wrong_run_key")
-        allowed = _ALLOWED.get(kind)
+        route = self._route(key)
+        allowed = route.allowed
         if allowed is None:
-            return self._dropped("unknown_key")
+            return self._dropped(route.reject)
         try:
             msg = DECODER.decode(payload)
         except (msgspec.DecodeError, msgspec.ValidationError):
@@ -170,11 +194,11 @@ class Inbox:
             return self._dropped("schema_version")
         if msg.run_id != self.run_id:
             return self._dropped("wrong_run")
-        if not isinstance(msg, allowed):
+        if type(msg) not in allowed:
             return self._dropped("wrong_type")
-        if msg.sender != keys.sender_of(key):
+        if msg.sender != route.sender:
             return self._dropped("sender_mismatch")
-        if isinstance(msg, UavState) and msg.swarm != keys.last_chunks(key, 2)[0]:
+        if route.swarm is not None and msg.swarm != route.swarm:  # type: ignore[union-attr]
             return self._dropped("sender_mismatch")
         return msg
 
