@@ -16,6 +16,7 @@ is late) is dead-reckoned to tick k at its last velocity and counted in `stale_t
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import msgspec
@@ -255,13 +256,23 @@ class UavLogic:
 
 def fleet_of(states: list[UavState]) -> Fleet:
     """A `Fleet` of `states` (already in canonical order); swarm codes rank the labels present."""
-    labels = sorted({s.swarm for s in states})
-    code = {label: n for n, label in enumerate(labels)}
-    rows = np.array([(*s.pos, *s.vel, *s.goal) for s in states], dtype=np.float64).reshape(-1, 9)
+    swarm, fixed_wing = _membership(tuple((s.swarm, s.uav_type) for s in states))
+    rows = np.array([x for s in states for x in s.pos + s.vel + s.goal], dtype=np.float64).reshape(-1, 9)
     return Fleet(
         pos=np.ascontiguousarray(rows[:, 0:3]),
         vel=np.ascontiguousarray(rows[:, 3:6]),
-        swarm=np.array([code[s.swarm] for s in states], dtype=np.int64),
+        swarm=swarm,
         goal=np.ascontiguousarray(rows[:, 6:9]),
-        fixed_wing=np.array([s.uav_type == "fixed_wing" for s in states], dtype=np.bool_),
+        fixed_wing=fixed_wing,
     )
+
+
+@functools.lru_cache(maxsize=256)
+def _membership(rows: tuple[tuple[str, str], ...]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Swarm codes (ranks of the labels present) and fixed-wing flags of (swarm, type) rows, cached:
+    the membership of a fleet rarely changes. The arrays are read-only (shared between calls)."""
+    code = {label: n for n, label in enumerate(sorted({swarm for swarm, _ in rows}))}
+    swarm = np.array([code[label] for label, _ in rows], dtype=np.int64)
+    fixed_wing = np.array([kind == "fixed_wing" for _, kind in rows], dtype=np.bool_)
+    swarm.flags.writeable = fixed_wing.flags.writeable = False
+    return swarm, fixed_wing

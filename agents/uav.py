@@ -75,11 +75,8 @@ class UavProcess:
         async with Bus(self.connect) as bus:
             # lazy: peer states only queue; the clock's tick (which follows them on the router's
             # link to us) or a control message wakes us, unless we are waiting for late states
-            states = f"{keys.run_root(self.run_id)}/state/"
             sub = bus.subscribe(
-                f"{keys.run_root(self.run_id)}/**",
-                remote_only=True,
-                urgent=lambda sample: not sample.key.startswith(states),
+                f"{keys.run_root(self.run_id)}/**", remote_only=True, wake_on=keys.wake_prefixes(self.run_id)
             )
             bus.declare_token(keys.alive(self.run_id, "uav", self.me.id))
             self._control(bus, Joined, tick=0, t=0.0, swarm=self.me.swarm)

@@ -151,7 +151,7 @@ def time_chunks(n_samples: int, n_uavs: int) -> list[slice]:
     return [slice(a, min(a + per, n_samples)) for a in range(0, n_samples, per)]
 
 
-def _per_sample_one(position: F64, velocity: F64, codes: I64, d_col: float) -> tuple[F64, F64, F64]:
+def per_sample_coded(position: F64, velocity: F64, codes: I64, d_col: float) -> tuple[F64, F64, F64]:
     """Per-sample ξ_col, ξ_cor, ξ_vel of one run: (T, N, 3), (T, N, 3), (N,) → three (T,) arrays."""
     n_t, n = position.shape[:2]
     col = np.full(n_t, np.nan)
@@ -206,7 +206,7 @@ def per_sample_order_parameters(
 ) -> PerSample:
     """ξ_col, ξ_cor, ξ_vel per sample, shape (T,) or (B, T); NaN where a sample does not count."""
     pos, vel, codes, single = _as_batch(position, velocity, labels)
-    parts = [_per_sample_one(pos[b], vel[b], codes[b], d_col) for b in range(pos.shape[0])]
+    parts = [per_sample_coded(pos[b], vel[b], codes[b], d_col) for b in range(pos.shape[0])]
     col, cor, spd = (np.stack([p[k] for p in parts]) for k in range(3))
     if single:
         col, cor, spd = col[0], cor[0], spd[0]

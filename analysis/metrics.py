@@ -33,7 +33,7 @@ from analysis.fitness import (
     label_codes,
     order_parameters,
     pair_distance_matrix,
-    per_sample_order_parameters,
+    per_sample_coded,
     time_chunks,
 )
 from zenswarm.model import canonical_order
@@ -439,8 +439,8 @@ class RunningMetrics:
         # separation and order parameters (same code paths as run_metrics, one sample)
         self._sep.add(np.array([float(t)]), pos[None], codes, ids)
         if len(ids):
-            ps = per_sample_order_parameters(pos[None], vel[None], codes, d_col=self.params.d_col)
-            for n, x in enumerate((ps.xi_col[0], ps.xi_cor[0], ps.xi_vel[0])):
+            xi = per_sample_coded(pos[None], vel[None], codes, self.params.d_col)
+            for n, x in enumerate((xi[0][0], xi[1][0], xi[2][0])):
                 if math.isfinite(float(x)):
                     self._order_sum[n].add(float(x))
                     self._order_n[n] += 1

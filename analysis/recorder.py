@@ -44,6 +44,7 @@ from zenswarm.messages import (
     UavState,
     encode,
 )
+from zenswarm.model import natural_key
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
@@ -206,6 +207,7 @@ class Recording:
     _n_states: dict[int, int] = field(default_factory=dict)  # tick k -> states announced by Tick(k+1)
     _last_tick_seen: int = 0
     n_live: int = 0  # UAV states in the last completed tick
+    _ranks: dict[str, tuple[tuple[int, int | str], ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         sc = self.scenario
@@ -217,6 +219,12 @@ class Recording:
             labels=sc.labels,
         )
         self.writer.append(encode_header(header_of(sc, self.run_id, self.mode)))
+
+    def _rank(self, state: UavState) -> tuple[tuple[int, int | str], ...]:
+        key = self._ranks.get(state.sender)
+        if key is None:
+            key = self._ranks[state.sender] = natural_key(state.sender)
+        return key
 
     def add(self, key: str, payload: bytes, msg: Message) -> list[int]:
         """Record one validated message; returns the ticks that became complete."""
@@ -250,6 +258,7 @@ class Recording:
             if not (final or (announced is not None and (have >= announced or self._last_tick_seen > k + 1))):
                 break
             states = self._by_tick.pop(k, [])
+            states.sort(key=self._rank)  # arrival order varies; a stable order keeps the metrics' cache warm
             self.metrics.update(
                 k * self.scenario.params.dt,
                 [s.sender for s in states],
@@ -291,12 +300,9 @@ async def record_run(cfg: RecorderConfig) -> int:
     try:
         async with Bus(cfg.connect) as bus:
             # lazy: UAV states queue until the clock's next tick (or a control message) wakes us
-            states = f"{keys.run_root(cfg.run_id)}/state/"
             ours = keys.all_metrics(cfg.run_id).removesuffix("*")
             sub = bus.subscribe(
-                f"{keys.run_root(cfg.run_id)}/**",
-                remote_only=True,
-                urgent=lambda sample: not sample.key.startswith(states),
+                f"{keys.run_root(cfg.run_id)}/**", remote_only=True, wake_on=keys.wake_prefixes(cfg.run_id)
             )
             bus.declare_token(keys.alive(cfg.run_id, "recorder", RECORDER_ID))
             while True:

@@ -7,7 +7,7 @@ floor: the same router and clock with N processes that answer every tick with a 
 Both rates come from the clock (ticks / wall time from Start to Stop). RSS per UAV process is read
 from /proc mid-run. Prints a table and writes benchmarks/results/lockstep.json. Not a test.
 
-    python benchmarks/lockstep.py [--sizes 9 30 50 100] [--ticks-budget 3000]
+    python benchmarks/lockstep.py [--sizes 9 30 50 100] [--ticks-budget 6000] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import asyncio
 import json
 import os
 import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -164,9 +165,8 @@ async def floor_agent(ep: str, run_id: str, uav_id: str) -> None:
 
     async with Bus(ep) as bus:
         # subscribed exactly like a UAV: peer states queue, the tick wakes the loop
-        states = f"{keys.run_root(run_id)}/state/"
         sub = bus.subscribe(
-            f"{keys.run_root(run_id)}/**", remote_only=True, urgent=lambda s: not s.key.startswith(states)
+            f"{keys.run_root(run_id)}/**", remote_only=True, wake_on=keys.wake_prefixes(run_id)
         )
         bus.declare_token(keys.alive(run_id, "uav", uav_id))
         while True:
@@ -180,6 +180,11 @@ async def floor_agent(ep: str, run_id: str, uav_id: str) -> None:
                     return
 
 
+def median_run(runs: list[dict[str, float]]) -> dict[str, float]:
+    """Per-field medians of repeated runs."""
+    return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+
+
 def main() -> int:
     if len(sys.argv) > 1 and sys.argv[1] == "floor-agent":
         asyncio.run(floor_agent(*sys.argv[2:5]))
@@ -188,7 +193,10 @@ def main() -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--sizes", type=int, nargs="+", default=[9, 30, 50, 100])
-    parser.add_argument("--ticks-budget", type=int, default=3000, help="ticks per run = max(60, budget / N)")
+    parser.add_argument("--ticks-budget", type=int, default=6000, help="ticks per run = max(60, budget / N)")
+    parser.add_argument(
+        "--repeat", type=int, default=3, help="full/floor pairs per N, interleaved; medians are reported"
+    )
     args = parser.parse_args()
     from zenswarm.scenario import load_scenario
 
@@ -199,15 +207,28 @@ def main() -> int:
             scn = Path(tmp) / f"bench-{n}.toml"
             scn.write_text(scenario_toml(n, ticks))
             ids = load_scenario(scn).ids
-            full = run_full(scn, Path(tmp) / f"full-{n}", n)
-            floor = run_floor(scn, Path(tmp) / f"floor-{n}", ids)
+            fulls, floors = [], []
+            for r in range(args.repeat):  # interleaved, so a slow spell of the machine hits both
+                fulls.append(run_full(scn, Path(tmp) / f"full-{n}-{r}", n))
+                floors.append(run_floor(scn, Path(tmp) / f"floor-{n}-{r}", ids))
+            full, floor = median_run(fulls), median_run(floors)
             ratio = full["ticks_per_s"] / floor["ticks_per_s"] if floor["ticks_per_s"] else float("nan")
-            row = {"n": n, "ticks": ticks, "full": full, "floor": floor, "ratio": ratio}
+            row = {
+                "n": n,
+                "ticks": ticks,
+                "full": full,
+                "floor": floor,
+                "ratio": ratio,
+                "runs": [fulls, floors],
+            }
             rows.append(row)
+            spread = ", ".join(
+                f"{a['ticks_per_s']:.0f}/{b['ticks_per_s']:.0f}" for a, b in zip(fulls, floors, strict=True)
+            )
             print(
                 f"N={n:4d} ticks={ticks:4d}  full {full['ticks_per_s']:7.1f} ticks/s "
                 f"({full['rss_mb_per_uav']:.0f} MB/UAV)  floor {floor['ticks_per_s']:7.1f} ticks/s "
-                f"({floor['rss_mb_per_uav']:.0f} MB/UAV)  ratio {ratio:.2f}",
+                f"({floor['rss_mb_per_uav']:.0f} MB/UAV)  ratio {ratio:.2f}   (runs full/floor: {spread})",
                 flush=True,
             )
     results = ROOT / "benchmarks" / "results"

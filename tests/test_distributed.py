@@ -226,11 +226,10 @@ def test_a_lazy_subscription_wakes_only_for_urgent_keys_and_keeps_the_order(rout
     """States queue without waking the consumer; the tick that follows them wakes it, and the
     batch holds everything in arrival order. Made eager, any state wakes it."""
     run = "lazy-test"
-    states = keys.run_root(run) + "/state/"
 
     async def scenario() -> None:
         async with Bus(router) as a, Bus(router) as b:
-            sub = b.subscribe(f"{keys.run_root(run)}/**", urgent=lambda s: not s.key.startswith(states))
+            sub = b.subscribe(f"{keys.run_root(run)}/**", wake_on=keys.wake_prefixes(run))
             state_key, tick_key = keys.state(run, "A", "uav1"), keys.tick(run)
             async with asyncio.timeout(10):  # the subscription is live once a sample gets through
                 while not sub.pending():

@@ -30,6 +30,8 @@ import broker_config
 
 T = TypeVar("T")
 OPEN_TIMEOUT_S = 10.0
+FIFO_CAPACITY = 1 << 16
+"""Samples a lazy subscription holds before zenoh's RX thread waits for the consumer (back-pressure)."""
 
 
 class Sample(NamedTuple):
@@ -64,29 +66,18 @@ def _config(name: str, **endpoints: str) -> Any:
 
 
 class _Bridge(Generic[T]):
-    """zenoh thread → event loop: deque + coalesced wake-up; ends when the entity is dropped.
+    """zenoh thread → event loop: deque + coalesced wake-up; ends when the entity is dropped."""
 
-    With an `urgent` predicate the bridge is *lazy*: while `eager` is False only urgent items wake
-    the loop, the others just queue (a lockstep UAV needs waking for the clock's tick, not for
-    each of the N peer states that precede it on the same link).
-    """
-
-    def __init__(self, loop: asyncio.AbstractEventLoop, urgent: Callable[[T], bool] | None = None) -> None:
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
         self._loop = loop
         self._items: collections.deque[T] = collections.deque()
         self._event = asyncio.Event()
-        self._urgent = urgent
-        self.eager = urgent is None
-        self._flag = False  # an urgent item was queued since the consumer last woke
+        self.eager = True
         self.closed = False
 
     def push(self, item: T) -> None:  # zenoh thread
         self._items.append(item)
-        if self.eager:
-            if len(self._items) == 1:  # append-then-test: testing before appending can lose a wake-up
-                self._wake()
-        elif self._urgent is not None and self._urgent(item):
-            self._flag = True  # set after the append, so a consumer that sees it finds the item
+        if len(self._items) == 1:  # append-then-test: testing before appending can lose a wake-up
             self._wake()
 
     def close(self) -> None:  # zenoh thread (drop callback) or loop thread
@@ -97,14 +88,14 @@ class _Bridge(Generic[T]):
         with contextlib.suppress(RuntimeError):  # the loop is already closed during shutdown
             self._loop.call_soon_threadsafe(self._event.set)
 
+    def _pull(self) -> None:
+        """Move what arrived elsewhere into `_items` (nothing to do here: `push` did it)."""
+
     def _due(self) -> bool:
-        if self._flag:
-            self._flag = False
-            return True
-        return self.eager and bool(self._items)
+        return bool(self._items)
 
     async def ready(self) -> None:
-        """Return once there is something to act on (any item when eager, else an urgent one)."""
+        """Return once there is something to act on."""
         while not self._due():
             if self.closed:
                 raise StopAsyncIteration
@@ -114,18 +105,25 @@ class _Bridge(Generic[T]):
             await self._event.wait()
 
     async def get(self) -> T:
+        self._pull()
         while not self._items:
             if self.closed:
                 raise StopAsyncIteration
             self._event.clear()
+            self._pull()
             if self._items:
                 break
-            await self._event.wait()
+            await self._wait()
+            self._pull()
         return self._items.popleft()
+
+    async def _wait(self) -> None:
+        await self._event.wait()
 
     def drain(self) -> list[T]:
         """Everything queued now, without waiting. Pops one by one: `popleft` is atomic against
         the zenoh thread's `append`, whereas copy-then-clear would lose an item appended between."""
+        self._pull()
         out: list[T] = []
         items = self._items
         while items:
@@ -133,12 +131,85 @@ class _Bridge(Generic[T]):
         return out
 
 
+class _ChannelBridge(_Bridge[Sample]):
+    """A *lazy* subscription: samples wait in a zenoh FIFO channel (filled by zenoh's RX thread, no
+    Python per sample, no GIL) and the event loop wakes only for samples under the `wake_on` key
+    prefixes, through small callback subscriptions that carry no data. A lockstep UAV thus wakes
+    once per tick (the clock's tick, which follows the N peer states on the router's link) and
+    takes the states in the same batch, in arrival order. While `eager`, the channel is polled
+    every `POLL_S` for anything new (a tick waiting for late peer states).
+
+    A wake-up can overtake its sample on the way into the channel; the bridge then re-polls until
+    the sample shows up (bounded by `CATCH_UP_S`).
+    """
+
+    POLL_S = 0.001
+    CATCH_UP_S = 0.05
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, prefixes: tuple[str, ...]) -> None:
+        super().__init__(loop)
+        self.eager = False
+        self.fifo: Any = None  # the zenoh subscriber with the FIFO channel
+        self._prefixes = prefixes
+        self._signals = [0] * len(prefixes)  # wake-ups per prefix (each written by one thread)
+        self._found = 0  # urgent samples pulled from the channel
+        self._delivered = 0  # ... of which the consumer was told about
+
+    def signal(self, n: int) -> None:  # callback thread of the wake subscription n
+        self._signals[n] += 1
+        self._wake()
+
+    def _pull(self) -> None:
+        fifo = self.fifo
+        if fifo is None:
+            return
+        put, prefixes, items = zenoh.SampleKind.PUT, self._prefixes, self._items
+        while (s := fifo.try_recv()) is not None:
+            if s.kind == put:
+                key = str(s.key_expr)
+                items.append(Sample(key, s.payload.to_bytes()))
+                if key.startswith(prefixes):
+                    self._found += 1
+
+    def _due(self) -> bool:
+        self._pull()
+        if self._found > self._delivered:
+            self._delivered = self._found
+            return True
+        return self.eager and bool(self._items)
+
+    async def ready(self) -> None:
+        loop = self._loop
+        while not self._due():
+            if self.closed:
+                raise StopAsyncIteration
+            if sum(self._signals) > self._found:  # woken for a sample still on its way in
+                catch_up = loop.time() + self.CATCH_UP_S
+                while sum(self._signals) > self._found and loop.time() < catch_up:
+                    await asyncio.sleep(self.POLL_S / 10)
+                    self._pull()
+                self._found = max(self._found, sum(self._signals))  # (resync if it never came)
+                continue
+            self._event.clear()
+            if self._due():
+                break
+            await self._wait()
+
+    async def _wait(self) -> None:
+        if not self.eager:
+            await self._event.wait()
+            return
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(self.POLL_S):
+                await self._event.wait()
+
+
 class Subscription(Generic[T]):
     """An async iterator over a subscription; `close()` (or leaving `async with`) undeclares it."""
 
-    def __init__(self, bridge: _Bridge[T], entity: Any) -> None:
+    def __init__(self, bridge: _Bridge[T], entities: list[Any]) -> None:
         self._bridge = bridge
-        self._entity = entity
+        self._entities = entities
 
     def __aiter__(self) -> Self:
         return self
@@ -160,21 +231,21 @@ class Subscription(Generic[T]):
 
     @property
     def eager(self) -> bool:
-        """Whether every arriving item wakes `batch` (always True without an `urgent` predicate)."""
+        """Whether every arriving item wakes `batch` (always True unless subscribed with `wake_on`)."""
         return self._bridge.eager
 
     @eager.setter
     def eager(self, value: bool) -> None:
-        self._bridge.eager = value or self._bridge._urgent is None
+        self._bridge.eager = value or not isinstance(self._bridge, _ChannelBridge)
 
     def pending(self) -> list[T]:
         """Items already received, without waiting (for batch processing after a wake-up)."""
         return self._bridge.drain()
 
     def close(self) -> None:
-        if self._entity is not None:
-            self._entity.undeclare()
-            self._entity = None
+        entities, self._entities = self._entities, []
+        for entity in entities:
+            entity.undeclare()
         self._bridge.close()
 
     async def __aenter__(self) -> Self:
@@ -257,14 +328,37 @@ class Bus:
         pub.put(payload)
 
     def subscribe(
-        self, key_expr: str, *, remote_only: bool = False, urgent: Callable[[Sample], bool] | None = None
+        self, key_expr: str, *, remote_only: bool = False, wake_on: tuple[str, ...] = ()
     ) -> Subscription[Sample]:
         """All samples on `key_expr` (PUTs only); `remote_only` skips this session's own puts.
 
-        `urgent` makes the subscription lazy (see `_Bridge`): it runs on zenoh's callback thread,
-        so it must be cheap and must not call zenoh.
+        With `wake_on` (key prefixes ending in '/', inside `key_expr`) the subscription is lazy
+        (see `_ChannelBridge`): only samples under those prefixes wake `batch`, unless `eager`.
         """
-        bridge: _Bridge[Sample] = _Bridge(asyncio.get_running_loop(), urgent)
+        loop = asyncio.get_running_loop()
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        if wake_on:
+            if not all(p.endswith("/") for p in wake_on):
+                raise ValueError(f"wake_on prefixes must end in '/': {wake_on}")
+            lazy = _ChannelBridge(loop, wake_on)
+
+            def waker(n: int) -> Callable[[Any], None]:
+                return lambda _sample: lazy.signal(n)
+
+            # the wake-ups first: a sample that reaches only them is waited for, then given up
+            wakers = [
+                self.session.declare_subscriber(
+                    f"{prefix}**",
+                    zenoh.handlers.Callback(waker(n), drop=lazy.close if n == 0 else None),
+                    allowed_origin=origin,
+                )
+                for n, prefix in enumerate(wake_on)
+            ]
+            lazy.fifo = self.session.declare_subscriber(
+                key_expr, zenoh.handlers.FifoChannel(FIFO_CAPACITY), allowed_origin=origin
+            )
+            return self._track(Subscription(lazy, [lazy.fifo, *wakers]))
+        bridge: _Bridge[Sample] = _Bridge(loop)
         push = bridge.push
         put_kind = zenoh.SampleKind.PUT
 
@@ -272,11 +366,10 @@ class Bus:
             if s.kind == put_kind:
                 push(Sample(str(s.key_expr), s.payload.to_bytes()))
 
-        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         entity = self.session.declare_subscriber(
             key_expr, zenoh.handlers.Callback(on_sample, drop=bridge.close), allowed_origin=origin
         )
-        return self._track(Subscription(bridge, entity))
+        return self._track(Subscription(bridge, [entity]))
 
     def declare_token(self, key: str) -> Token:
         token = Token(self.session.liveliness().declare_token(key))
@@ -295,7 +388,7 @@ class Bus:
         entity = self.session.liveliness().declare_subscriber(
             key_expr, zenoh.handlers.Callback(on_sample, drop=bridge.close), history=history
         )
-        return self._track(Subscription(bridge, entity))
+        return self._track(Subscription(bridge, [entity]))
 
     async def alive(self, key_expr: str, *, timeout: float = 2.0) -> list[str]:
         """Keys of the liveliness tokens present now on `key_expr` (a one-shot query)."""

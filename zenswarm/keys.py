@@ -74,6 +74,13 @@ def all_metrics(run_id: str) -> str:
     return f"{run_root(run_id)}/metrics/*"
 
 
+def wake_prefixes(run_id: str) -> tuple[str, str]:
+    """The key prefixes whose messages a lazy run subscriber must act on at once (the clock's
+    ticks, run control); UAV states and metrics may wait for the next of those."""
+    root = run_root(run_id)
+    return f"{root}/clock/", f"{root}/control/"
+
+
 def alive(run_id: str, role: Role, member_id: str) -> str:
     return f"{run_root(run_id)}/alive/{role}/{check_chunk(member_id, 'member id')}"
 

@@ -36,10 +36,11 @@ _E_Z: Final = np.array([0.0, 0.0, 1.0])
 
 def canonical_order(ids: list[str]) -> list[int]:
     """Indices that sort UAV ids naturally ('uav2' < 'uav10'): the neighbour order of both runtimes."""
-    return sorted(range(len(ids)), key=lambda n: _natural_key(ids[n]))
+    return sorted(range(len(ids)), key=lambda n: natural_key(ids[n]))
 
 
-def _natural_key(uav_id: str) -> tuple[tuple[int, int | str], ...]:
+def natural_key(uav_id: str) -> tuple[tuple[int, int | str], ...]:
+    """The sort key of `canonical_order`: digit runs compare as numbers."""
     return tuple((0, int(tok)) if tok.isdigit() else (1, tok) for tok in re.findall(r"\d+|\D+", uav_id))
 
 

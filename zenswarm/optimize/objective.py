@@ -325,7 +325,7 @@ def _score_group(
                 np.multiply(tmp, tmp, out=tmp)
                 dc += tmp
         np.sqrt(dc, out=dc)
-        # order parameters per sample (as analysis.fitness._per_sample_one)
+        # order parameters per sample (as analysis.fitness.per_sample_coded)
         vxyz = np.ascontiguousarray(vel_c.transpose(2, 1, 0))  # (3, N, m)
         pos_fin_t = np.isfinite(xyz[0]) & np.isfinite(xyz[1]) & np.isfinite(xyz[2])  # (N, m)
         act_t = pos_fin_t & np.isfinite(vxyz[0]) & np.isfinite(vxyz[1]) & np.isfinite(vxyz[2])
