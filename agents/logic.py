@@ -258,13 +258,8 @@ def fleet_of(states: list[UavState]) -> Fleet:
     """A `Fleet` of `states` (already in canonical order); swarm codes rank the labels present."""
     swarm, fixed_wing = _membership(tuple((s.swarm, s.uav_type) for s in states))
     rows = np.array([x for s in states for x in s.pos + s.vel + s.goal], dtype=np.float64).reshape(-1, 9)
-    return Fleet(
-        pos=np.ascontiguousarray(rows[:, 0:3]),
-        vel=np.ascontiguousarray(rows[:, 3:6]),
-        swarm=swarm,
-        goal=np.ascontiguousarray(rows[:, 6:9]),
-        fixed_wing=fixed_wing,
-    )
+    # column views: the model's operations are elementwise or copy first, so strides do not matter
+    return Fleet(pos=rows[:, 0:3], vel=rows[:, 3:6], swarm=swarm, goal=rows[:, 6:9], fixed_wing=fixed_wing)
 
 
 @functools.lru_cache(maxsize=256)

@@ -416,10 +416,23 @@ class RunningMetrics:
         self, t: float, ids: Sequence[str], swarm: Sequence[str], position: ArrayLike, velocity: ArrayLike
     ) -> None:
         """A sample at time t [s]: ids (M,), labels (M,), positions (M, 3) m, velocities (M, 3) m/s."""
-        pos = np.asarray(position, dtype=np.float64).reshape(-1, 3)
-        vel = np.asarray(velocity, dtype=np.float64).reshape(-1, 3)
-        if not (len(ids) == len(swarm) == len(pos) == len(vel)):
+        pos = np.asarray(position, dtype=np.float64).reshape(1, -1, 3)
+        vel = np.asarray(velocity, dtype=np.float64).reshape(1, -1, 3)
+        self.update_many(np.array([float(t)]), ids, swarm, pos, vel)
+
+    def update_many(
+        self, t: ArrayLike, ids: Sequence[str], swarm: Sequence[str], position: ArrayLike, velocity: ArrayLike
+    ) -> None:
+        """K consecutive samples of the same UAVs: times t (K,) s, ids (M,), labels (M,), positions
+        and velocities (K, M, 3). Equal to K `update` calls; separation and order parameters are
+        computed for the K samples at once (a live recorder batches the ticks between publications)."""
+        ts = np.asarray(t, dtype=np.float64).reshape(-1)
+        pos = np.asarray(position, dtype=np.float64).reshape(len(ts), -1, 3)
+        vel = np.asarray(velocity, dtype=np.float64).reshape(len(ts), -1, 3)
+        if not (len(ids) == len(swarm) == pos.shape[1] == vel.shape[1]):
             raise ValueError("ids, swarm, position and velocity must have the same length")
+        if not len(ts):
+            return
         member = (tuple(ids), tuple(swarm))
         cached = self._members.get(member)
         if cached is None:  # the membership changes rarely: order and code it once per distinct set
@@ -431,21 +444,25 @@ class RunningMetrics:
             codes = label_codes(np.asarray(labels, dtype=str)) if labels else np.zeros(0, dtype=np.int64)
             cached = self._members[member] = (order, ordered, codes, self._slots(ordered))
         order, ids, codes, s = cached
-        pos, vel = pos[order], vel[order]
-        self._tick += 1
-        k = self._tick
-        self._t_last = float(t)
+        pos, vel = pos[:, order], vel[:, order]
 
-        # separation and order parameters (same code paths as run_metrics, one sample)
-        self._sep.add(np.array([float(t)]), pos[None], codes, ids)
+        # separation and order parameters (same code paths as run_metrics)
+        self._sep.add(ts, pos, codes, ids)
         if len(ids):
-            xi = per_sample_coded(pos[None], vel[None], codes, self.params.d_col)
-            for n, x in enumerate((xi[0][0], xi[1][0], xi[2][0])):
-                if math.isfinite(float(x)):
-                    self._order_sum[n].add(float(x))
-                    self._order_n[n] += 1
+            xi = per_sample_coded(pos, vel, codes, self.params.d_col)
+            for n in range(len(ts)):
+                for q in range(3):
+                    x = float(xi[q][n])
+                    if math.isfinite(x):
+                        self._order_sum[q].add(x)
+                        self._order_n[q] += 1
+        for n in range(len(ts)):
+            self._tick += 1
+            self._t_last = float(ts[n])
+            self._kinematics(self._tick, s, pos[n], vel[n])
 
-        # kinematics
+    def _kinematics(self, k: int, s: I64, pos: F64, vel: F64) -> None:
+        """Turns, path, pitch and speed of sample k (UAV slots s, positions and velocities (M, 3))."""
         first = self._last_tick[s] == -10
         self._first_pos[s[first]] = pos[first]
         cont = self._last_tick[s] == k - 1
@@ -504,8 +521,9 @@ class RunningMetrics:
         )
 
 
-def running_metrics_of(traj: Trajectory) -> RunningMetrics:
-    """Replay a `Trajectory` tick by tick into a `RunningMetrics` (tests, reference for recorders)."""
+def running_metrics_of(traj: Trajectory, batch: int = 1) -> RunningMetrics:
+    """Replay a `Trajectory` into a `RunningMetrics` (tests, reference for recorders): tick by tick,
+    or `batch` consecutive ticks with the same UAVs present per `update_many`."""
     rm = RunningMetrics(
         traj.params,
         scenario=traj.scenario,
@@ -514,15 +532,20 @@ def running_metrics_of(traj: Trajectory) -> RunningMetrics:
         labels=sorted(set(traj.swarm)),
     )
     present = active_mask(traj.position, traj.velocity)
-    for k, t in enumerate(traj.t):
+    k = 0
+    while k < len(traj.t):
+        end = k + 1
+        while end < min(len(traj.t), k + batch) and (present[end] == present[k]).all():
+            end += 1
         a = np.flatnonzero(present[k])
-        rm.update(
-            float(t),
+        rm.update_many(
+            traj.t[k:end],
             [traj.ids[n] for n in a],
             [traj.swarm[n] for n in a],
-            traj.position[k, a],
-            traj.velocity[k, a],
+            traj.position[k:end][:, a],
+            traj.velocity[k:end][:, a],
         )
+        k = end
     for label, t_arr in traj.arrival_time.items():
         rm.record_arrival(label, t_arr)
     return rm

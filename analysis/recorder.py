@@ -54,6 +54,8 @@ LOG_FILE: Final = "states.log"
 _FRAME: Final = struct.Struct("<II")
 RECORDER_ID: Final = "recorder"
 METRICS_PERIOD_S = 0.25
+MAX_PENDING_TICKS = 256
+"""Complete ticks the recorder batches for the running metrics (it also feeds them at every publication)."""
 """Minimum wall time between two published `Metrics` (the snapshot costs O(N²))."""
 
 
@@ -200,7 +202,7 @@ class Recording:
     mode: Mode
     metrics: RunningMetrics = field(init=False)
     gaps: int = 0
-    completed: int = -1  # last tick fed to the metrics
+    completed: int = -1  # last complete tick (fed to `metrics` by `flush_metrics`)
     stop: Stop | None = None
     _seq: dict[str, int] = field(default_factory=dict)
     _by_tick: dict[int, list[UavState]] = field(default_factory=lambda: defaultdict(list))
@@ -208,6 +210,7 @@ class Recording:
     _last_tick_seen: int = 0
     n_live: int = 0  # UAV states in the last completed tick
     _ranks: dict[str, tuple[tuple[int, int | str], ...]] = field(default_factory=dict)
+    _pending: list[tuple[int, list[UavState]]] = field(default_factory=list)  # complete, not yet fed
 
     def __post_init__(self) -> None:
         sc = self.scenario
@@ -259,19 +262,35 @@ class Recording:
                 break
             states = self._by_tick.pop(k, [])
             states.sort(key=self._rank)  # arrival order varies; a stable order keeps the metrics' cache warm
-            self.metrics.update(
-                k * self.scenario.params.dt,
-                [s.sender for s in states],
-                [s.swarm for s in states],
-                [s.pos for s in states] or np.zeros((0, 3)),
-                [s.vel for s in states] or np.zeros((0, 3)),
-            )
+            self._pending.append((k, states))
             self.completed = k
             self.n_live = len(states)
             done.append(k)
         if done:
             self.writer.flush()
+            if len(self._pending) >= MAX_PENDING_TICKS:
+                self.flush_metrics()
         return done
+
+    def flush_metrics(self) -> None:
+        """Feed the completed ticks not yet in `metrics` (runs of the same UAVs in one batch)."""
+        pending, self._pending = self._pending, []
+        dt = self.scenario.params.dt
+        n = 0
+        while n < len(pending):
+            members = [(s.sender, s.swarm) for s in pending[n][1]]
+            end = n + 1
+            while end < len(pending) and [(s.sender, s.swarm) for s in pending[end][1]] == members:
+                end += 1
+            run = [states for _, states in pending[n:end]]
+            self.metrics.update_many(
+                np.array([k * dt for k, _ in pending[n:end]]),
+                [u for u, _ in members],
+                [label for _, label in members],
+                np.array([[s.pos for s in states] for states in run]).reshape(end - n, len(members), 3),
+                np.array([[s.vel for s in states] for states in run]).reshape(end - n, len(members), 3),
+            )
+            n = end
 
 
 def encode_header(h: LogHeader) -> bytes:
@@ -338,6 +357,7 @@ async def record_run(cfg: RecorderConfig) -> int:
 
 
 def metrics_message(rec: Recording, inbox: Inbox, seq: int) -> Metrics:
+    rec.flush_metrics()
     snap = rec.metrics.snapshot()
     k = rec.completed
     values = {

@@ -112,6 +112,10 @@ def test_lockstep_launch_equals_the_engine(name: str, tmp_path: Path) -> None:
     assert got.arrival_time == engine.arrival_time
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["violations"] == 0
+    # the recorder's last live metrics on the bus (seen by the launcher) agree with metrics.json
+    live = re.search(r"live min inter-swarm (\d+\.\d+) m", result.stdout)
+    assert live, result.stdout
+    assert float(live.group(1)) == round(metrics["min_inter_swarm_distance_m"], 3)
     print(result.stdout.strip().splitlines()[-2])  # ticks/s, visible with -s
 
 

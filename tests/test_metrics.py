@@ -193,3 +193,10 @@ def test_paper1_metrics_match_the_prototype(paper1: Trajectory):
 
 def test_running_metrics_equal_run_metrics_on_paper1(paper1: Trajectory):
     assert running_metrics_of(paper1).snapshot() == run_metrics(paper1)
+
+
+@pytest.mark.parametrize("batch", [2, 7, 64])
+def test_batched_running_metrics_equal_tick_by_tick(paper1: Trajectory, batch: int):
+    """What a recorder that feeds the ticks between two publications at once reports is exactly
+    what tick-by-tick feeding reports (swarms leave mid-batch, so batches split there)."""
+    assert running_metrics_of(paper1, batch=batch).snapshot() == run_metrics(paper1)

@@ -29,8 +29,12 @@ UavType = Literal["fixed_wing", "quadrotor"]
 Mode = Literal["lockstep", "realtime"]
 
 
-class _Msg(msgspec.Struct, frozen=True, array_like=True, tag=True):
-    """Common head of every message (fields appear first, in this order)."""
+class _Msg(msgspec.Struct, frozen=True, array_like=True, tag=True, gc=False):
+    """Common head of every message (fields appear first, in this order).
+
+    `gc=False`: messages hold only strings, numbers and containers of them, so they can never be
+    part of a reference cycle; untracked, the tens of thousands a run decodes cost the cyclic GC
+    nothing."""
 
     v: int
     run_id: str

@@ -15,6 +15,7 @@ order, so a UAV's sums see the same addends in the same order whatever else is i
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from dataclasses import dataclass
@@ -175,9 +176,17 @@ def _sum_per_focal(idx: I64, values: F64, n: int) -> F64:
     One `np.bincount` over keys c·n + idx: each bin still adds its terms one by one in pair order.
     """
     q = len(values)
-    keys = (idx + n * np.arange(q)[:, None]).ravel()
+    keys = (idx + _row_offsets(q, n)).ravel()
     sums = np.bincount(keys, weights=values.ravel(), minlength=q * n)
     return cast(F64, sums).reshape(q, n)
+
+
+@functools.lru_cache(maxsize=256)
+def _row_offsets(q: int, n: int) -> I64:
+    """The bin offsets c·n (q, 1) of `_sum_per_focal`, cached (read-only)."""
+    out = n * np.arange(q, dtype=np.int64)[:, None]
+    out.flags.writeable = False
+    return out
 
 
 def _mean_per_focal(idx: I64, values: F64, n: int) -> tuple[F64, I64]:

@@ -155,10 +155,11 @@ async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out
         and progress.stop_at > progress.first_tick_at
     ):
         ticks_s = f", {progress.tick / (progress.stop_at - progress.first_tick_at):.0f} ticks/s"
+    live = "" if progress.min_inter is None else f"; live min inter-swarm {progress.min_inter:.3f} m"
     print(summary_line(metrics))
     print(
         f"run {run_id}: {progress.tick} ticks ({progress.stop_reason})"
-        f" in {time.monotonic() - started:.1f} s{ticks_s}"
+        f" in {time.monotonic() - started:.1f} s{ticks_s}{live}"
     )
     print(f"wrote {out}/")
     return 0
