@@ -70,7 +70,7 @@ class Progress:
     min_inter: float | None = None
     stop_reason: str | None = None
     lost: str | None = None
-    first_tick_at: float | None = None
+    started_at: float | None = None
     stop_at: float | None = None
 
 
@@ -150,11 +150,11 @@ async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out
     metrics = _read_json(out / METRICS_FILE)
     ticks_s = ""
     if (
-        progress.first_tick_at is not None
+        progress.started_at is not None
         and progress.stop_at is not None
-        and progress.stop_at > progress.first_tick_at
+        and progress.stop_at > progress.started_at
     ):
-        ticks_s = f", {progress.tick / (progress.stop_at - progress.first_tick_at):.0f} ticks/s"
+        ticks_s = f", {progress.tick / (progress.stop_at - progress.started_at):.0f} ticks/s"
     live = "" if progress.min_inter is None else f"; live min inter-swarm {progress.min_inter:.3f} m"
     print(summary_line(metrics))
     print(
@@ -211,17 +211,14 @@ async def _supervise(
 
     from zenswarm import keys
     from zenswarm.bus import Bus, BusError
-    from zenswarm.messages import Inbox, Lost, Metrics, Start, Stop, Tick
+    from zenswarm.messages import Inbox, Lost, Metrics, Start, Stop
 
     inbox = Inbox(run_id)
     total = round(scenario.params.t_max / scenario.params.dt)
     try:
         async with Bus(endpoint) as bus:
-            # the launcher does not need the UAV states (the heavy traffic): clock, control, metrics
-            subs = [
-                bus.subscribe(k)
-                for k in (keys.tick(run_id), keys.all_control(run_id), keys.all_metrics(run_id))
-            ]
+            # no per-tick traffic: control (start, stop, losses) and the recorder's 4 Hz metrics
+            subs = [bus.subscribe(k) for k in (keys.all_control(run_id), keys.all_metrics(run_id))]
             alive = bus.watch_liveliness(keys.all_alive(run_id, "uav"))
             present: set[str] = set()
             started = False
@@ -234,16 +231,16 @@ async def _supervise(
                     for sample in [s for sub in subs for s in sub.pending()]:
                         msg = inbox.accept(sample.key, sample.payload)
                         match msg:
-                            case Tick():
-                                progress.tick, progress.t = msg.tick, msg.t
-                                if progress.first_tick_at is None:
-                                    progress.first_tick_at = time.monotonic()
                             case Metrics():
                                 progress.min_inter = msg.min_inter_swarm_m
+                                if msg.tick > progress.tick:
+                                    progress.tick, progress.t = msg.tick, msg.t
                             case Start():
                                 started = True
+                                progress.started_at = time.monotonic()
                                 bar.set_description(args.mode)
                             case Stop():
+                                progress.tick, progress.t = msg.tick, msg.t
                                 progress.stop_reason = msg.reason
                                 progress.stop_at = time.monotonic()
                             case Lost():
