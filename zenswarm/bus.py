@@ -139,9 +139,8 @@ class _ChannelBridge(_Bridge[Sample]):
     takes the states in the same batch, in arrival order. While `eager`, the channel is polled
     every `POLL_S` for anything new (a tick waiting for late peer states).
 
-    The channel is declared before the wake-ups, and zenoh hands a sample to its subscribers in
-    declaration order, so the sample is in the channel when its wake-up comes; should a wake-up
-    still overtake it, the bridge re-polls until it shows up (bounded by `CATCH_UP_S`).
+    A wake-up can overtake its sample on the way into the channel; the bridge then re-polls until
+    the sample shows up (bounded by `CATCH_UP_S`).
     """
 
     POLL_S = 0.001
@@ -346,11 +345,7 @@ class Bus:
             def waker(n: int) -> Callable[[Any], None]:
                 return lambda _sample: lazy.signal(n)
 
-            # the channel first, then the wake-ups (zenoh hands a sample to its subscribers in
-            # declaration order, so a wake-up rarely overtakes its sample; if it does, see ready())
-            lazy.fifo = self.session.declare_subscriber(
-                key_expr, zenoh.handlers.FifoChannel(FIFO_CAPACITY), allowed_origin=origin
-            )
+            # the wake-ups first: a sample that reaches only them is waited for, then given up
             wakers = [
                 self.session.declare_subscriber(
                     f"{prefix}**",
@@ -359,6 +354,9 @@ class Bus:
                 )
                 for n, prefix in enumerate(wake_on)
             ]
+            lazy.fifo = self.session.declare_subscriber(
+                key_expr, zenoh.handlers.FifoChannel(FIFO_CAPACITY), allowed_origin=origin
+            )
             return self._track(Subscription(lazy, [lazy.fifo, *wakers]))
         bridge: _Bridge[Sample] = _Bridge(loop)
         push = bridge.push
