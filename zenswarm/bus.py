@@ -18,6 +18,7 @@ import asyncio
 import collections
 import contextlib
 import json
+import os
 import signal
 import threading
 from collections.abc import AsyncIterator, Callable
@@ -145,6 +146,7 @@ class _ChannelBridge(_Bridge[Sample]):
 
     POLL_S = 0.001
     CATCH_UP_S = 0.05
+    SPINS = 200
 
     def __init__(self, loop: asyncio.AbstractEventLoop, prefixes: tuple[str, ...]) -> None:
         super().__init__(loop)
@@ -184,9 +186,16 @@ class _ChannelBridge(_Bridge[Sample]):
             if self.closed:
                 raise StopAsyncIteration
             if sum(self._signals) > self._found:  # woken for a sample still on its way in
+                # zenoh's receive thread is about to push it (no GIL needed): yield the CPU a few
+                # times first; an event-loop timer would cost a whole millisecond (epoll's unit)
                 catch_up = loop.time() + self.CATCH_UP_S
+                spins = 0
                 while sum(self._signals) > self._found and loop.time() < catch_up:
-                    await asyncio.sleep(self.POLL_S / 10)
+                    if spins < self.SPINS:
+                        os.sched_yield()
+                    else:
+                        await asyncio.sleep(self.POLL_S)
+                    spins += 1
                     self._pull()
                 self._found = max(self._found, sum(self._signals))  # (resync if it never came)
                 continue
