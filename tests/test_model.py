@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from zenswarm.model import (
@@ -147,6 +147,7 @@ def test_cpa_overtaking_on_one_line_uses_the_label_tie_break():
     st.lists(st.floats(-5, 5), min_size=3, max_size=3),
     st.lists(st.floats(-5, 5), min_size=3, max_size=3),
 )
+@example(rel=[0.0, 0.0, -16.0], vi=[0.0, 0.0, -1.0], vj=[0.0, 0.0, 1.0])  # vertical head-on (see below)
 def test_cpa_pushes_always_separate_the_pair(rel, vi, vj):
     vi, vj = np.array(vi), np.array(vj)
     if np.linalg.norm(vi) < 0.5 or np.linalg.norm(vj) < 0.5 or np.linalg.norm(rel) < 16:
@@ -157,6 +158,17 @@ def test_cpa_pushes_always_separate_the_pair(rel, vi, vj):
         return
     e_i, e_j = d.vel[0] - 0, d.vel[1]
     assert np.dot(unit(e_i), unit(e_j)) < -0.5  # opposite sides: the pair separates
+
+
+def test_starboard_of_a_vertical_flight_flips_with_its_direction():
+    # Spec fix: model.md §0 gives every vertical velocity the same starboard (0, −1, 0), so two
+    # quadrotors meeting head-on on a vertical line were both pushed to −y and never separated
+    # (found by the property test above). Descending now gives (0, 1, 0): starboard(−v) = −starboard(v).
+    up, down = starboard(np.array([[0.0, 0.0, 3.0], [0.0, 0.0, -3.0]]))
+    assert up == pytest.approx([0.0, -1.0, 0.0])
+    assert down == pytest.approx([0.0, 1.0, 0.0])
+    e_i, e_j = _cpa_pair_directions([[0, 0, 0], [0, 0, -16]], [[0, 0, -1], [0, 0, 1]], [0, 1])
+    assert e_i == pytest.approx(-e_j)
 
 
 def test_head_on_and_parallel_flights_never_divide_by_zero():

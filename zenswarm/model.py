@@ -150,11 +150,16 @@ def _starboard(v: F64, v_n: F64 | None = None) -> F64:
     np.negative(v[0], out=side[1])
     side_n = _norm(side)
     vertical = side_n < 1e-6 * (_norm(v) if v_n is None else v_n)
-    return np.where(vertical, _DOWN_Y, _unit(side, side_n))
+    if not np.count_nonzero(vertical):
+        return _unit(side, side_n)
+    # model.md §0 fixes (0, −1, 0) for vertical flight; we flip it for descents, so that
+    # starboard(−v) = −starboard(v) holds there too and a vertical head-on pair still separates
+    return np.where(vertical, _DOWN_Y * np.where(v[2] < 0.0, -1.0, 1.0), _unit(side, side_n))
 
 
 def starboard(v: F64) -> F64:
-    """Horizontal right-hand side unit(v × e_z) of (M, 3) velocities; (0, −1, 0) if (near-)vertical."""
+    """Horizontal right-hand side unit(v × e_z) of (M, 3) velocities; if (near-)vertical,
+    (0, −1, 0) climbing and (0, 1, 0) descending (model.md fixes (0, −1, 0): see `_starboard`)."""
     return np.ascontiguousarray(_starboard(np.asarray(v, dtype=np.float64).T).T)
 
 
