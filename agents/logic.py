@@ -186,7 +186,7 @@ class UavLogic:
             arrived = swarm_arrived(fleet, p, fleet.swarm)
             if arrived[row]:
                 return self._left(tick, "arrived")
-            if arrived.any():
+            if np.count_nonzero(arrived):
                 keep = np.flatnonzero(~arrived)
                 for n in np.flatnonzero(arrived):
                     self.peer_gone(states[int(n)].sender, tick.tick)
@@ -202,7 +202,7 @@ class UavLogic:
             else np.zeros(len(others), dtype=np.bool_)
         )
         decision = decide(fleet, focal, pair_i, pair_j, latched, p)
-        self.latched = {others[k] for k in np.flatnonzero(decision.latched).tolist()}
+        self.latched = {others[k] for k in decision.latched.nonzero()[0].tolist()}
         # (latches toward UAVs that are not in this fleet are dropped, as the engine clears them)
         vel = decision.vel  # (1, 3)
         pos = fleet.pos[focal] + vel * p.dt  # the engine's `pos[g] + decision.vel * dt`

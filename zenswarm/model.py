@@ -135,7 +135,7 @@ def _unit(x: F64, n: F64 | None = None) -> F64:
     if n is None:
         n = _norm(x)
     small = n < _EPS
-    if not small.any():
+    if not np.count_nonzero(small):  # (`ndarray.any` goes through a Python wrapper: slower)
         return x / n
     return np.where(small, 0.0, x / np.where(small, 1.0, n))
 
@@ -394,12 +394,12 @@ def _cpa_direction(rel: F64, vi: F64, vj: F64, miss: F64, si: I64, sj: I64, p: P
     speeds = vi_n * _norm(vj)
     sin_a = np.where(speeds > 0, hn / np.where(speeds > 0, speeds, 1.0), 0.0)
     crossing = sin_a >= p.sin_min
-    if crossing.all():
+    if np.count_nonzero(crossing) == crossing.size:
         return crossing_dir
     head_on = ~crossing & (_dot(vi, vj) < 0.0)
     right = _starboard(vi, vi_n)
     fallback = right
-    if (~crossing & ~head_on).any():  # overtaking
+    if np.count_nonzero(~crossing & ~head_on):  # overtaking
         vi_hat = _unit(vi, vi_n)
         m_perp = miss - _dot(miss, vi_hat) * vi_hat
         m_perp_n = _norm(m_perp)
@@ -423,9 +423,10 @@ def constrain(v_old: F64, v_des: F64, fixed_wing: Bool, p: Params) -> F64:
 def _constrain(v_old: F64, v_des: F64, fixed_wing: Bool, p: Params) -> F64:
     """`constrain` on (3, M) arrays."""
     kappa = 1.0 if p.tau_c == 0 else min(1.0, p.dt / p.tau_c)
-    if fixed_wing.all():
+    n_fixed = np.count_nonzero(fixed_wing)
+    if n_fixed == fixed_wing.size:
         return _constrain_fixed_wing(v_old, v_des, kappa, p)
-    if not fixed_wing.any():
+    if not n_fixed:
         return _constrain_quadrotor(v_old, v_des, kappa, p)
     out = np.empty_like(v_old)
     out[:, fixed_wing] = _constrain_fixed_wing(v_old[:, fixed_wing], v_des[:, fixed_wing], kappa, p)
@@ -448,13 +449,13 @@ def _turn_limited(u_old: F64, u_des: F64, kappa: float, theta_max: float) -> F64
         beta = np.minimum(kappa * alpha, theta_max)
         limit = beta < alpha
         cos_b, sin_b = np.cos(beta), np.sin(beta)
-    if not limit.any():
+    if not np.count_nonzero(limit):
         return u_des
     normal = u_des - c * u_old
     normal_n = _norm(normal)
     reversal = normal_n <= _EPS
     normal = _unit(normal, normal_n)
-    if reversal.any():
+    if np.count_nonzero(reversal):
         normal = np.where(reversal, _starboard(u_old), normal)
     rotated = cos_b * u_old + sin_b * normal
     return np.where(limit, rotated, u_des)
@@ -465,7 +466,7 @@ def _pitch_clamped(u: F64, u_old: F64, p: Params) -> F64:
     too_high = u[2] > math.sin(p.pitch_max)
     too_low = u[2] < math.sin(p.pitch_min)
     bad = too_high | too_low
-    if not bad.any():
+    if not np.count_nonzero(bad):
         return u
     zeros = np.zeros(u.shape[1])
     h = _unit(np.stack([u[0], u[1], zeros]))
@@ -521,7 +522,7 @@ def swarm_goal_distance(fleet: Fleet, inverse: I64 | None = None) -> F64:
     """Per UAV: the distance [m] from its swarm's centroid to its end point (see `swarm_arrived`)."""
     if inverse is None:
         inverse = np.unique(fleet.swarm, return_inverse=True)[1]
-    n_swarms = int(inverse.max()) + 1 if len(inverse) else 0
-    count = np.bincount(inverse, minlength=n_swarms)
+    count = np.bincount(inverse)  # its length is the number of swarms, max(inverse) + 1
+    n_swarms = len(count)
     centroid = _sum_per_focal(inverse, fleet.pos.T, n_swarms) / count
     return _norm(centroid.take(inverse, axis=1) - fleet.goal.T)
