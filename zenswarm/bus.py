@@ -21,7 +21,7 @@ import json
 import os
 import signal
 import threading
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator
 from types import TracebackType
 from typing import Any, Generic, NamedTuple, Self, TypeVar
 
@@ -140,12 +140,17 @@ class _ChannelBridge(_Bridge[Sample]):
     takes the states in the same batch, in arrival order. While `eager`, the channel is polled
     every `POLL_S` for anything new (a tick waiting for late peer states).
 
-    A wake-up can overtake its sample on the way into the channel; the bridge then re-polls until
-    the sample shows up (bounded by `CATCH_UP_S`).
+    A wake-up can overtake its sample on the way into the channel. The wake-up callbacks therefore
+    note each urgent payload they announce, and the loop keeps polling until every announced
+    payload has come out of the channel: first yielding the CPU (`SPINS` times), then every
+    `POLL_S`, then every `SLOW_POLL_S`. Only after `GIVE_UP_S` is an announcement dropped (a sample
+    that reached a wake-up subscriber declared just before the channel, at subscription time).
     """
 
     POLL_S = 0.001
-    CATCH_UP_S = 0.05
+    SLOW_POLL_S = 0.01
+    FAST_S = 0.05
+    GIVE_UP_S = 5.0
     SPINS = 200
 
     def __init__(self, loop: asyncio.AbstractEventLoop, prefixes: tuple[str, ...]) -> None:
@@ -153,12 +158,20 @@ class _ChannelBridge(_Bridge[Sample]):
         self.eager = False
         self.fifo: Any = None  # the zenoh subscriber with the FIFO channel
         self._prefixes = prefixes
-        self._signals = [0] * len(prefixes)  # wake-ups per prefix (each written by one thread)
+        self._lock = threading.Lock()
+        self._announced: collections.Counter[bytes] = collections.Counter()  # woken for, not pulled
+        self._early: collections.Counter[bytes] = collections.Counter()  # pulled before announced
         self._found = 0  # urgent samples pulled from the channel
         self._delivered = 0  # ... of which the consumer was told about
 
-    def signal(self, n: int) -> None:  # callback thread of the wake subscription n
-        self._signals[n] += 1
+    def signal(self, payload: bytes) -> None:  # callback thread of a wake subscription
+        with self._lock:
+            if self._early[payload]:  # already pulled (and so delivered): nothing to wait for
+                self._early[payload] -= 1
+                if not self._early[payload]:
+                    del self._early[payload]
+                return
+            self._announced[payload] += 1
         self._wake()
 
     def _pull(self) -> None:
@@ -169,9 +182,17 @@ class _ChannelBridge(_Bridge[Sample]):
         while (s := fifo.try_recv()) is not None:
             if s.kind == put:
                 key = str(s.key_expr)
-                items.append(Sample(key, s.payload.to_bytes()))
+                payload = s.payload.to_bytes()
+                items.append(Sample(key, payload))
                 if key.startswith(prefixes):
                     self._found += 1
+                    with self._lock:
+                        if self._announced[payload]:
+                            self._announced[payload] -= 1
+                            if not self._announced[payload]:
+                                del self._announced[payload]
+                        else:
+                            self._early[payload] += 1
 
     def _due(self) -> bool:
         self._pull()
@@ -185,23 +206,29 @@ class _ChannelBridge(_Bridge[Sample]):
         while not self._due():
             if self.closed:
                 raise StopAsyncIteration
-            if sum(self._signals) > self._found:  # woken for a sample still on its way in
+            if self._announced:  # woken for a sample still on its way in
                 # zenoh's receive thread is about to push it (no GIL needed): yield the CPU a few
                 # times first; an event-loop timer would cost a whole millisecond (epoll's unit)
-                catch_up = loop.time() + self.CATCH_UP_S
+                start = loop.time()
                 spins = 0
-                while sum(self._signals) > self._found and loop.time() < catch_up:
+                while self._announced and not self.closed:
+                    waited = loop.time() - start
+                    if waited > self.GIVE_UP_S:
+                        with self._lock:
+                            self._announced.clear()
+                        break
                     if spins < self.SPINS:
                         os.sched_yield()
                     else:
-                        await asyncio.sleep(self.POLL_S)
+                        await asyncio.sleep(self.POLL_S if waited < self.FAST_S else self.SLOW_POLL_S)
                     spins += 1
                     self._pull()
-                self._found = max(self._found, sum(self._signals))  # (resync if it never came)
                 continue
             self._event.clear()
-            if self._due():
+            if self._due():  # (it counts the delivery: leave now, do not test it again)
                 break
+            if self._announced:
+                continue
             await self._wait()
 
     async def _wait(self) -> None:
@@ -351,14 +378,18 @@ class Bus:
                 raise ValueError(f"wake_on prefixes must end in '/': {wake_on}")
             lazy = _ChannelBridge(loop, wake_on)
 
-            def waker(n: int) -> Callable[[Any], None]:
-                return lambda _sample: lazy.signal(n)
+            put_kind = zenoh.SampleKind.PUT
+
+            def waker(sample: Any) -> None:
+                if sample.kind == put_kind:  # (the channel side keeps PUTs only, too)
+                    lazy.signal(sample.payload.to_bytes())
 
             # the wake-ups first: a sample that reaches only them is waited for, then given up
+            # (`GIVE_UP_S`); declared after the channel, 1 in 3 N=50 launches lost the Start
             wakers = [
                 self.session.declare_subscriber(
                     f"{prefix}**",
-                    zenoh.handlers.Callback(waker(n), drop=lazy.close if n == 0 else None),
+                    zenoh.handlers.Callback(waker, drop=lazy.close if n == 0 else None),
                     allowed_origin=origin,
                 )
                 for n, prefix in enumerate(wake_on)
