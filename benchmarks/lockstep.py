@@ -2,7 +2,10 @@
 
 full:  `zenswarm launch` (router, recorder, clock, N UAV processes running the model);
 floor: the same router and clock with N processes that answer every tick with a same-size
-       `UavState` (no model, no recorder).
+       `UavState` (no model, no recorder), on the same asyncio `Bus` as the UAVs;
+raw:   the same router, but a synchronous clock and N synchronous agents on plain zenoh FIFO
+       `recv()` loops (no asyncio, no decoding): what the transport alone allows. The `floor` is
+       the reference of the ratio; `raw` shows what our asyncio shell itself costs.
 
 Both rates come from the clock (ticks / wall time from Start to Stop). RSS per UAV process is read
 from /proc mid-run. Prints a table and writes benchmarks/results/lockstep.json. Not a test.
@@ -23,6 +26,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a script from a checkout
@@ -133,11 +137,32 @@ def run_floor(scn: Path, out: Path, ids: list[str]) -> dict[str, float]:
     return {"ticks_per_s": clock_rate(clock_log), "rss_mb_per_uav": sum(rss) / max(1, len(rss))}
 
 
+def bench_state(run_id: str, uav_id: str, seq: int, tick: int) -> bytes:
+    """A UAV's encoded `UavState` of the size the full system sends (fixed numbers, no model)."""
+    from zenswarm.messages import SCHEMA_VERSION, UavState, encode
+
+    return encode(
+        UavState(
+            v=SCHEMA_VERSION,
+            run_id=run_id,
+            sender=uav_id,
+            seq=seq,
+            tick=tick,
+            t=tick * 0.1,
+            swarm=f"S{(int(uav_id[3:]) - 1) // 10}",
+            uav_type="fixed_wing",
+            pos=(1.1, 2.2, 3.3),
+            vel=(5.1, 0.1, 0.1),
+            goal=(5000.0, 0.1, 0.1),
+        )
+    )
+
+
 async def floor_agent(ep: str, run_id: str, uav_id: str) -> None:
     """Answer each tick with a same-size UavState; no model."""
     from zenswarm import keys
     from zenswarm.bus import Bus
-    from zenswarm.messages import SCHEMA_VERSION, Inbox, Start, Stop, Tick, UavState, encode
+    from zenswarm.messages import Inbox, Start, Stop, Tick
 
     inbox = Inbox(run_id)
     swarm = f"S{(int(uav_id[3:]) - 1) // 10}"
@@ -147,21 +172,7 @@ async def floor_agent(ep: str, run_id: str, uav_id: str) -> None:
     def state(tick: int) -> bytes:
         nonlocal seq
         seq += 1
-        return encode(
-            UavState(
-                v=SCHEMA_VERSION,
-                run_id=run_id,
-                sender=uav_id,
-                seq=seq - 1,
-                tick=tick,
-                t=tick * 0.1,
-                swarm=swarm,
-                uav_type="fixed_wing",
-                pos=(1.1, 2.2, 3.3),
-                vel=(5.1, 0.1, 0.1),
-                goal=(5000.0, 0.1, 0.1),
-            )
-        )
+        return bench_state(run_id, uav_id, seq - 1, tick)
 
     async with Bus(ep) as bus:
         # subscribed exactly like a UAV: peer states queue, the tick wakes the loop
@@ -180,6 +191,115 @@ async def floor_agent(ep: str, run_id: str, uav_id: str) -> None:
                     return
 
 
+def run_raw(scn: Path, out: Path, ids: list[str]) -> dict[str, float]:
+    """Router + `raw-clock` + N `raw-agent` processes (sync zenoh, no asyncio)."""
+    from zenswarm.commands.launch import free_loopback_endpoint
+    from zenswarm.scenario import load_scenario
+
+    out.mkdir(parents=True, exist_ok=True)
+    ep = free_loopback_endpoint()
+    run_id = f"raw-{len(ids)}"
+    ticks = round(load_scenario(scn).params.t_max / load_scenario(scn).params.dt)
+    router = subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env())
+    time.sleep(1.0)
+    log = out / "clock.log"
+    with open(log, "wb") as fh:
+        me = [sys.executable, __file__]
+        clock = subprocess.Popen(
+            [*me, "raw-clock", ep, run_id, str(len(ids)), str(ticks)], env=env(), stderr=fh
+        )
+        agents = [subprocess.Popen([*me, "raw-agent", ep, run_id, u], env=env()) for u in ids]
+        clock.wait(600)
+    for a in agents:
+        a.wait(30)
+    router.terminate()
+    router.wait(30)
+    return {"ticks_per_s": clock_rate(log)}
+
+
+def _raw_session(ep: str) -> Any:
+    import zenoh
+
+    from zenswarm.bus import _config
+
+    return zenoh.open(_config("client.json5", connect=ep))
+
+
+def raw_clock(ep: str, run_id: str, n: int, ticks: int) -> None:
+    """Publish tick k, wait for N state samples, repeat; print the rate (sync zenoh)."""
+    import zenoh
+
+    from zenswarm import keys
+    from zenswarm.messages import SCHEMA_VERSION, Tick, encode
+
+    session = _raw_session(ep)
+    try:
+        states = session.declare_subscriber(keys.all_states(run_id), zenoh.handlers.FifoChannel(1 << 16))
+        tick_pub = session.declare_publisher(
+            keys.tick(run_id), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        while len(list(session.liveliness().get(keys.all_alive(run_id, "uav")))) < n:
+            time.sleep(0.2)
+
+        def tick(k: int) -> bytes:
+            msg = Tick(
+                v=SCHEMA_VERSION,
+                run_id=run_id,
+                sender="clock",
+                seq=k,
+                tick=k,
+                t=k * 0.1,
+                mode="lockstep",
+                n_states=n,
+            )
+            return encode(msg)
+
+        t0 = time.monotonic()
+        for k in range(1, ticks + 1):
+            tick_pub.put(tick(k))
+            for _ in range(n):
+                states.recv()
+        wall = time.monotonic() - t0
+        tick_pub.put(b"stop")
+        time.sleep(0.5)
+        print(f"raw clock: {ticks} ticks in {wall:.1f} s wall, {ticks / wall:.1f} ticks/s", file=sys.stderr)
+    finally:
+        session.close()
+
+
+def raw_agent(ep: str, run_id: str, uav_id: str) -> None:
+    """Answer each tick with a same-size `UavState`; peer states are received, not decoded."""
+    import zenoh
+
+    from zenswarm import keys
+
+    swarm = f"S{(int(uav_id[3:]) - 1) // 10}"
+    session = _raw_session(ep)
+    try:
+        sub = session.declare_subscriber(
+            f"{keys.run_root(run_id)}/**",
+            zenoh.handlers.FifoChannel(1 << 16),
+            allowed_origin=zenoh.Locality.REMOTE,
+        )
+        pub = session.declare_publisher(
+            keys.state(run_id, swarm, uav_id), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        token = session.liveliness().declare_token(keys.alive(run_id, "uav", uav_id))
+        tick_key = keys.tick(run_id)
+        seq = 0
+        while True:
+            sample = sub.recv()
+            if str(sample.key_expr) != tick_key:
+                continue
+            if sample.payload.to_bytes() == b"stop":
+                break
+            seq += 1
+            pub.put(bench_state(run_id, uav_id, seq, seq))
+        token.undeclare()
+    finally:
+        session.close()
+
+
 def median_run(runs: list[dict[str, float]]) -> dict[str, float]:
     """Per-field medians of repeated runs."""
     return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
@@ -188,6 +308,12 @@ def median_run(runs: list[dict[str, float]]) -> dict[str, float]:
 def main() -> int:
     if len(sys.argv) > 1 and sys.argv[1] == "floor-agent":
         asyncio.run(floor_agent(*sys.argv[2:5]))
+        return 0
+    if len(sys.argv) > 1 and sys.argv[1] == "raw-agent":
+        raw_agent(*sys.argv[2:5])
+        return 0
+    if len(sys.argv) > 1 and sys.argv[1] == "raw-clock":
+        raw_clock(sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5]))
         return 0
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -207,28 +333,32 @@ def main() -> int:
             scn = Path(tmp) / f"bench-{n}.toml"
             scn.write_text(scenario_toml(n, ticks))
             ids = load_scenario(scn).ids
-            fulls, floors = [], []
-            for r in range(args.repeat):  # interleaved, so a slow spell of the machine hits both
+            fulls, floors, raws = [], [], []
+            for r in range(args.repeat):  # interleaved, so a slow spell of the machine hits all
                 fulls.append(run_full(scn, Path(tmp) / f"full-{n}-{r}", n))
                 floors.append(run_floor(scn, Path(tmp) / f"floor-{n}-{r}", ids))
-            full, floor = median_run(fulls), median_run(floors)
+                raws.append(run_raw(scn, Path(tmp) / f"raw-{n}-{r}", ids))
+            full, floor, raw = median_run(fulls), median_run(floors), median_run(raws)
             ratio = full["ticks_per_s"] / floor["ticks_per_s"] if floor["ticks_per_s"] else float("nan")
             row = {
                 "n": n,
                 "ticks": ticks,
                 "full": full,
                 "floor": floor,
+                "raw": raw,
                 "ratio": ratio,
-                "runs": [fulls, floors],
+                "runs": [fulls, floors, raws],
             }
             rows.append(row)
             spread = ", ".join(
-                f"{a['ticks_per_s']:.0f}/{b['ticks_per_s']:.0f}" for a, b in zip(fulls, floors, strict=True)
+                f"{a['ticks_per_s']:.0f}/{b['ticks_per_s']:.0f}/{c['ticks_per_s']:.0f}"
+                for a, b, c in zip(fulls, floors, raws, strict=True)
             )
             print(
                 f"N={n:4d} ticks={ticks:4d}  full {full['ticks_per_s']:7.1f} ticks/s "
                 f"({full['rss_mb_per_uav']:.0f} MB/UAV)  floor {floor['ticks_per_s']:7.1f} ticks/s "
-                f"({floor['rss_mb_per_uav']:.0f} MB/UAV)  ratio {ratio:.2f}   (runs full/floor: {spread})",
+                f"({floor['rss_mb_per_uav']:.0f} MB/UAV)  ratio {ratio:.2f}  "
+                f"raw {raw['ticks_per_s']:7.1f} ticks/s   (runs full/floor/raw: {spread})",
                 flush=True,
             )
     results = ROOT / "benchmarks" / "results"
