@@ -132,6 +132,16 @@ class _Bridge(Generic[T]):
         return out
 
 
+def _take_one(counts: collections.Counter[bytes], key: bytes) -> bool:
+    """Remove one `key` from `counts`; False if it held none."""
+    n = counts.get(key, 0)
+    if n > 1:
+        counts[key] = n - 1
+    elif n == 1:
+        del counts[key]
+    return n > 0
+
+
 class _ChannelBridge(_Bridge[Sample]):
     """A *lazy* subscription: samples wait in a zenoh FIFO channel (filled by zenoh's RX thread, no
     Python per sample, no GIL) and the event loop wakes only for samples under the `wake_on` key
@@ -166,10 +176,7 @@ class _ChannelBridge(_Bridge[Sample]):
 
     def signal(self, payload: bytes) -> None:  # callback thread of a wake subscription
         with self._lock:
-            if self._early[payload]:  # already pulled (and so delivered): nothing to wait for
-                self._early[payload] -= 1
-                if not self._early[payload]:
-                    del self._early[payload]
+            if _take_one(self._early, payload):  # already pulled (so delivered): nothing to wait for
                 return
             self._announced[payload] += 1
         self._wake()
@@ -187,11 +194,7 @@ class _ChannelBridge(_Bridge[Sample]):
                 if key.startswith(prefixes):
                     self._found += 1
                     with self._lock:
-                        if self._announced[payload]:
-                            self._announced[payload] -= 1
-                            if not self._announced[payload]:
-                                del self._announced[payload]
-                        else:
+                        if not _take_one(self._announced, payload):
                             self._early[payload] += 1
 
     def _due(self) -> bool:
