@@ -137,6 +137,11 @@ def run_floor(scn: Path, out: Path, ids: list[str]) -> dict[str, float]:
     return {"ticks_per_s": clock_rate(clock_log), "rss_mb_per_uav": sum(rss) / max(1, len(rss))}
 
 
+def bench_swarm(uav_id: str) -> str:
+    """The swarm label `scenario_toml` gives `uav_id` (swarms of 10: uav1-10 in S0, ...)."""
+    return f"S{(int(uav_id[3:]) - 1) // 10}"
+
+
 def bench_state(run_id: str, uav_id: str, seq: int, tick: int) -> bytes:
     """A UAV's encoded `UavState` of the size the full system sends (fixed numbers, no model)."""
     from zenswarm.messages import SCHEMA_VERSION, UavState, encode
@@ -149,7 +154,7 @@ def bench_state(run_id: str, uav_id: str, seq: int, tick: int) -> bytes:
             seq=seq,
             tick=tick,
             t=tick * 0.1,
-            swarm=f"S{(int(uav_id[3:]) - 1) // 10}",
+            swarm=bench_swarm(uav_id),
             uav_type="fixed_wing",
             pos=(1.1, 2.2, 3.3),
             vel=(5.1, 0.1, 0.1),
@@ -165,7 +170,7 @@ async def floor_agent(ep: str, run_id: str, uav_id: str) -> None:
     from zenswarm.messages import Inbox, Start, Stop, Tick
 
     inbox = Inbox(run_id)
-    swarm = f"S{(int(uav_id[3:]) - 1) // 10}"
+    swarm = bench_swarm(uav_id)
     key = keys.state(run_id, swarm, uav_id)
     seq = 0
 
@@ -199,7 +204,8 @@ def run_raw(scn: Path, out: Path, ids: list[str]) -> dict[str, float]:
     out.mkdir(parents=True, exist_ok=True)
     ep = free_loopback_endpoint()
     run_id = f"raw-{len(ids)}"
-    ticks = round(load_scenario(scn).params.t_max / load_scenario(scn).params.dt)
+    params = load_scenario(scn).params
+    ticks = round(params.t_max / params.dt)
     router = subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env())
     time.sleep(1.0)
     log = out / "clock.log"
@@ -273,7 +279,7 @@ def raw_agent(ep: str, run_id: str, uav_id: str) -> None:
 
     from zenswarm import keys
 
-    swarm = f"S{(int(uav_id[3:]) - 1) // 10}"
+    swarm = bench_swarm(uav_id)
     session = _raw_session(ep)
     try:
         sub = session.declare_subscriber(
