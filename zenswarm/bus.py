@@ -145,7 +145,8 @@ def _take_one(counts: collections.Counter[bytes], key: bytes) -> bool:
 class _ChannelBridge(_Bridge[Sample]):
     """A *lazy* subscription: samples wait in a zenoh FIFO channel (filled by zenoh's RX thread, no
     Python per sample, no GIL) and the event loop wakes only for samples under the `wake_on` key
-    prefixes, through small callback subscriptions that carry no data. A lockstep UAV thus wakes
+    prefixes, through small callback subscriptions that deliver nothing (they only note which
+    payload they woke the loop for). A lockstep UAV thus wakes
     once per tick (the clock's tick, which follows the N peer states on the router's link) and
     takes the states in the same batch, in arrival order. While `eager`, the channel is polled
     every `POLL_S` for anything new (a tick waiting for late peer states).
