@@ -7,7 +7,8 @@ engine's row for this UAV (`zenswarm.engine.Engine.step`), bit for bit, in locks
 
 * at tick k+1 the fleet is every live UAV's tick-k state (own included) in canonical id order;
 * if k > 0 and `swarm_arrived` says our swarm arrived, we leave (our tick-k state is our last
-  sample); otherwise arrived UAVs are dropped and `decide` runs with us as the only focal UAV;
+  sample; the test is skipped while the engine's speed bound rules an arrival out); otherwise
+  arrived UAVs are dropped and `decide` runs with us as the only focal UAV;
 * `latched` is the set of peer ids toward which our previous decision set the CPA latch.
 
 Realtime mode decides from the newest state of each peer not after tick k; a stale one (the peer
@@ -24,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState, vec3
-from zenswarm.model import Fleet, canonical_order, decide, dense_pairs, swarm_arrived
+from zenswarm.model import Fleet, canonical_order, decide, dense_pairs, swarm_goal_distance
 from zenswarm.params import Params
 from zenswarm.scenario import Uav
 
@@ -88,6 +89,7 @@ class Snapshot:
 
     states: list[UavState]
     row: int
+    senders: tuple[str, ...]  # of `states`, in arrival order (a key of the membership)
 
 
 class UavLogic:
@@ -103,8 +105,9 @@ class UavLogic:
         self.mode: Mode = "lockstep"
         self.stale_total = 0
         self._seq = 0
-        self._order: dict[tuple[str, ...], list[int]] = {}
+        self._order: dict[tuple[str, ...], tuple[list[int], int]] = {}  # senders -> (order, our row)
         self._pair_cache: dict[tuple[int, int], tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
+        self._arrival_check: tuple[int, tuple[str, ...]] = (1, ())  # (next tick to test, of fleet)
         self.state = self._make_state(0, me.position, me.velocity)
 
     # -- inputs ---------------------------------------------------------------------------------
@@ -143,12 +146,12 @@ class UavLogic:
             others = [self._extrapolated(s, k) for s in self.peers.latest_upto(k)]
         states = [*others, self.state]
         senders = tuple(s.sender for s in states)
-        order = self._order.get(senders)
-        if order is None:  # the membership rarely changes: sort once per distinct set
-            order = self._order[senders] = canonical_order(list(senders))
-        ordered = [states[n] for n in order]
-        row = next(n for n, s in enumerate(ordered) if s.sender == self.me.id)
-        return Snapshot(ordered, row)
+        cached = self._order.get(senders)
+        if cached is None:  # the membership rarely changes: sort once per distinct set
+            order = canonical_order(list(senders))
+            cached = self._order[senders] = (order, order.index(len(states) - 1))  # we come last
+        order, row = cached
+        return Snapshot([states[n] for n in order], row, senders)
 
     def coast_to(self, k: int) -> int:
         """Realtime, when this process fell behind the clock: fly straight on (constant velocity)
@@ -181,9 +184,10 @@ class UavLogic:
         snap = self.snapshot(tick)
         states, row = snap.states, snap.row
         fleet = fleet_of(states)
-        if tick.tick - 1 > 0:
+        if self._arrival_possible(tick, snap.senders):
             # fleet_of codes the swarms present as 0..S-1, which is the inverse np.unique would give
-            arrived = swarm_arrived(fleet, p, fleet.swarm)
+            dist = swarm_goal_distance(fleet, fleet.swarm)
+            arrived = dist < p.goal_radius  # what `swarm_arrived` computes
             if arrived[row]:
                 return self._left(tick, "arrived")
             if np.count_nonzero(arrived):
@@ -193,6 +197,8 @@ class UavLogic:
                 states = [states[int(n)] for n in keep]
                 row = int(np.flatnonzero(keep == row)[0])
                 fleet = fleet_of(states)
+            else:
+                self._no_arrival_until(tick, snap.senders, fleet, dist)
         focal = np.array([row], dtype=np.int64)
         pair_i, pair_j = self._pairs(len(states), row)
         others = [s.sender for n, s in enumerate(states) if n != row]  # the ids of pair_j, in order
@@ -210,6 +216,29 @@ class UavLogic:
         if tick.tick % PRUNE_EVERY == 0:  # pruning only frees memory: it never changes a snapshot
             self.peers.prune(tick.tick - 1)
         return self.state
+
+    def _arrival_possible(self, tick: Tick, senders: tuple[str, ...]) -> bool:
+        """Whether a swarm of the tick-1 fleet (of `senders`) may have arrived; if not, the test
+        is skipped (its answer is known: no)."""
+        if tick.tick - 1 <= 0:
+            return False
+        if tick.mode != "lockstep":  # dead-reckoned peers jump when their fresh state comes in
+            return True
+        at, of = self._arrival_check
+        return tick.tick - 1 >= at or senders != of
+
+    def _no_arrival_until(
+        self, tick: Tick, senders: tuple[str, ...], fleet: Fleet, dist: NDArray[np.float64]
+    ) -> None:
+        """No swarm of `fleet` arrived: skip the test while none can (the engine's bound). A centroid
+        moves at most v_max·dt per tick, and no UAV flies faster than max(v0, its speed now) (the
+        constraints are convex), as long as the fleet keeps its members."""
+        p = self.params
+        vel = fleet.vel
+        speed = float(np.sqrt((vel * vel).sum(axis=1)).max())
+        v_bound = 1.01 * max(p.v0, speed)
+        steps_away = int((float(dist.min()) - p.goal_radius) / (v_bound * p.dt))
+        self._arrival_check = (tick.tick - 1 + max(steps_away, 1), senders)
 
     def _pairs(self, n: int, row: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """`dense_pairs(n, [row])`, cached: (row, j) for every j != row, in j order."""
@@ -257,7 +286,7 @@ class UavLogic:
 def fleet_of(states: list[UavState]) -> Fleet:
     """A `Fleet` of `states` (already in canonical order); swarm codes rank the labels present."""
     swarm, fixed_wing = _membership(tuple((s.swarm, s.uav_type) for s in states))
-    rows = np.array([x for s in states for x in s.pos + s.vel + s.goal], dtype=np.float64).reshape(-1, 9)
+    rows = np.array([s.pos + s.vel + s.goal for s in states], dtype=np.float64).reshape(-1, 9)
     # column views: the model's operations are elementwise or copy first, so strides do not matter
     return Fleet(pos=rows[:, 0:3], vel=rows[:, 3:6], swarm=swarm, goal=rows[:, 6:9], fixed_wing=fixed_wing)
 

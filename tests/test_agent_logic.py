@@ -13,8 +13,14 @@ from zenswarm.scenario import Scenario, load_scenario
 RUN = "t"
 
 
-def fly_in_memory(scenario: Scenario, mode: str = "lockstep") -> np.ndarray:
-    """Every UAV's logic, messages delivered in memory in lockstep; returns positions (T, N, 3)."""
+def fly_in_memory(
+    scenario: Scenario, mode: str = "lockstep", lose: dict[str, int] | None = None
+) -> np.ndarray:
+    """Every UAV's logic, messages delivered in memory in lockstep; returns positions (T, N, 3).
+
+    `lose` maps UAV ids to the tick L at which they vanish (as the clock's `Lost`): no state from L on.
+    """
+    lose = lose or {}
     p = scenario.params
     ids = scenario.ids
     logics = {u.id: UavLogic(u, p, RUN) for u in scenario.uavs}
@@ -37,6 +43,10 @@ def fly_in_memory(scenario: Scenario, mode: str = "lockstep") -> np.ndarray:
     pos[0] = [u.position for u in scenario.uavs]
     k = 0
     while current and k < total:
+        for i in [i for i, at in lose.items() if at == k + 1 and i in logics]:
+            del logics[i]
+            for lg in logics.values():
+                lg.peer_gone(i, k + 1)
         for s in current.values():
             for i, lg in logics.items():
                 lg.peer_state(s) if i != s.sender else None
@@ -164,3 +174,17 @@ def test_realtime_dead_reckons_stale_peers_and_counts_them() -> None:
     moved = next(s for s in snap.states if s.sender == peer.id)
     assert moved.pos[0] == pytest.approx(peer.position[0] + peer.velocity[0] * 0.2)
     assert lg.stale_total == 1
+
+
+@pytest.mark.slow
+def test_skipping_arrival_tests_that_cannot_succeed_changes_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A UAV tests for arrivals only when one is possible (the engine's speed bound), and again at
+    once when the fleet loses a member, whose centroid then jumps. Losing uav5 three ticks before
+    its swarm arrives moves the arrival; a bound kept across the loss missed that (found by search)."""
+    scenario = load_scenario("scenarios/paper-4.toml")
+    lose = {"uav5": 1546}
+    skipping = fly_in_memory(scenario, lose=lose)
+    monkeypatch.setattr(UavLogic, "_arrival_possible", lambda self, tick, senders: tick.tick > 1)
+    every_tick = fly_in_memory(scenario, lose=lose)
+    assert skipping.shape == every_tick.shape
+    assert np.array_equal(skipping, every_tick, equal_nan=True)
