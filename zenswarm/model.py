@@ -346,11 +346,14 @@ def _forces(
 
     # repulsion (eq 5-6), mean over the interacting neighbours R_i
     rep = repulse.nonzero()[0]
-    r_r = r[rep]
-    away = -rel.take(rep, axis=1) / np.maximum(r_r, p.r_min)
-    rep_i = pair_i[rep]
-    k_sep = p.k if gains is None else gains.k.take(rep_i)
-    f_sep, _ = _mean_per_focal(rep_i, (k_sep * psi(r_r, p.d_sep, p.r_min)) * away, n)
+    if len(rep):
+        r_r = r[rep]
+        away = -rel.take(rep, axis=1) / np.maximum(r_r, p.r_min)
+        rep_i = pair_i[rep]
+        k_sep = p.k if gains is None else gains.k.take(rep_i)
+        f_sep, _ = _mean_per_focal(rep_i, (k_sep * psi(r_r, p.d_sep, p.r_min)) * away, n)
+    else:  # what the mean over no neighbours gives (0 / 1), without a dozen calls on empty arrays
+        f_sep = np.zeros((3, n))
 
     # alignment (eq 7-10) and cohesion (eq 11) over S_i: one mean of the rows (a_ij, p_ij)
     s = in_s.nonzero()[0]
