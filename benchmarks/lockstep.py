@@ -346,6 +346,7 @@ def main() -> int:
                 raws.append(run_raw(scn, Path(tmp) / f"raw-{n}-{r}", ids))
             full, floor, raw = median_run(fulls), median_run(floors), median_run(raws)
             ratio = full["ticks_per_s"] / floor["ticks_per_s"] if floor["ticks_per_s"] else float("nan")
+            pair_ratios = [a["ticks_per_s"] / b["ticks_per_s"] for a, b in zip(fulls, floors, strict=True)]
             row = {
                 "n": n,
                 "ticks": ticks,
@@ -353,6 +354,7 @@ def main() -> int:
                 "floor": floor,
                 "raw": raw,
                 "ratio": ratio,
+                "pair_ratios": pair_ratios,
                 "runs": [fulls, floors, raws],
             }
             rows.append(row)
@@ -363,7 +365,8 @@ def main() -> int:
             print(
                 f"N={n:4d} ticks={ticks:4d}  full {full['ticks_per_s']:7.1f} ticks/s "
                 f"({full['rss_mb_per_uav']:.0f} MB/UAV)  floor {floor['ticks_per_s']:7.1f} ticks/s "
-                f"({floor['rss_mb_per_uav']:.0f} MB/UAV)  ratio {ratio:.2f}  "
+                f"({floor['rss_mb_per_uav']:.0f} MB/UAV)  ratio {ratio:.2f} "
+                f"(pairs {min(pair_ratios):.2f}-{max(pair_ratios):.2f})  "
                 f"raw {raw['ticks_per_s']:7.1f} ticks/s   (runs full/floor/raw: {spread})",
                 flush=True,
             )
