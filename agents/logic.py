@@ -25,7 +25,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState, vec3
-from zenswarm.model import Fleet, canonical_order, decide, dense_pairs, swarm_goal_distance
+from zenswarm.model import (
+    Fleet,
+    canonical_order,
+    decide,
+    dense_pairs,
+    speed_bound,
+    steps_before_arrival,
+    swarm_goal_distance,
+)
 from zenswarm.params import Params
 from zenswarm.scenario import Uav
 
@@ -230,15 +238,9 @@ class UavLogic:
     def _no_arrival_until(
         self, tick: Tick, senders: tuple[str, ...], fleet: Fleet, dist: NDArray[np.float64]
     ) -> None:
-        """No swarm of `fleet` arrived: skip the test while none can (the engine's bound). A centroid
-        moves at most v_max·dt per tick, and no UAV flies faster than max(v0, its speed now) (the
-        constraints are convex), as long as the fleet keeps its members."""
-        p = self.params
-        vel = fleet.vel
-        speed = float(np.sqrt((vel * vel).sum(axis=1)).max())
-        v_bound = 1.01 * max(p.v0, speed)
-        steps_away = int((float(dist.min()) - p.goal_radius) / (v_bound * p.dt))
-        self._arrival_check = (tick.tick - 1 + max(steps_away, 1), senders)
+        """No swarm of `fleet` arrived: skip the test while none can, as the engine does."""
+        steps = steps_before_arrival(dist, speed_bound(fleet.vel, self.params), self.params)
+        self._arrival_check = (tick.tick - 1 + steps, senders)
 
     def _pairs(self, n: int, row: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """`dense_pairs(n, [row])`, cached: (row, j) for every j != row, in j order."""

@@ -17,7 +17,17 @@ from typing import Literal
 import numpy as np
 from scipy.spatial import cKDTree
 
-from zenswarm.model import F64, I64, Bool, Fleet, decide, dense_pairs, swarm_goal_distance
+from zenswarm.model import (
+    F64,
+    I64,
+    Bool,
+    Fleet,
+    decide,
+    dense_pairs,
+    speed_bound,
+    steps_before_arrival,
+    swarm_goal_distance,
+)
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
@@ -88,8 +98,7 @@ class Engine:
         self.step_count = 0
         # Arrival is checked only when it is possible: a centroid moves at most v_max·dt per step, and
         # no UAV ever flies faster than max(v0, its initial speed) (the constraints are convex).
-        speeds = np.sqrt((self.vel * self.vel).sum(axis=1)) if n else np.zeros(1)
-        self._v_bound = 1.01 * max(self.params.v0, float(speeds.max()))
+        self._v_bound = speed_bound(self.vel, self.params)
         self._next_arrival_check = 1
         labels = scenario.labels
         self.arrival_time: dict[str, float | None] = dict.fromkeys(labels)
@@ -171,8 +180,7 @@ class Engine:
         dist = swarm_goal_distance(sub, self._swarm_index)
         arrived = dist < p.goal_radius  # what `swarm_arrived` computes
         if not arrived.any():
-            steps_away = int((float(dist.min()) - p.goal_radius) / (self._v_bound * p.dt))
-            self._next_arrival_check = self.step_count + max(steps_away, 1)
+            self._next_arrival_check = self.step_count + steps_before_arrival(dist, self._v_bound, p)
             return
         labels = self.scenario.labels
         for code in np.unique(sub.swarm[arrived]):

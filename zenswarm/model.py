@@ -521,6 +521,20 @@ def swarm_arrived(fleet: Fleet, p: Params, inverse: I64 | None = None) -> Bool:
     return np.asarray(swarm_goal_distance(fleet, inverse) < p.goal_radius)
 
 
+def speed_bound(vel: F64, p: Params) -> float:
+    """A speed [m/s] no UAV of velocities `vel` (M, 3) will ever exceed: the constraints are convex,
+    so a UAV flies at most max(v0, its speed now); 1 % is added for rounding."""
+    speeds = np.sqrt((vel * vel).sum(axis=1)) if len(vel) else np.zeros(1)
+    return 1.01 * max(p.v0, float(speeds.max()))
+
+
+def steps_before_arrival(goal_distance: F64, v_bound: float, p: Params) -> int:
+    """Steps (≥ 1) before any swarm can be within `goal_radius`, its centroid now `goal_distance`
+    [m] (per UAV, `swarm_goal_distance`) from its end point and moving at most `v_bound` [m/s].
+    Both runtimes skip the arrival test meanwhile (its answer is known), while the fleet keeps its members."""
+    return max(int((float(goal_distance.min()) - p.goal_radius) / (v_bound * p.dt)), 1)
+
+
 def swarm_goal_distance(fleet: Fleet, inverse: I64 | None = None) -> F64:
     """Per UAV: the distance [m] from its swarm's centroid to its end point (see `swarm_arrived`)."""
     if inverse is None:
