@@ -43,8 +43,10 @@ SILENCE_TIMEOUT_S = 60.0
 """No message at all for this long means the clock (or the router) is gone."""
 SNAPSHOT_TIMEOUT_S = 20.0
 """Lockstep: the longest wait for the peer states a tick announced."""
-REALTIME_GRACE = 0.9
-"""Realtime: wait at most this fraction of a tick period for the peers' previous-tick states."""
+REALTIME_GRACE = 0.3
+"""Realtime: wait at most this fraction of a tick period for the peers' previous-tick states. Short,
+so that a UAV publishes on time even when a peer is late: a long wait (0.9) made late UAVs delay
+the others in a cascade, and under load each UAV coasted through 5-20x more ticks."""
 
 
 class AgentError(ServiceError):

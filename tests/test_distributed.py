@@ -175,9 +175,10 @@ def test_realtime_at_rate_10_keeps_the_swarms_apart(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     assert_nothing_left(pids_of(tmp_path))
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert metrics["all_arrived"]
-    assert metrics["min_inter_swarm_distance_m"] >= 15.0, metrics
-    print((tmp_path / "logs" / "clock.log").read_text().strip())
+    lag = (tmp_path / "logs" / "clock.log").read_text().strip()  # missed ticks: how loaded the host was
+    assert metrics["all_arrived"], lag
+    assert metrics["min_inter_swarm_distance_m"] >= 15.0, (lag, metrics)
+    print(lag)
 
 
 def test_bus_pub_sub_liveliness_and_forgery_through_the_router(router: str) -> None:
