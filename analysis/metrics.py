@@ -456,61 +456,42 @@ class RunningMetrics:
                     if math.isfinite(x):
                         self._order_sum[q].add(x)
                         self._order_n[q] += 1
-        self._tick += 1
-        self._kinematics(self._tick, s, pos[0], vel[0])
-        if len(ts) > 1:
-            self._kinematics_run(self._tick, s, pos, vel)
-            self._tick += len(ts) - 1
+        self._kinematics(self._tick + 1, s, pos, vel)
+        self._tick += len(ts)
         self._t_last = float(ts[-1])
 
-    def _kinematics_run(self, k0: int, s: I64, pos: F64, vel: F64) -> None:
-        """`_kinematics` of samples k0+1 … k0+K−1 at once, given sample k0 was fed: positions and
-        velocities (K, M, 3) of samples k0 … k0+K−1. Every UAV is present in each of them, so each
-        sample continues the one before; the path adds its steps in sample order (`cumsum`), the
-        maxima are order-free, so the result equals K−1 calls of `_kinematics`."""
-        angle, axis = turn_angle(vel[:-1], vel[1:])  # (K−1, M)
+    def _kinematics(self, k0: int, s: I64, pos: F64, vel: F64) -> None:
+        """Turns, path, pitch and speed of samples k0 … k0+K−1 of UAV slots s, positions and
+        velocities (K, M, 3). A UAV's first sample continues its last one only if that was k0−1;
+        later samples always continue the one before. The path adds its steps in sample order
+        (`cumsum`) and maxima are order-free, so any batching gives the same figures."""
+        last = self._last_tick[s]
+        first = last == -10
+        self._first_pos[s[first]] = pos[0][first]
+        cont = last == k0 - 1  # (M,): sample k0 continues the stored one
+        prev_vel = np.where(cont[:, None], self._last_vel[s], np.nan)  # NaN: no turn into k0
+        angle, axis = turn_angle(np.concatenate((prev_vel[None], vel[:-1])), vel)  # (K, M)
         self._max_turn[s] = np.fmax(self._max_turn[s], np.fmax.reduce(angle, axis=0))
-        steps = speed(pos[1:] - pos[:-1])
+        step0 = np.where(cont, speed(pos[0] - self._last_pos[s]), 0.0)
+        steps = np.concatenate((step0[None], speed(pos[1:] - pos[:-1])))
         self._path[s] = np.cumsum(np.concatenate((self._path[s][None], steps)), axis=0)[-1]
         thr = REVERSAL_FRACTION * self.params.theta_max
         axes = np.concatenate((self._last_axis[s][None], axis))
         angles = np.concatenate((self._last_angle[s][None], angle))
-        prev_ok = np.ones(angle.shape, dtype=np.bool_)  # the turn before sample k0+1 is k0's, if any
-        prev_ok[0] = self._last_turn_tick[s] == k0
+        prev_ok = np.ones(angle.shape, dtype=np.bool_)  # a turn into k0 follows one into k0−1?
+        prev_ok[0] = self._last_turn_tick[s] == k0 - 1
         with np.errstate(invalid="ignore"):
             flip = np.einsum("tik,tik->ti", axes[1:], axes[:-1]) < 0
             rev = prev_ok & flip & (angles[1:] > thr) & (angles[:-1] > thr)
         self._reversals[s] += rev.sum(axis=0)
-        self._last_axis[s], self._last_angle[s] = axis[-1], angle[-1]
-        k_last = k0 + len(angle)
-        self._last_turn_tick[s] = k_last
-        self._max_pitch[s] = np.fmax(self._max_pitch[s], np.fmax.reduce(np.abs(pitch_angle(vel[1:])), axis=0))
+        k_last = k0 + len(angle) - 1
+        # a UAV whose sample k0 starts afresh (NaN turn) stores a NaN turn: no reversal can follow it
+        self._last_axis[s], self._last_angle[s], self._last_turn_tick[s] = axis[-1], angle[-1], k_last
+        self._max_pitch[s] = np.fmax(self._max_pitch[s], np.fmax.reduce(np.abs(pitch_angle(vel)), axis=0))
         self._max_dev[s] = np.fmax(
-            self._max_dev[s], np.fmax.reduce(np.abs(speed(vel[1:]) - self.params.v0), axis=0)
+            self._max_dev[s], np.fmax.reduce(np.abs(speed(vel) - self.params.v0), axis=0)
         )
         self._last_pos[s], self._last_vel[s], self._last_tick[s] = pos[-1], vel[-1], k_last
-
-    def _kinematics(self, k: int, s: I64, pos: F64, vel: F64) -> None:
-        """Turns, path, pitch and speed of sample k (UAV slots s, positions and velocities (M, 3))."""
-        first = self._last_tick[s] == -10
-        self._first_pos[s[first]] = pos[first]
-        cont = self._last_tick[s] == k - 1
-        sc = s[cont]
-        if sc.size:
-            angle, axis = turn_angle(self._last_vel[sc], vel[cont])
-            self._max_turn[sc] = np.fmax(self._max_turn[sc], angle)
-            self._path[sc] += speed(pos[cont] - self._last_pos[sc])
-            thr = REVERSAL_FRACTION * self.params.theta_max
-            prev_ok = self._last_turn_tick[sc] == k - 1
-            with np.errstate(invalid="ignore"):
-                flip = np.einsum("ik,ik->i", axis, self._last_axis[sc]) < 0
-                rev = prev_ok & flip & (angle > thr) & (self._last_angle[sc] > thr)
-            self._reversals[sc] += rev.astype(np.int64)
-            self._last_axis[sc], self._last_angle[sc] = axis, angle
-            self._last_turn_tick[sc] = k
-        self._max_pitch[s] = np.fmax(self._max_pitch[s], np.abs(pitch_angle(vel)))
-        self._max_dev[s] = np.fmax(self._max_dev[s], np.abs(speed(vel) - self.params.v0))
-        self._last_pos[s], self._last_vel[s], self._last_tick[s] = pos, vel, k
 
     def snapshot(self) -> dict[str, Any]:
         """The metrics so far, with the keys of `run_metrics` (the run may still be going)."""
