@@ -6,9 +6,10 @@ static facts (its scenario entry and the run parameters), so the result equals t
 engine's row for this UAV (`zenswarm.engine.Engine.step`), bit for bit, in lockstep mode:
 
 * at tick k+1 the fleet is every live UAV's tick-k state (own included) in canonical id order;
-* if k > 0 and `swarm_arrived` says our swarm arrived, we leave (our tick-k state is our last
-  sample; the test is skipped while the engine's speed bound rules an arrival out); otherwise
-  arrived UAVs are dropped and `decide` runs with us as the only focal UAV;
+* if k > 0 and our swarm arrived (its centroid within `goal_radius` of its end point,
+  `swarm_goal_distance`), we leave (our tick-k state is our last sample; the test is skipped while
+  the engine's speed bound rules an arrival out); otherwise arrived UAVs are dropped and `decide`
+  runs with us as the only focal UAV;
 * `latched` is the set of peer ids toward which our previous decision set the CPA latch.
 
 Realtime mode decides from the newest state of each peer not after tick k; a stale one (the peer
@@ -195,7 +196,7 @@ class UavLogic:
         if self._arrival_possible(tick, snap.senders):
             # fleet_of codes the swarms present as 0..S-1, which is the inverse np.unique would give
             dist = swarm_goal_distance(fleet, fleet.swarm)
-            arrived = dist < p.goal_radius  # what `swarm_arrived` computes
+            arrived = dist < p.goal_radius  # as the engine's `_remove_arrived`
             if arrived[row]:
                 return self._left(tick, "arrived")
             if np.count_nonzero(arrived):

@@ -175,10 +175,10 @@ class Engine:
             self._remove_arrived(Fleet(new_pos, decision.vel, *self._static))
 
     def _remove_arrived(self, sub: Fleet) -> None:
-        """Deactivate the swarms whose centroid is within `goal_radius` (`swarm_arrived`)."""
+        """Deactivate the swarms whose centroid is within `goal_radius` (`swarm_goal_distance`)."""
         p = self.params
         dist = swarm_goal_distance(sub, self._swarm_index)
-        arrived = dist < p.goal_radius  # what `swarm_arrived` computes
+        arrived = dist < p.goal_radius
         if not arrived.any():
             self._next_arrival_check = self.step_count + steps_before_arrival(dist, self._v_bound, p)
             return

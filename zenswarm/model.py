@@ -511,16 +511,6 @@ def _constrain_quadrotor(v_old: F64, v_des: F64, kappa: float, p: Params) -> F64
     return np.where(moving, speed * u, v)
 
 
-def swarm_arrived(fleet: Fleet, p: Params, inverse: I64 | None = None) -> Bool:
-    """Per UAV: whether its swarm's centroid is within `goal_radius` of the swarm's end point.
-
-    Centroids are summed in fleet (canonical) order, so every runtime gets the same answer.
-    `inverse` optionally gives each UAV's swarm as 0..S−1 (`np.unique(fleet.swarm, return_inverse=True)[1]`),
-    which a caller stepping the same fleet repeatedly can compute once.
-    """
-    return np.asarray(swarm_goal_distance(fleet, inverse) < p.goal_radius)
-
-
 def speed_bound(vel: F64, p: Params) -> float:
     """A speed [m/s] no UAV of velocities `vel` (M, 3) will ever exceed: the constraints are convex,
     so a UAV flies at most max(v0, its speed now); 1 % is added for rounding."""
@@ -536,7 +526,13 @@ def steps_before_arrival(goal_distance: F64, v_bound: float, p: Params) -> int:
 
 
 def swarm_goal_distance(fleet: Fleet, inverse: I64 | None = None) -> F64:
-    """Per UAV: the distance [m] from its swarm's centroid to its end point (see `swarm_arrived`)."""
+    """Per UAV: the distance [m] from its swarm's centroid to its end point; a swarm has arrived
+    when this is below `goal_radius`.
+
+    Centroids are summed in fleet (canonical) order, so every runtime gets the same answer.
+    `inverse` optionally gives each UAV's swarm as 0..S−1 (`np.unique(fleet.swarm, return_inverse=True)[1]`),
+    which a caller stepping the same fleet repeatedly can compute once.
+    """
     if inverse is None:
         inverse = np.unique(fleet.swarm, return_inverse=True)[1]
     count = np.bincount(inverse)  # its length is the number of swarms, max(inverse) + 1
