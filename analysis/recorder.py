@@ -7,10 +7,11 @@ Recording format (`states.log`, append-only, crash-consistent)::
     repeat: u32 length (LE) | u32 crc32 (LE) | payload   one record per message
 
 The first record's payload is a `LogHeader` (scenario facts and params); the others are the wire
-messages exactly as received (msgpack, after validation). Records are only ever appended, and the
-file is flushed to the OS after each tick completes, so a crash (even kill -9) loses at most the
-current tick; a torn or corrupt last record (short length or bad CRC) is detected and ignored on
-read, and everything before it is kept.
+messages exactly as received (msgpack, after validation). Records are only ever appended. The
+recorder takes what arrived every `BATCH_PERIOD_S` (at once for a control message) and flushes each
+batch to the OS, so a crash (even kill -9) loses at most the messages of the last 20 ms; a torn
+or corrupt last record (short length or bad CRC) is detected and ignored on read, and everything
+before it is kept.
 """
 
 from __future__ import annotations
@@ -54,9 +55,12 @@ LOG_FILE: Final = "states.log"
 _FRAME: Final = struct.Struct("<II")
 RECORDER_ID: Final = "recorder"
 METRICS_PERIOD_S = 0.25
+"""Minimum wall time between two published `Metrics` (the snapshot costs O(N²))."""
+BATCH_PERIOD_S = 0.02
+"""Wall time between two takes of what arrived (a control message is taken at once). Waking once
+per batch, not once per tick, is what keeps the recorder cheap at high tick rates."""
 MAX_PENDING_TICKS = 256
 """Complete ticks the recorder batches for the running metrics (it also feeds them at every publication)."""
-"""Minimum wall time between two published `Metrics` (the snapshot costs O(N²))."""
 
 
 class LogHeader(msgspec.Struct, frozen=True, array_like=True, tag="log_header"):
@@ -266,10 +270,8 @@ class Recording:
             self.completed = k
             self.n_live = len(states)
             done.append(k)
-        if done:
-            self.writer.flush()
-            if len(self._pending) >= MAX_PENDING_TICKS:
-                self.flush_metrics()
+        if len(self._pending) >= MAX_PENDING_TICKS:
+            self.flush_metrics()
         return done
 
     def flush_metrics(self) -> None:
@@ -318,15 +320,19 @@ async def record_run(cfg: RecorderConfig) -> int:
     last_pub = -1e9
     try:
         async with Bus(cfg.connect) as bus:
-            # lazy: UAV states queue until the clock's next tick (or a control message) wakes us
+            # lazy: everything queues until a control message wakes us, or `BATCH_PERIOD_S` passed
             ours = keys.all_metrics(cfg.run_id).removesuffix("*")
             sub = bus.subscribe(
-                f"{keys.run_root(cfg.run_id)}/**", remote_only=True, wake_on=keys.wake_prefixes(cfg.run_id)
+                f"{keys.run_root(cfg.run_id)}/**",
+                remote_only=True,
+                wake_on=(keys.control_prefix(cfg.run_id),),
             )
             bus.declare_token(keys.alive(cfg.run_id, "recorder", RECORDER_ID))
             while True:
                 try:
-                    batch = await sub.batch(None)  # no deadline: the clock may start much later
+                    batch = await sub.batch(BATCH_PERIOD_S)
+                except TimeoutError:
+                    batch = sub.pending()
                 except StopAsyncIteration:
                     raise ServiceError("the subscription closed (session lost)") from None
                 for sample in batch:
@@ -336,6 +342,8 @@ async def record_run(cfg: RecorderConfig) -> int:
                     if msg is None:
                         continue
                     rec.add(sample.key, sample.payload, msg)
+                if batch:
+                    writer.flush()
                 now = time.monotonic()
                 finished = rec.stop is not None and rec.completed >= rec.stop.tick
                 if rec.completed >= 0 and (now - last_pub >= METRICS_PERIOD_S or finished):

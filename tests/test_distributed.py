@@ -1,8 +1,8 @@
 """The distributed runtime for real: a zenoh router, a clock, a recorder and one OS process per UAV.
 
 * lockstep launches of the paper scenarios equal the in-process engine (bit for bit);
-* nothing is left running after success, Ctrl-C (SIGINT to the launcher) or a kill -9'd UAV,
-  and the recorded data survives;
+* nothing is left running after success, Ctrl-C (SIGINT to the launcher), a kill -9'd UAV or a
+  kill -9'd recorder, and the recorded data survives;
 * realtime at 10× keeps every inter-swarm pair at ≥ d0;
 * the bus itself: pub/sub through the router, liveliness, forged messages dropped.
 """
@@ -144,7 +144,17 @@ def test_sigint_stops_every_process_and_keeps_the_recording(tmp_path: Path) -> N
 
 
 @pytest.mark.slow
-def test_a_killed_uav_is_named_and_everything_stops(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("victim", "named"),
+    [
+        ("uav-uav4", r"UAV uav4 \(pid {pid}\) died with signal KILL \(9\) at tick \d+"),
+        ("recorder", r"recorder \(pid {pid}\) died with signal KILL \(9\)"),
+    ],
+    ids=["uav", "recorder"],
+)
+def test_a_killed_part_is_named_everything_stops_and_the_recording_survives(
+    tmp_path: Path, victim: str, named: str
+) -> None:
     proc = subprocess.Popen(
         launch_cmd("paper-4", tmp_path),
         env=child_env(),
@@ -154,17 +164,18 @@ def test_a_killed_uav_is_named_and_everything_stops(tmp_path: Path) -> None:
     )
     try:
         wait_for(lambda: recorded_ticks(tmp_path) >= 30, 60, "30 recorded ticks")
-        victim = pids_of(tmp_path)["uav-uav4"]
-        os.kill(victim, signal.SIGKILL)
+        pid = pids_of(tmp_path)[victim]
+        os.kill(pid, signal.SIGKILL)
         _out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
     assert proc.returncode == 1
-    assert re.search(rf"UAV uav4 \(pid {victim}\) died with signal KILL \(9\) at tick \d+", err), err
+    assert re.search(named.format(pid=pid), err), err
     assert "recorded data kept in" in err
     assert_nothing_left(pids_of(tmp_path))
+    assert recorded_ticks(tmp_path) >= 30  # what was flushed before the kill reads back intact
     traj = read_trajectory(tmp_path / "trajectory.npz")
     assert traj.steps >= 30
 

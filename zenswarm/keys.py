@@ -74,11 +74,15 @@ def all_metrics(run_id: str) -> str:
     return f"{run_root(run_id)}/metrics/*"
 
 
+def control_prefix(run_id: str) -> str:
+    """The key prefix of every run control message (`control(run_id, ...)`)."""
+    return f"{run_root(run_id)}/control/"
+
+
 def wake_prefixes(run_id: str) -> tuple[str, str]:
-    """The key prefixes whose messages a lazy run subscriber must act on at once (the clock's
+    """The key prefixes whose messages a lazy UAV subscriber must act on at once (the clock's
     ticks, run control); UAV states and metrics may wait for the next of those."""
-    root = run_root(run_id)
-    return f"{root}/clock/", f"{root}/control/"
+    return f"{run_root(run_id)}/clock/", control_prefix(run_id)
 
 
 def alive(run_id: str, role: Role, member_id: str) -> str:
