@@ -26,7 +26,10 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from zenswarm.launch.supervisor import Binding
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a script from a checkout
@@ -88,8 +91,28 @@ def sample_rss(pids: list[int], proc: subprocess.Popen[bytes], clock_log: Path) 
     return []
 
 
-def run_full(scn: Path, out: Path, n: int) -> dict[str, float]:
+class Bound:
+    """Bind each process started to the next CPU, round-robin, by the launcher's rule
+    (`zenswarm launch --cpu-binding`), so that the three runs of a size are bound alike."""
+
+    def __init__(self, binding: Binding, n_processes: int) -> None:
+        from zenswarm.launch.supervisor import binding_cpus
+
+        self.cpus = binding_cpus(binding, n_processes)
+        self.started = 0
+
+    def __call__(self, proc: subprocess.Popen[bytes]) -> subprocess.Popen[bytes]:
+        from zenswarm.launch.supervisor import bind
+
+        if self.cpus:
+            bind(proc.pid, self.cpus[self.started % len(self.cpus)])
+        self.started += 1
+        return proc
+
+
+def run_full(scn: Path, out: Path, n: int, binding: Binding) -> dict[str, float]:
     cmd = [sys.executable, "-m", "zenswarm.cli", "launch", str(scn), "--out", str(out), "--no-plots"]
+    cmd += ["--cpu-binding", binding]
     proc = subprocess.Popen(cmd, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     pids_file = out / "pids.json"
     while proc.poll() is None and not (
@@ -107,23 +130,39 @@ def run_full(scn: Path, out: Path, n: int) -> dict[str, float]:
     }
 
 
-def run_floor(scn: Path, out: Path, ids: list[str]) -> dict[str, float]:
+def run_floor(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[str, float]:
     from zenswarm.commands.launch import free_loopback_endpoint
 
     out.mkdir(parents=True, exist_ok=True)
     ep = free_loopback_endpoint()
     run_id = f"floor-{len(ids)}"
-    procs = [subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env())]
+    bound = Bound(binding, len(ids) + 3)  # as many as the launch: + router, recorder, clock
+    procs = [
+        bound(subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env()))
+    ]
     time.sleep(1.0)
     clock_log = out / "clock.log"
     with open(clock_log, "wb") as log:
-        clock = subprocess.Popen(
-            [sys.executable, "-m", "sim_clock", "--scenario", str(scn), "--run-id", run_id, "--connect", ep],
-            env=env(),
-            stderr=log,
+        clock = bound(
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "sim_clock",
+                    "--scenario",
+                    str(scn),
+                    "--run-id",
+                    run_id,
+                    "--connect",
+                    ep,
+                ],
+                env=env(),
+                stderr=log,
+            )
         )
         agents = [
-            subprocess.Popen([sys.executable, __file__, "floor-agent", ep, run_id, u], env=env()) for u in ids
+            bound(subprocess.Popen([sys.executable, __file__, "floor-agent", ep, run_id, u], env=env()))
+            for u in ids
         ]
         time.sleep(3.0)
         rss = [r for r in (rss_mb(a.pid) for a in agents) if r is not None]
@@ -196,7 +235,7 @@ async def floor_agent(ep: str, run_id: str, uav_id: str) -> None:
                     return
 
 
-def run_raw(scn: Path, out: Path, ids: list[str]) -> dict[str, float]:
+def run_raw(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[str, float]:
     """Router + `raw-clock` + N `raw-agent` processes (sync zenoh, no asyncio)."""
     from zenswarm.commands.launch import free_loopback_endpoint
     from zenswarm.scenario import load_scenario
@@ -206,15 +245,18 @@ def run_raw(scn: Path, out: Path, ids: list[str]) -> dict[str, float]:
     run_id = f"raw-{len(ids)}"
     params = load_scenario(scn).params
     ticks = round(params.t_max / params.dt)
-    router = subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env())
+    bound = Bound(binding, len(ids) + 3)  # as many as the launch: + router, recorder, clock
+    router = bound(
+        subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env())
+    )
     time.sleep(1.0)
     log = out / "clock.log"
     with open(log, "wb") as fh:
         me = [sys.executable, __file__]
-        clock = subprocess.Popen(
-            [*me, "raw-clock", ep, run_id, str(len(ids)), str(ticks)], env=env(), stderr=fh
+        clock = bound(
+            subprocess.Popen([*me, "raw-clock", ep, run_id, str(len(ids)), str(ticks)], env=env(), stderr=fh)
         )
-        agents = [subprocess.Popen([*me, "raw-agent", ep, run_id, u], env=env()) for u in ids]
+        agents = [bound(subprocess.Popen([*me, "raw-agent", ep, run_id, u], env=env())) for u in ids]
         clock.wait(600)
     for a in agents:
         a.wait(30)
@@ -329,6 +371,12 @@ def main() -> int:
     parser.add_argument(
         "--repeat", type=int, default=3, help="full/floor pairs per N, interleaved; medians are reported"
     )
+    parser.add_argument(
+        "--cpu-binding",
+        choices=["auto", "round-robin", "none"],
+        default="auto",
+        help="CPU binding of all three runs' processes, by the rule of `zenswarm launch` (default: auto)",
+    )
     args = parser.parse_args()
     from zenswarm.scenario import load_scenario
 
@@ -341,9 +389,9 @@ def main() -> int:
             ids = load_scenario(scn).ids
             fulls, floors, raws = [], [], []
             for r in range(args.repeat):  # interleaved, so a slow spell of the machine hits all
-                fulls.append(run_full(scn, Path(tmp) / f"full-{n}-{r}", n))
-                floors.append(run_floor(scn, Path(tmp) / f"floor-{n}-{r}", ids))
-                raws.append(run_raw(scn, Path(tmp) / f"raw-{n}-{r}", ids))
+                fulls.append(run_full(scn, Path(tmp) / f"full-{n}-{r}", n, args.cpu_binding))
+                floors.append(run_floor(scn, Path(tmp) / f"floor-{n}-{r}", ids, args.cpu_binding))
+                raws.append(run_raw(scn, Path(tmp) / f"raw-{n}-{r}", ids, args.cpu_binding))
             full, floor, raw = median_run(fulls), median_run(floors), median_run(raws)
             ratio = full["ticks_per_s"] / floor["ticks_per_s"] if floor["ticks_per_s"] else float("nan")
             pair_ratios = [a["ticks_per_s"] / b["ticks_per_s"] for a, b in zip(fulls, floors, strict=True)]
@@ -373,7 +421,7 @@ def main() -> int:
     results = ROOT / "benchmarks" / "results"
     results.mkdir(parents=True, exist_ok=True)
     (results / "lockstep.json").write_text(
-        json.dumps({"cpus": os.cpu_count(), "rows": rows}, indent=1) + "\n"
+        json.dumps({"cpus": os.cpu_count(), "cpu_binding": args.cpu_binding, "rows": rows}, indent=1) + "\n"
     )
     print(f"wrote {results / 'lockstep.json'}")
     return 0

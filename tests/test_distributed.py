@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import re
@@ -17,6 +18,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -82,6 +84,24 @@ def wait_for(condition: object, timeout: float, what: str) -> None:
         time.sleep(0.05)  # polling a file-system condition
 
 
+@contextlib.contextmanager
+def launching(scenario: str, out: Path, *extra: str) -> Iterator[subprocess.Popen[str]]:
+    """A launch running in the background (stdout/stderr piped); killed if still running at exit."""
+    proc = subprocess.Popen(
+        launch_cmd(scenario, out, *extra),
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
 def recorded_ticks(out: Path) -> int:
     try:
         log = read_log(out / "states.log")
@@ -120,22 +140,29 @@ def test_lockstep_launch_equals_the_engine(name: str, tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+def test_cpu_binding_round_robin_binds_every_thread_of_every_child(tmp_path: Path) -> None:
+    cpus = sorted(os.sched_getaffinity(0))
+    with launching("paper-1", tmp_path, "--cpu-binding", "round-robin") as proc:
+        wait_for(lambda: recorded_ticks(tmp_path) >= 5, 60, "5 recorded ticks")
+        children = [pid for name, pid in pids_of(tmp_path).items() if name != "launcher"]  # start order
+        bound = {}
+        for n, pid in enumerate(children):
+            threads = os.listdir(f"/proc/{pid}/task")
+            assert len(threads) > 1  # zenoh's threads are running
+            bound[pid] = ({cpus[n % len(cpus)]}, [os.sched_getaffinity(int(t)) for t in threads])
+        out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert "bound to CPUs" in out
+    for pid, (want, got) in bound.items():
+        assert all(mask == want for mask in got), (pid, want, got)
+
+
+@pytest.mark.slow
 def test_sigint_stops_every_process_and_keeps_the_recording(tmp_path: Path) -> None:
-    proc = subprocess.Popen(
-        launch_cmd("paper-4", tmp_path),
-        env=child_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
+    with launching("paper-4", tmp_path) as proc:
         wait_for(lambda: recorded_ticks(tmp_path) >= 20, 60, "20 recorded ticks")
         proc.send_signal(signal.SIGINT)
         _out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
     assert proc.returncode != 0
     assert "interrupted" in err
     assert_nothing_left(pids_of(tmp_path))
@@ -155,22 +182,11 @@ def test_sigint_stops_every_process_and_keeps_the_recording(tmp_path: Path) -> N
 def test_a_killed_part_is_named_everything_stops_and_the_recording_survives(
     tmp_path: Path, victim: str, named: str
 ) -> None:
-    proc = subprocess.Popen(
-        launch_cmd("paper-4", tmp_path),
-        env=child_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
+    with launching("paper-4", tmp_path) as proc:
         wait_for(lambda: recorded_ticks(tmp_path) >= 30, 60, "30 recorded ticks")
         pid = pids_of(tmp_path)[victim]
         os.kill(pid, signal.SIGKILL)
         _out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
     assert proc.returncode == 1
     assert re.search(named.format(pid=pid), err), err
     assert "recorded data kept in" in err

@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from zenswarm.launch.supervisor import Child, Supervisor
+from zenswarm.launch.supervisor import Child, Supervisor, binding_cpus, usable_cpus
 from zenswarm.scenario import Scenario
 
 HELP = "run a scenario distributed: router, clock, recorder and one process per UAV"
@@ -43,6 +43,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--connect", metavar="ENDPOINT", help="use the router already running at ENDPOINT (none is started)"
     )
     parser.add_argument("--run-id", help="key namespace of the run (default: <scenario>-<random>)")
+    parser.add_argument(
+        "--cpu-binding",
+        choices=["auto", "round-robin", "none"],
+        default="auto",
+        help="round-robin: bind each process started (router, recorder, clock, UAVs) to one CPU, in turn, "
+        "of those the launcher may use (like `mpirun --bind-to core`; Linux); auto (default): round-robin "
+        "when the processes outnumber those CPUs, else none",
+    )
 
 
 def free_loopback_endpoint() -> str:
@@ -86,6 +94,9 @@ def run(args: argparse.Namespace) -> int:
     if args.listen and args.connect:
         print("zenswarm: give --listen or --connect, not both", file=sys.stderr)
         return 2
+    if args.cpu_binding == "round-robin" and not usable_cpus():
+        print("zenswarm: --cpu-binding round-robin needs Linux (sched_setaffinity)", file=sys.stderr)
+        return 2
     from zenswarm import keys
 
     slug = re.sub(r"[^A-Za-z0-9_-]+", "-", scenario.name).strip("-") or "run"
@@ -104,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path) -> int:
-    sup = Supervisor(out)
+    n_processes = len(scenario.uavs) + 2 + (not args.connect)  # UAVs, clock, recorder (, router)
+    sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes))
     interrupted: list[str] = []
     loop = asyncio.get_running_loop()
     main = asyncio.current_task()
@@ -121,7 +133,9 @@ async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out
     started = time.monotonic()
     n = len(scenario.uavs)
     print(
-        f"launch {scenario.name}: {n} UAV processes, {args.mode}, run id {run_id}, output {out}/", flush=True
+        f"launch {scenario.name}: {n} UAV processes, {args.mode}, run id {run_id}, output {out}/"
+        + (f"; processes bound to CPUs {','.join(map(str, sup.cpus))} round-robin" if sup.cpus else ""),
+        flush=True,
     )
     try:
         await _supervise(args, scenario, run_id, out, sup, progress)

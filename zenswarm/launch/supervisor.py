@@ -4,7 +4,8 @@ Every child runs in its own session (process group), so a Ctrl-C in the terminal
 launcher, which then stops the children in order: UAVs and clock, then the recorder (so it can
 flush), then the router. Stopping is SIGTERM, then SIGKILL after a timeout; nothing is left
 behind. The children's pids are written to `pids.json` in the run folder; their stderr goes to
-`logs/<name>.log`.
+`logs/<name>.log`. With `cpus`, each child is bound to one of them, round-robin in start order
+(`bind`), right after exec and before it starts any thread, so all its threads inherit the binding.
 """
 
 from __future__ import annotations
@@ -58,9 +59,40 @@ class Child:
         return lines[-1].strip() if lines else ""
 
 
+def bind(pid: int, cpu: int) -> None:
+    """Bind process `pid` (its threads started from now on) to CPU `cpu` (Linux)."""
+    with contextlib.suppress(ProcessLookupError):  # it died at once: `poll` reports that
+        os.sched_setaffinity(pid, {cpu})
+
+
+def usable_cpus() -> tuple[int, ...]:
+    """The CPUs this process may run on (its affinity mask, e.g. a container's CPU set), sorted;
+    () where the platform cannot bind processes (not Linux)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return ()
+    return tuple(sorted(os.sched_getaffinity(0)))
+
+
+Binding = Literal["auto", "round-robin", "none"]
+
+
+def binding_cpus(binding: Binding, n_processes: int) -> tuple[int, ...]:
+    """The CPUs to bind `n_processes` children to, round-robin; () for none.
+
+    Bound, a process keeps its caches warm: with 12 processes on 2 cores (N = 9) lockstep ran
+    15-30 % faster (benchmarks/README.md). "auto" binds only when the processes outnumber the
+    CPUs, so that several small launches on a big machine (a sweep) do not pile onto its first CPUs.
+    """
+    cpus = usable_cpus()
+    if binding == "none" or (binding == "auto" and n_processes <= len(cpus)):
+        return ()
+    return cpus
+
+
 @dataclass
 class Supervisor:
     out_dir: Path
+    cpus: tuple[int, ...] = ()  # bind the children to these, round-robin; () leaves them free
     children: list[Child] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -84,6 +116,8 @@ class Supervisor:
             env=self.env(),
             start_new_session=True,
         )
+        if self.cpus:
+            bind(proc.pid, self.cpus[len(self.children) % len(self.cpus)])
         child = Child(role, name, proc, log_path, log)
         self.children.append(child)
         self.write_pids()
