@@ -26,9 +26,11 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, get_args
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from zenswarm.launch.supervisor import Binding
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,23 +93,18 @@ def sample_rss(pids: list[int], proc: subprocess.Popen[bytes], clock_log: Path) 
     return []
 
 
-class Bound:
-    """Bind each process started to the next CPU, round-robin, by the launcher's rule
-    (`zenswarm launch --cpu-binding`), so that the three runs of a size are bound alike."""
+def binder(binding: Binding, n_uavs: int) -> Callable[[subprocess.Popen[bytes]], subprocess.Popen[bytes]]:
+    """Binds each process it is given to the next CPU, as `zenswarm launch --cpu-binding` binds the
+    N + 3 processes of a launch of N UAVs, so that the three runs of a size are bound alike."""
+    from zenswarm.launch.supervisor import RoundRobin, binding_cpus
 
-    def __init__(self, binding: Binding, n_processes: int) -> None:
-        from zenswarm.launch.supervisor import binding_cpus
+    bind = RoundRobin(binding_cpus(binding, n_uavs + 3))
 
-        self.cpus = binding_cpus(binding, n_processes)
-        self.started = 0
-
-    def __call__(self, proc: subprocess.Popen[bytes]) -> subprocess.Popen[bytes]:
-        from zenswarm.launch.supervisor import bind
-
-        if self.cpus:
-            bind(proc.pid, self.cpus[self.started % len(self.cpus)])
-        self.started += 1
+    def bound(proc: subprocess.Popen[bytes]) -> subprocess.Popen[bytes]:
+        bind(proc.pid)
         return proc
+
+    return bound
 
 
 def run_full(scn: Path, out: Path, n: int, binding: Binding) -> dict[str, float]:
@@ -136,32 +133,27 @@ def run_floor(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[st
     out.mkdir(parents=True, exist_ok=True)
     ep = free_loopback_endpoint()
     run_id = f"floor-{len(ids)}"
-    bound = Bound(binding, len(ids) + 3)  # as many as the launch: + router, recorder, clock
+    bind = binder(binding, len(ids))
     procs = [
-        bound(subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env()))
+        bind(subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env()))
     ]
     time.sleep(1.0)
     clock_log = out / "clock.log"
+    clock_cmd = [
+        sys.executable,
+        "-m",
+        "sim_clock",
+        "--scenario",
+        str(scn),
+        "--run-id",
+        run_id,
+        "--connect",
+        ep,
+    ]
     with open(clock_log, "wb") as log:
-        clock = bound(
-            subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "sim_clock",
-                    "--scenario",
-                    str(scn),
-                    "--run-id",
-                    run_id,
-                    "--connect",
-                    ep,
-                ],
-                env=env(),
-                stderr=log,
-            )
-        )
+        clock = bind(subprocess.Popen(clock_cmd, env=env(), stderr=log))
         agents = [
-            bound(subprocess.Popen([sys.executable, __file__, "floor-agent", ep, run_id, u], env=env()))
+            bind(subprocess.Popen([sys.executable, __file__, "floor-agent", ep, run_id, u], env=env()))
             for u in ids
         ]
         time.sleep(3.0)
@@ -245,18 +237,18 @@ def run_raw(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[str,
     run_id = f"raw-{len(ids)}"
     params = load_scenario(scn).params
     ticks = round(params.t_max / params.dt)
-    bound = Bound(binding, len(ids) + 3)  # as many as the launch: + router, recorder, clock
-    router = bound(
+    bind = binder(binding, len(ids))
+    router = bind(
         subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env())
     )
     time.sleep(1.0)
     log = out / "clock.log"
     with open(log, "wb") as fh:
         me = [sys.executable, __file__]
-        clock = bound(
+        clock = bind(
             subprocess.Popen([*me, "raw-clock", ep, run_id, str(len(ids)), str(ticks)], env=env(), stderr=fh)
         )
-        agents = [bound(subprocess.Popen([*me, "raw-agent", ep, run_id, u], env=env())) for u in ids]
+        agents = [bind(subprocess.Popen([*me, "raw-agent", ep, run_id, u], env=env())) for u in ids]
         clock.wait(600)
     for a in agents:
         a.wait(30)
@@ -371,9 +363,11 @@ def main() -> int:
     parser.add_argument(
         "--repeat", type=int, default=3, help="full/floor pairs per N, interleaved; medians are reported"
     )
+    from zenswarm.launch.supervisor import Binding
+
     parser.add_argument(
         "--cpu-binding",
-        choices=["auto", "round-robin", "none"],
+        choices=get_args(Binding),
         default="auto",
         help="CPU binding of all three runs' processes, by the rule of `zenswarm launch` (default: auto)",
     )

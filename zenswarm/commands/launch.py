@@ -18,8 +18,9 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import get_args
 
-from zenswarm.launch.supervisor import Child, Supervisor, binding_cpus, usable_cpus
+from zenswarm.launch.supervisor import Binding, Child, Supervisor, binding_cpus, usable_cpus
 from zenswarm.scenario import Scenario
 
 HELP = "run a scenario distributed: router, clock, recorder and one process per UAV"
@@ -45,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--run-id", help="key namespace of the run (default: <scenario>-<random>)")
     parser.add_argument(
         "--cpu-binding",
-        choices=["auto", "round-robin", "none"],
+        choices=get_args(Binding),
         default="auto",
         help="round-robin: bind each process started (router, recorder, clock, UAVs) to one CPU, in turn, "
         "of those the launcher may use (like `mpirun --bind-to core`; Linux); auto (default): round-robin "
@@ -115,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path) -> int:
-    n_processes = len(scenario.uavs) + 2 + (not args.connect)  # UAVs, clock, recorder (, router)
+    n_processes = len(scenario.uavs) + 2 + int(not args.connect)  # UAVs, clock, recorder (, router)
     sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes))
     interrupted: list[str] = []
     loop = asyncio.get_running_loop()

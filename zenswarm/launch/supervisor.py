@@ -80,13 +80,26 @@ def binding_cpus(binding: Binding, n_processes: int) -> tuple[int, ...]:
     """The CPUs to bind `n_processes` children to, round-robin; () for none.
 
     Bound, a process keeps its caches warm: with 12 processes on 2 cores (N = 9) lockstep ran
-    15-30 % faster (benchmarks/README.md). "auto" binds only when the processes outnumber the
+    15-30 % faster (README.md, Benchmarks). "auto" binds only when the processes outnumber the
     CPUs, so that several small launches on a big machine (a sweep) do not pile onto its first CPUs.
     """
     cpus = usable_cpus()
     if binding == "none" or (binding == "auto" and n_processes <= len(cpus)):
         return ()
     return cpus
+
+
+class RoundRobin:
+    """Binds each process it is given to the next of `cpus` (none if empty), in turn."""
+
+    def __init__(self, cpus: tuple[int, ...]) -> None:
+        self.cpus = cpus
+        self._given = 0
+
+    def __call__(self, pid: int) -> None:
+        if self.cpus:
+            bind(pid, self.cpus[self._given % len(self.cpus)])
+        self._given += 1
 
 
 @dataclass
@@ -96,6 +109,7 @@ class Supervisor:
     children: list[Child] = field(default_factory=list)
 
     def __post_init__(self) -> None:
+        self._bind = RoundRobin(self.cpus)
         (self.out_dir / "logs").mkdir(parents=True, exist_ok=True)
 
     def env(self) -> dict[str, str]:
@@ -116,8 +130,7 @@ class Supervisor:
             env=self.env(),
             start_new_session=True,
         )
-        if self.cpus:
-            bind(proc.pid, self.cpus[len(self.children) % len(self.cpus)])
+        self._bind(proc.pid)
         child = Child(role, name, proc, log_path, log)
         self.children.append(child)
         self.write_pids()
