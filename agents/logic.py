@@ -25,16 +25,9 @@ import msgspec
 import numpy as np
 from numpy.typing import NDArray
 
+from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState, vec3
-from zenswarm.model import (
-    Fleet,
-    canonical_order,
-    decide,
-    dense_pairs,
-    speed_bound,
-    steps_before_arrival,
-    swarm_goal_distance,
-)
+from zenswarm.model import Fleet, canonical_order, decide, dense_pairs
 from zenswarm.params import Params
 from zenswarm.scenario import Uav
 

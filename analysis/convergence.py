@@ -41,8 +41,8 @@ def plot_convergence(
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator, ScalarFormatter
 
-    from zenswarm.optimize.space import BOUNDS
-    from zenswarm.params import Params
+    from zenswarm.optimize.space import bounds_for, param_value
+    from zenswarm.params import PAPER_METHOD, Params
 
     gens = [h["generation"] for h in history]
     ncols = 4 if len(names) > 6 else 3 if len(names) > 2 else max(1, len(names))
@@ -79,16 +79,17 @@ def plot_convergence(
         "J = mean F − 2·(scenes with inter- or intra-swarm violations) − depth term",
         fontsize=10,
     )
-    published = Params()
+    published = Params().with_overrides(PAPER_METHOD, source="published")
+    bounds = bounds_for(published)
     w_scale = 1.0 if w4 is None else w4 / published.w4
     for n, name in enumerate(names):
-        b = BOUNDS[name]
+        b = bounds[name]
         a = fig.add_subplot(grid[1 + n // ncols, n % ncols])
         a.plot(gens, [h["best_params"][name] for h in history], ".", ms=4, alpha=0.6, label="best candidate")
         a.plot(gens, [h["mean_params"][name] for h in history], "-", lw=1.4, label="CMA-ES mean")
         if start is not None and name in start:
             a.plot([gens[0] - 0.5], [start[name]], "*", ms=8, color="tab:purple", label="start")
-        ref = published.k_cpa_effective if name == "k_cpa" else float(getattr(published, name))
+        ref = param_value(published, name)
         scaled = name in _WEIGHTS and w_scale != 1.0
         ref = ref * w_scale if scaled else ref
         label = "published (scaled to w4)" if scaled else "published/default"

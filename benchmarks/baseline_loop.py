@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from zenswarm.avoidance.paper import PaperParams
 from zenswarm.engine import Engine
 from zenswarm.params import Params
 
@@ -63,23 +64,23 @@ def _braking(r: float, a: float, p: float) -> float:
     return r * p if r * p < a / p else math.sqrt(max(2.0 * a * r - a * a / (p * p), 0.0))
 
 
-def _cpa_direction(rel: Vec, vi: Vec, vj: Vec, miss: Vec, si: int, sj: int, p: Params) -> Vec:
+def _cpa_direction(rel: Vec, vi: Vec, vj: Vec, miss: Vec, si: int, sj: int, q: PaperParams) -> Vec:
     h = _cross(vi, vj)
     hn = _norm(h)
     h_hat = _scale(1.0 / hn, h) if hn > 0 else h
     crossing_dir = _scale(-1.0 if _dot(h, rel) >= 0.0 else 1.0, h_hat)
-    if p.cpa_direction == "h_only":
+    if q.direction == "h_only":
         return crossing_dir
     speeds = _norm(vi) * _norm(vj)
     sin_a = hn / speeds if speeds > 0 else 0.0
-    if sin_a >= p.sin_min:
+    if sin_a >= q.sin_min:
         return crossing_dir
     right = _starboard(vi)
     if _dot(vi, vj) < 0.0:
         return right
     vi_hat = _unit(vi)
     m_perp = _sub(miss, _scale(_dot(miss, vi_hat), vi_hat))
-    if _norm(m_perp) > p.overtake_miss_min:
+    if _norm(m_perp) > q.overtake_miss_min:
         return _scale(-1.0, _unit(m_perp))
     return _scale(1.0 if si < sj else -1.0, right)
 
@@ -149,7 +150,9 @@ class LoopEngine:
         pos, vel, swarm = self.pos, self.vel, self.swarm
         new_vel: dict[int, Vec] = {}
         latched: set[tuple[int, int]] = set()
-        k_cpa = p.k_cpa_effective
+        q = p.avoidance
+        assert isinstance(q, PaperParams), "the loop implements the paper rule only"
+        k_cpa = p.rule.gains(q, p)["k_cpa"]
         for i in self.active:
             pi, vi, si = pos[i], vel[i], swarm[i]
             sep = ali = cen = cpa = (0.0, 0.0, 0.0)
@@ -179,12 +182,12 @@ class LoopEngine:
                     moving = vv >= 1e-12
                     tau = -_dot(rel, v_rel) / vv if moving else math.inf
                     miss = _add(rel, _scale(tau if moving else 0.0, v_rel))
-                    thr = p.d0 + (p.m_off if (i, j) in self.latched else p.m_on)
+                    thr = p.d0 + (q.m_off if (i, j) in self.latched else q.m_on)
                     if moving and 0.0 < tau <= p.tau_h and _norm(miss) < thr:
                         latched.add((i, j))
-                        e = _cpa_direction(rel, vi, vel[j], miss, si, swarm[j], p)
+                        e = _cpa_direction(rel, vi, vel[j], miss, si, swarm[j], q)
                         mag = k_cpa * _psi(r, p.D_safe2, p.r_min)
-                        if p.cpa_magnitude == "eq32_literal":
+                        if q.magnitude == "eq32_literal":
                             h = _cross(vi, vel[j])
                             hn = _norm(h)
                             sin_a = hn / max(_norm(vi) * _norm(vel[j]), _EPS)

@@ -142,8 +142,14 @@ def test_printed_uav5_altitude_also_passes():
 @pytest.mark.parametrize(
     ("overrides", "below"),
     [
-        ({"cpa_direction": "h_only"}, ["t1", "t4"]),  # literal eq 32 direction: no avoidance at h = 0
-        ({"m_on": 0.0, "m_off": 0.0}, ["paper-1", "paper-4"]),  # no margin: just below 15 m (X4)
+        (
+            {"avoidance": {"direction": "h_only"}},
+            ["t1", "t4"],
+        ),  # literal eq 32 direction: no avoidance at h = 0
+        (
+            {"avoidance": {"m_on": 0.0, "m_off": 0.0}},
+            ["paper-1", "paper-4"],
+        ),  # no margin: just below 15 m (X4)
     ],
 )
 def test_paper_literal_ablations_fail_as_the_spec_reports(overrides, below):

@@ -24,7 +24,7 @@ from tests.helpers import (
     pitch_angles,
     turn_angles,
 )
-from zenswarm.avoidance import acos_approx, candidate_grid, miss2, select
+from zenswarm.avoidance.vo import acos_approx, candidate_grid, miss2, select
 from zenswarm.battery import generate_encounter, scene_seed
 from zenswarm.engine import simulate
 from zenswarm.model import Fleet, decide, dense_pairs
@@ -136,15 +136,17 @@ def test_head_on_pair_both_turn_to_starboard() -> None:
     goal_dir = (fleet.goal - fleet.pos).T / np.linalg.norm(fleet.goal - fleet.pos, axis=1)
     diff = np.concatenate((vel[:, pj] - vel[:, pi], fleet.pos.T[:, pj] - fleet.pos.T[:, pi]))
     other = np.arange(2, dtype=np.int64)
-    direction, latched, threats = select(vel, fw, goal_dir, focal, pi, pj, other, diff, np.zeros(2, bool), p)
+    direction, latched, threats = select(
+        vel, fw, goal_dir, focal, pi, pj, other, diff, np.zeros(2, bool), p.avoidance, p
+    )
     assert threats.tolist() == [1, 1] and latched.all()
     right = np.cross(fleet.vel, [0.0, 0.0, 1.0])  # starboard of each UAV
     assert all(float(direction[:, k] @ right[k]) > 0.5 for k in range(2))  # both turn right, ≥ 30°
 
 
 def test_vo_parameters_are_validated() -> None:
-    with pytest.raises(ParamsError, match="vo_b_off"):
-        Params().with_overrides({"avoidance": "vo", "vo_b_on": 9.0, "vo_b_off": 8.0})
+    with pytest.raises(ParamsError, match="b_off"):
+        Params().with_overrides({"avoidance": {"rule": "vo", "b_on": 9.0, "b_off": 8.0}})
     with pytest.raises(ParamsError, match="avoidance"):
         Params().with_overrides({"avoidance": "orca"})
 

@@ -9,20 +9,11 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from zenswarm.model import (
-    Fleet,
-    Gains,
-    braking_curve,
-    canonical_order,
-    combine,
-    constrain,
-    decide,
-    dense_pairs,
-    forces,
-    psi,
-    starboard,
-)
+from zenswarm.constraints import constrain
+from zenswarm.laws import braking_curve, psi
+from zenswarm.model import Fleet, Gains, canonical_order, combine, decide, dense_pairs, forces
 from zenswarm.params import Params
+from zenswarm.vectors import starboard
 
 
 def fleet(pos, vel, swarm, goal=None, fixed_wing=True) -> Fleet:
@@ -243,11 +234,13 @@ def test_per_uav_gains_equal_separate_runs_with_those_params():
         goal=np.concatenate([base.goal, base.goal + 1e4]),
         fixed_wing=np.concatenate([base.fixed_wing, base.fixed_wing]),
     )
-    sets = [Params(), Params().with_overrides({"w1": 300.0, "w3": 2.0, "k": 12.0, "k_cpa": 30.0}, source="t")]
+    paper = Params(avoidance="paper")
+    other = {"w1": 300.0, "w3": 2.0, "k": 12.0, "avoidance": {"k_cpa": 30.0}}
+    sets = [paper, paper.with_overrides(other, source="t")]
     gains = Gains(
         w=np.repeat([[q.w1, q.w2, q.w3, q.w4] for q in sets], 3, axis=0).T.copy(),
         k=np.repeat([q.k for q in sets], 3),
-        k_cpa=np.repeat([q.k_cpa_effective for q in sets], 3),
+        rule={"k_cpa": np.repeat([q.rule.gains(q.avoidance, q)["k_cpa"] for q in sets], 3)},
     )
     focal = np.arange(6, dtype=np.int64)
     pi, pj = dense_pairs(6, focal)

@@ -23,33 +23,33 @@ from zenswarm.trajectory import Trajectory
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 
+PAPER = {"avoidance": "paper"}
 VARIANTS: dict[str, dict[str, object]] = {
-    "default": {},
-    "tau_c": {"tau_c": 1.0},
-    "exclusive": {"combine": "exclusive"},
-    "plain": {"alignment_mode": "plain"},
-    "h_only": {"cpa_direction": "h_only"},
-    "eq32_literal": {"cpa_magnitude": "eq32_literal"},
-    "raw_target": {"target_mode": "raw"},
-    "no_safety_net": {"inter_sep_net": False},
-    "no_alignment": {"w2": 0.0},
+    # the paper's CPA rule (zenswarm.avoidance.paper) and the model's code paths
+    "paper": PAPER,
+    "tau_c": {**PAPER, "tau_c": 1.0},
+    "exclusive": {**PAPER, "combine": "exclusive"},
+    "plain": {**PAPER, "alignment_mode": "plain"},
+    "h_only": {"avoidance": {"rule": "paper", "direction": "h_only"}},
+    "eq32_literal": {"avoidance": {"rule": "paper", "magnitude": "eq32_literal"}},
+    "raw_target": {**PAPER, "target_mode": "raw"},
+    "no_safety_net": {**PAPER, "inter_sep_net": False},
+    "no_alignment": {**PAPER, "w2": 0.0},
     # wide envelope: quadrotors change speed and turn hard, so the turn/pitch/acceleration branches run
-    "agile": {"theta_max": 0.6, "a_max": 20.0, "pitch_max": 0.3, "pitch_min": -0.3, "tau_c": 0.3},
-    # the turn-aware joint velocity selection rule (zenswarm.avoidance) and its code paths
+    "agile": {**PAPER, "theta_max": 0.6, "a_max": 20.0, "pitch_max": 0.3, "pitch_min": -0.3, "tau_c": 0.3},
+    # the turn-aware joint velocity selection rule (zenswarm.avoidance.vo) and its code paths
     "vo": {"avoidance": "vo"},
     "vo_tau_c": {"avoidance": "vo", "tau_c": 1.0},
     "vo_exclusive": {"avoidance": "vo", "combine": "exclusive"},
     "vo_raw_target": {"avoidance": "vo", "target_mode": "raw"},
     "vo_no_safety_net": {"avoidance": "vo", "inter_sep_net": False},
-    "vo_wide_buffer": {"avoidance": "vo", "vo_b_on": 40.0, "vo_b_off": 60.0},  # most pairs latched
+    "vo_wide_buffer": {"avoidance": {"rule": "vo", "b_on": 40.0, "b_off": 60.0}},  # most pairs latched
     "vo_agile": {
-        "avoidance": "vo",
+        "avoidance": {"rule": "vo", "yaw_count": 3, "pitch_count": 1},
         "theta_max": 0.6,
         "a_max": 20.0,
         "pitch_max": 0.3,
         "pitch_min": -0.3,
-        "vo_yaw_count": 3,
-        "vo_pitch_count": 1,
     },
 }
 

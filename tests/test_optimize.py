@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -47,7 +48,7 @@ def test_weights_are_log_encoded_and_the_centre_is_one():
 
 
 def test_points_outside_the_box_are_evaluated_clipped_and_m_off_covers_m_on():
-    sp = Space(("w2", "m_on", "m_off"), Params())
+    sp = Space(("w2", "m_on", "m_off"), Params(avoidance="paper"))
     v = sp.decode([-0.4, 1.7, 0.0])
     assert v["w2"] == pytest.approx(1e-3)
     assert v["m_on"] == pytest.approx(5.0)
@@ -108,7 +109,7 @@ def test_a_generation_stacked_across_candidates_is_bit_equal_to_simulating_each_
     cands = [
         base,
         base.with_overrides({"w1": 100.0, "w2": 2.0, "w3": 0.01, "w4": 300.0}),
-        base.with_overrides({"k_cpa": 60.0}),  # same weights as `base`, other CPA gain
+        base.with_overrides({"avoidance": {"k_cpa": 60.0}}),  # same weights as `base`, other CPA gain
         base.with_overrides({"k": 5.0, "w2": 0.05}),
         base.with_overrides({"D_safe2": 100.0}),  # another structure group: its own stack
     ]
@@ -278,10 +279,18 @@ def test_short_run_is_reproducible_and_resume_equals_an_uninterrupted_run(tmp_pa
         assert (d / "convergence.png").stat().st_size > 10_000
     assert not (tmp_path / "outcmaes").exists()
     assert not list(tmp_path.glob("**/outcmaes*"))
-    # params.toml is a valid --params file holding the optimised values
-    table = load_params(straight / "params.toml").table
-    assert set(table) == set(cfg.names)
+    # params.toml (the CMA-ES mean) and best.toml (the best candidate) reproduce exactly the
+    # parameters that were evaluated, the avoidance rule included (they once left the rule out,
+    # so `--params` flew the default rule with parameters tuned for the paper's)
     stored, state = load_checkpoint(straight)
+    space = cfg.space()
+    for name, x in (("params.toml", state.es.result.xfavorite), ("best.toml", state.best_x)):
+        loaded = Params().with_overrides(load_params(straight / name).table, source=name)
+        assert loaded == space.params(x)
+        assert loaded.avoidance.rule == "paper"
+    summary = json.loads((straight / "summary.json").read_text())
+    assert summary["mean"]["file"] == "params.toml"
+    assert summary["best_candidate"]["file"] == "best.toml"
     assert stored == cfg
     assert state.generation == 4
     for rec in read_history(straight):

@@ -45,7 +45,9 @@ def test_write_read_round_trip(tmp_path: Path):
 
 def test_params_survive_the_round_trip(tmp_path: Path):
     tr = hand_trajectory()
-    custom = tr.params.with_overrides({"tau_c": 1.0, "k_cpa": 7.5, "combine": "exclusive"}, source="test")
+    custom = tr.params.with_overrides(
+        {"tau_c": 1.0, "avoidance": {"rule": "paper", "k_cpa": 7.5}, "combine": "exclusive"}, source="test"
+    )
     fields = {f: getattr(tr, f) for f in tr.__dataclass_fields__}
     write_outputs(type(tr)(**{**fields, "params": custom}), tmp_path, plots=False)
     assert read_trajectory(tmp_path / "trajectory.npz").params == custom

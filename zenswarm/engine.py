@@ -17,17 +17,8 @@ from typing import Literal
 import numpy as np
 from scipy.spatial import cKDTree
 
-from zenswarm.model import (
-    F64,
-    I64,
-    Bool,
-    Fleet,
-    decide,
-    dense_pairs,
-    speed_bound,
-    steps_before_arrival,
-    swarm_goal_distance,
-)
+from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
+from zenswarm.model import F64, I64, Bool, Fleet, decide, dense_pairs
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory

@@ -16,15 +16,28 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
+from zenswarm.avoidance import BUILTIN, DEFAULT_RULE, AvoidanceRule, resolve, rule_params
+from zenswarm.avoidance import params_table as avoidance_table
+
 Positive = Annotated[float, msgspec.Meta(gt=0)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0)]
 
 AlignmentMode = Literal["friction", "plain"]
 TargetMode = Literal["unit", "raw"]
 Combine = Literal["additive", "exclusive"]
-CpaDirection = Literal["spec", "h_only"]
-CpaMagnitude = Literal["psi", "eq32_literal"]
-Avoidance = Literal["paper", "vo"]
+Scale = Literal["log", "linear"]
+
+
+@dataclass(frozen=True, slots=True)
+class Bound:
+    """Search range of one parameter `optimize` may tune, in natural units; `unit` is for tables."""
+
+    name: str
+    lo: float
+    hi: float
+    scale: Scale
+    unit: str
+    why: str
 
 
 class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -75,56 +88,19 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     r0_tor: float = 30.0
     # target (eq 12)
     target_mode: TargetMode = "unit"
-    # inter-swarm CPA rule (eq 25-33, Algorithm 1)
+    # inter-swarm interaction, shared by every avoidance rule
     D_safe2: Positive = 150.0
-    """Inter-swarm interaction range [m]."""
+    """Inter-swarm interaction range: other-swarm UAVs closer than this reach the avoidance rule [m]."""
     tau_h: Positive = 30.0
-    """CPA look-ahead horizon [s]."""
-    m_on: NonNegative = 0.5
-    """Margin over d0 that switches the CPA force on [m]."""
-    m_off: NonNegative = 3.0
-    """Margin over d0 that keeps a latched CPA force on [m] (hysteresis)."""
-    sin_min: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.5
-    """sin of the angle below which an encounter is head-on/overtaking rather than crossing."""
-    overtake_miss_min: NonNegative = 0.5
-    """Perpendicular miss distance below which overtaking uses the label tie-break [m]."""
-    k_cpa: NonNegative | None = None
-    """CPA force gain; None means equal to `k` (the paper: 'the same magnitude')."""
+    """Look-ahead horizon of the avoidance rules [s]."""
     combine: Combine = "additive"
+    """'exclusive': while a UAV has threats, only repulsion and what its rule keeps (Algorithm 1)."""
     inter_sep_net: bool = True
-    """Other-swarm UAVs closer than d0 without a CPA threat enter the ordinary repulsion."""
-    cpa_direction: CpaDirection = "spec"
-    """Diagnostic ablation: 'h_only' is the paper-literal eq 32 direction without fallbacks."""
-    cpa_magnitude: CpaMagnitude = "psi"
-    """Diagnostic ablation: 'eq32_literal' multiplies by sin α · d_line / |p| (collides)."""
-    # inter-swarm avoidance rule (zenswarm.avoidance; docs/avoidance-study/results.md)
-    avoidance: Avoidance = "vo"
-    """'vo' (default): turn-aware joint velocity selection (zenswarm.avoidance), safe in dense
-    encounters; 'paper': the paper's CPA push exactly as model.md §3 specifies it."""
-    vo_b_on: NonNegative = 5.0
-    """'vo': buffer over d0 of the planned miss; a pair latches below d0 + vo_b_on [m]."""
-    vo_b_off: NonNegative = 8.0
-    """'vo': buffer over d0 that keeps a latched pair latched (hysteresis) [m]."""
-    vo_yaw_step: Annotated[float, msgspec.Meta(gt=0, le=math.pi)] = math.radians(15.0)
-    """'vo': yaw spacing Δψ of the candidate grid [rad]."""
-    vo_yaw_count: Annotated[int, msgspec.Meta(ge=0, le=24)] = 8
-    """'vo': candidate yaw offsets per side, δ ∈ {0, ±Δψ, …, ±count·Δψ}."""
-    vo_pitch_step: Annotated[float, msgspec.Meta(gt=0, lt=math.pi / 2)] = 0.25
-    """'vo': flight-path-angle spacing Δγ of the grid [rad] (clipped to the pitch limits)."""
-    vo_pitch_count: Annotated[int, msgspec.Meta(ge=0, le=6)] = 2
-    """'vo': candidate flight-path angles per side, γ ∈ {0, ±Δγ, …, ±count·Δγ}."""
-    vo_w_dev: NonNegative = 2.0
-    """'vo': cost weight of 1 − cos(angle to the target direction)."""
-    vo_w_smooth: NonNegative = 0.6
-    """'vo': cost weight of 1 − cos(turn from the current velocity)."""
-    vo_w_port: NonNegative = 0.2
-    """'vo': cost per rad of yaw offset to port (right-of-way: prefer starboard) [1/rad]."""
-    vo_w_pitch: NonNegative = 0.5
-    """'vo': cost per rad² of flight-path angle [1/rad²]."""
-    vo_w_unsafe: NonNegative = 1000.0
-    """'vo': cost of a candidate whose joint miss is below d0 + vo_b_on."""
-    vo_k_unsafe: NonNegative = 100.0
-    """'vo': extra cost per metre of that shortfall [1/m]."""
+    """Other-swarm UAVs closer than d0 that the rule names enter the ordinary repulsion (safety net)."""
+    avoidance: Any = DEFAULT_RULE
+    """The inter-swarm avoidance rule and its parameters (`zenswarm.avoidance`): given as a rule
+    name ("vo", the default; "paper"; or "package.module:name") or a table `{rule = …, …}`, held
+    as that rule's validated `AvoidanceParams`."""
     # fitness (eq 16-24)
     d_col: Positive = 15.0
     a_up: Positive = 1e-4
@@ -132,26 +108,51 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     v_up: Positive = 1.5
 
     def __post_init__(self) -> None:
-        if self.m_off < self.m_on:
-            raise ValueError(f"m_off ({self.m_off}) must be >= m_on ({self.m_on}) for the hysteresis")
-        if self.vo_b_off < self.vo_b_on:
-            raise ValueError(
-                f"vo_b_off ({self.vo_b_off}) must be >= vo_b_on ({self.vo_b_on}) for the hysteresis"
-            )
+        msgspec.structs.force_setattr(self, "avoidance", rule_params(self.avoidance))
 
     @property
-    def k_cpa_effective(self) -> float:
-        """The CPA gain actually used: `k_cpa`, or `k` when unset."""
-        return self.k if self.k_cpa is None else self.k_cpa
+    def rule(self) -> AvoidanceRule:
+        """The avoidance rule these parameters select."""
+        return resolve(self.avoidance.rule)
 
     def with_overrides(self, overrides: dict[str, Any], *, source: str = "overrides") -> Params:
-        """A copy with `overrides` applied and validated; errors name `source` and the key."""
-        merged = {**msgspec.structs.asdict(self), **overrides}
-        return params_from_dict(merged, source=source)
+        """A copy with `overrides` applied and validated; errors name `source` and the key.
+
+        An `avoidance` table without `rule` (or naming the same rule) updates the current rule's
+        parameters; naming another rule starts from that rule's defaults.
+        """
+        return params_from_dict(merge_tables(params_table(self), overrides), source=source)
 
 
 PAPER_METHOD: dict[str, Any] = {"avoidance": "paper"}
 """Overrides that select the paper's method (with the published weights, the §7 defaults)."""
+
+
+def params_table(p: Params) -> dict[str, Any]:
+    """Every parameter of `p` as a table of §7 keys, the rule's as the `avoidance` sub-table;
+    `params_from_dict` of it gives `p` back (`None` values, which TOML cannot hold, are left out)."""
+    table = {k: v for k, v in msgspec.structs.asdict(p).items() if v is not None}
+    table["avoidance"] = avoidance_table(p.avoidance)
+    return table
+
+
+def params_toml(p: Params, comments: list[str] = []) -> str:  # noqa: B006 (never mutated)
+    """A `--params` file that reproduces `p` exactly: every key, floats as their shortest repr."""
+    head = "".join(f"# {line}\n" for line in comments)
+    return head + msgspec.toml.encode(params_table(p)).decode()
+
+
+def merge_tables(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
+    """`overrides` over `base`; an `avoidance` given as a table merges into the same rule's table."""
+    merged = {**base, **overrides}
+    if "avoidance" in overrides and "avoidance" in base:
+        new, old = overrides["avoidance"], base["avoidance"]
+        old_t = {"rule": old} if isinstance(old, str) else dict(old)
+        new_t = {"rule": new} if isinstance(new, str) else dict(new)
+        same = new_t.get("rule", old_t.get("rule")) == old_t.get("rule")
+        merged["avoidance"] = {**old_t, **new_t} if same and not isinstance(new, str) else new_t
+    return merged
+
 
 PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in msgspec.structs.fields(Params))
 
@@ -165,7 +166,22 @@ def params_from_dict(table: dict[str, Any], *, source: str) -> Params:
     try:
         return msgspec.convert(table, Params, strict=False)
     except (msgspec.ValidationError, ValueError) as exc:
-        raise ParamsError(f"{source}: {_describe(exc)}") from None
+        raise ParamsError(f"{source}: {_describe(exc)}{_rule_hint(exc)}") from None
+
+
+def _rule_hint(exc: Exception) -> str:
+    """Where an unknown key belongs if it is a parameter of a shipped avoidance rule."""
+    found = re.search(r"unknown field `([^`]+)`", str(exc))
+    if found is None:
+        return ""
+    key = found.group(1)
+    owners = [
+        name for name in BUILTIN if key in {f.name for f in msgspec.structs.fields(resolve(name).params)}
+    ]
+    if not owners:
+        return ""
+    rules = " and ".join(map(repr, owners))
+    return f"; `{key}` is a parameter of the avoidance rule {rules}: set it in the `avoidance` table"
 
 
 @dataclass(frozen=True, slots=True)

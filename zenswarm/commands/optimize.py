@@ -65,10 +65,10 @@ def _fail(msg: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from zenswarm.optimize.runner import ResumeError, RunConfig, default_x0
+    from zenswarm.optimize.runner import ResumeError, RunConfig, default_x0, fixed_params
     from zenswarm.optimize.runner import run as run_cma
     from zenswarm.optimize.space import Space, parse_names
-    from zenswarm.params import Params, ParamsError, load_params
+    from zenswarm.params import ParamsError, load_params
 
     for key in ("generations", "popsize", "scenes", "workers"):
         if getattr(args, key) < 1:
@@ -84,10 +84,11 @@ def run(args: argparse.Namespace) -> int:
     if args.patience < 0:
         return _fail(f"--patience must be >= 0, got {args.patience}")
     try:
-        names = parse_names(args.optimize)
         start = load_params(args.params) if args.params else None
         base = dict(start.table) if start else {}
-        space = Space(names, Params().with_overrides(base, source=str(args.params)))
+        fixed = fixed_params(base, str(args.params))
+        names = parse_names(args.optimize, fixed)
+        space = Space(names, fixed)
     except (ValueError, ParamsError) as exc:
         return _fail(str(exc))
     cfg = RunConfig(

@@ -1,9 +1,10 @@
 """Batched evaluator: all (candidate, scene) blocks of a generation stepped as one fleet per `decide` call.
 
 A *block* is one scene flown with one candidate's `Params`. Blocks whose parameters differ only in
-the per-row gains of `zenswarm.model.Gains` (w1..w4, k, k_cpa; and t_max, which each block keeps for
-itself) share one *stack*; parameters that change pair sets or thresholds (d_sep, D_safe2, tau_h,
-m_on, m_off, sin_min, …) cannot vary per row, so blocks are grouped by those (`structure_key`): one
+the per-row gains of `zenswarm.model.Gains` (w1..w4, k, the avoidance rule's `row_gains` such as the
+paper rule's k_cpa; and t_max, which each block keeps for itself) share one *stack*; parameters
+that change pair sets or thresholds (d_sep, D_safe2, tau_h, the paper rule's m_on, m_off,
+sin_min, …) cannot vary per row, so blocks are grouped by those (`structure_key`): one
 stack per distinct group, i.e. one stack for a whole generation of a weights-only run.
 
 Block b occupies consecutive rows of its stack; its swarm codes are shifted so that every swarm of the
@@ -31,13 +32,15 @@ from dataclasses import dataclass
 import msgspec
 import numpy as np
 
-from zenswarm.model import F64, I64, Fleet, Gains, decide, dense_pairs, swarm_goal_distance
+from zenswarm.arrival import swarm_goal_distance
+from zenswarm.model import F64, I64, Fleet, Gains, decide, dense_pairs
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
 
-ROW_GAINS = ("w1", "w2", "w3", "w4", "k", "k_cpa")
-"""Parameters that may differ between the blocks of one stack (per-row `Gains`)."""
+ROW_GAINS = ("w1", "w2", "w3", "w4", "k")
+"""Model parameters that may differ between the blocks of one stack (per-row `Gains`); the
+avoidance rule adds its own `row_gains` (the paper rule: `k_cpa`)."""
 
 
 @dataclass(slots=True)
@@ -62,7 +65,8 @@ class BatchStats:
 
 def structure_key(p: Params) -> Params:
     """`p` with the per-row gains and t_max neutralised: blocks with equal keys can share a stack."""
-    return msgspec.structs.replace(p, w1=0.0, w2=0.0, w3=0.0, w4=0.0, k=0.0, k_cpa=0.0, t_max=1.0)
+    rule_key = msgspec.structs.replace(p.avoidance, **dict.fromkeys(p.rule.row_gains, 0.0))
+    return msgspec.structs.replace(p, **dict.fromkeys(ROW_GAINS, 0.0), t_max=1.0, avoidance=rule_key)
 
 
 def end_step(t_max: float, dt: float) -> int:
@@ -103,8 +107,21 @@ def run_blocks(
 def _gains(params: Sequence[Params], sizes: I64) -> Gains:
     w = np.array([[p.w1, p.w2, p.w3, p.w4] for p in params], dtype=np.float64).T  # (4, B)
     k = np.array([p.k for p in params], dtype=np.float64)
-    k_cpa = np.array([p.k_cpa_effective for p in params], dtype=np.float64)
-    return Gains(w=np.repeat(w, sizes, axis=1), k=np.repeat(k, sizes), k_cpa=np.repeat(k_cpa, sizes))
+    rule = {name: np.array(values, dtype=np.float64) for name, values in _rule_gains(params).items()}
+    return Gains(
+        w=np.repeat(w, sizes, axis=1),
+        k=np.repeat(k, sizes),
+        rule={name: np.repeat(values, sizes) for name, values in rule.items()},
+    )
+
+
+def _rule_gains(params: Sequence[Params]) -> dict[str, list[float]]:
+    """Per block, the effective values of the avoidance rule's `row_gains` (one rule per stack)."""
+    out: dict[str, list[float]] = {}
+    for p in params:
+        for name, value in p.rule.gains(p.avoidance, p).items():
+            out.setdefault(name, []).append(value)
+    return out
 
 
 def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | None) -> list[Trajectory]:
@@ -154,7 +171,7 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
         where = np.full(n_tot, -1, dtype=np.int64)
         where[rows] = np.arange(len(rows), dtype=np.int64)
         static = Fleet(pos_all[rows], vel_all[rows], swarm[rows], goal[rows], fixed_wing[rows])
-        g = Gains(w=gains.w[:, rows], k=gains.k[rows], k_cpa=gains.k_cpa[rows])
+        g = Gains(w=gains.w[:, rows], k=gains.k[rows], rule={n: v[rows] for n, v in gains.rule.items()})
         inverse = np.unique(static.swarm, return_inverse=True)[1].astype(np.int64)
         return rows, sel, where, static, g, inverse, where[pair_i[sel]]
 

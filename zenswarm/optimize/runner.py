@@ -40,11 +40,12 @@ from zenswarm.optimize.batch import BatchStats, block_sizes, run_blocks, structu
 from zenswarm.optimize.objective import SceneResult, score_trajectories, summarize
 from zenswarm.optimize.scenes import VALIDATION_SEED, Scene, make_scenes, split_mix
 from zenswarm.optimize.space import BOUNDS, Space
-from zenswarm.params import PAPER_METHOD, Params
+from zenswarm.params import PAPER_METHOD, Params, merge_tables, params_toml
 
 CHECKPOINT = "checkpoint.pkl"
 HISTORY = "history.jsonl"
 PARAMS_FILE = "params.toml"
+BEST_FILE = "best.toml"
 SUMMARY = "summary.json"
 SIGMA_STOP = 1e-3
 PATIENCE = 20
@@ -74,8 +75,13 @@ class RunConfig:
     """Stop after this many generations without improving the best J (§4.3: 20); 0 = never."""
 
     def space(self) -> Space:
-        base = {**PAPER_METHOD, **self.base}  # the optimiser tunes the paper's method unless told otherwise
-        return Space(self.names, Params().with_overrides(base, source=self.start_source))
+        return Space(self.names, fixed_params(self.base, self.start_source))
+
+
+def fixed_params(base: dict[str, Any], source: str) -> Params:
+    """The parameters an optimisation starts from: `base` over the paper's method (the optimiser
+    tunes the paper's method unless `base` names another rule)."""
+    return Params().with_overrides(merge_tables(PAPER_METHOD, base), source=source)
 
 
 # --- evaluation (runs in the worker processes) ----------------------------------------------------
@@ -434,41 +440,64 @@ def final_values(cfg: RunConfig, st: _State) -> dict[str, float]:
 
 
 def finish(cfg: RunConfig, st: _State, out: Path) -> dict[str, Any]:
-    """Write params.toml, summary.json and convergence.png for the current state."""
-    values = final_values(cfg, st)
-    table = {**cfg.base, **values}
-    lines = [
-        "# zenswarm optimize: CMA-ES distribution mean after "
-        f"{st.generation} generations (seed {cfg.seed}, {cfg.scenes} {cfg.mix} scenes/generation,",
-        f"# popsize {cfg.popsize}, start {cfg.start_source}); use with `zenswarm simulate --params`.",
-        f"# optimised: {', '.join(cfg.names)}",
-    ]
-    for key, v in table.items():
-        lines.append(f"{key} = {_toml(v)}")
-    (out / PARAMS_FILE).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    """Write params.toml (the CMA-ES mean), best.toml (the best candidate flown), summary.json and
+    convergence.png for the current state.
+
+    Both parameter files hold every parameter, the avoidance rule included, so `--params` of
+    either reproduces exactly the parameters that were evaluated.
+    """
+    space = cfg.space()
+    mean = space.params(st.es.result.xfavorite)
+    run = f"seed {cfg.seed}, {cfg.scenes} {cfg.mix} scenes/generation, popsize {cfg.popsize}"
+    what = f"# optimised: {', '.join(cfg.names)}; start {cfg.start_source}"
+    _atomic_write(
+        out / PARAMS_FILE,
+        params_toml(
+            mean,
+            [
+                f"zenswarm optimize: the CMA-ES distribution mean after {st.generation} generations ({run}).",
+                what.removeprefix("# "),
+                f"The best single candidate flown is in {BEST_FILE}. Use with `zenswarm simulate --params`.",
+            ],
+        ).encode(),
+    )
+    best: dict[str, Any] | None = None
+    if st.best_x:
+        best_params = space.params(st.best_x)
+        _atomic_write(
+            out / BEST_FILE,
+            params_toml(
+                best_params,
+                [
+                    f"zenswarm optimize: the best candidate flown, J {st.best_J:.6g} in generation "
+                    f"{st.best_gen} ({run}).",
+                    what.removeprefix("# "),
+                    f"The CMA-ES mean is in {PARAMS_FILE}. Use with `zenswarm simulate --params`.",
+                ],
+            ).encode(),
+        )
+        best = {
+            "J": st.best_J,
+            "generation": st.best_gen,
+            "file": BEST_FILE,
+            "params": _named(space, st.best_x),
+        }
     wall = [h["wall"] for h in st.history if h.get("wall")]
     total = sum(w["total_s"] for w in wall)
     summary = {
         "config": asdict(cfg),
         "generations": st.generation,
         "stop": st.stop,
-        "params": table,
-        "best_candidate": {
-            "J": st.best_J,
-            "generation": st.best_gen,
-            "params": _named(cfg.space(), st.best_x),
-        }
-        if st.best_x
-        else None,
+        "mean": {"file": PARAMS_FILE, "params": final_values(cfg, st)},
+        "best_candidate": best,
         "evaluations": st.history[-1]["evaluations"] if st.history else 0,
         "wall_s": total,
         "optimizer_share": sum(w["optimizer_s"] for w in wall) / total if total else None,
     }
-    (out / SUMMARY).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    _atomic_write(out / SUMMARY, (json.dumps(summary, indent=2, sort_keys=True) + "\n").encode())
     if st.history:
         from analysis.convergence import plot_convergence
 
-        space = cfg.space()
         plot_convergence(
             st.history,
             cfg.names,
@@ -477,15 +506,6 @@ def finish(cfg: RunConfig, st: _State, out: Path) -> dict[str, Any]:
             w4=None if "w4" in cfg.names else space.base.w4,
         )
     return summary
-
-
-def _toml(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        text = repr(float(v)) if isinstance(v, float) else str(v)
-        return text
-    return json.dumps(v)
 
 
 def history_without_timing(history: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -10,28 +10,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from zenswarm.params import Params
+from zenswarm.params import Bound, Params
 
 F64 = NDArray[np.float64]
-Scale = Literal["log", "linear"]
-
-
-@dataclass(frozen=True, slots=True)
-class Bound:
-    """Range of one optimised parameter in natural units; `unit` is for tables and plots."""
-
-    name: str
-    lo: float
-    hi: float
-    scale: Scale
-    unit: str
-    why: str
-
 
 BOUNDS: dict[str, Bound] = {
     b.name: b
@@ -42,14 +28,6 @@ BOUNDS: dict[str, Bound] = {
         Bound("w4", 1e-3, 1e3, "log", "-", "target weight"),
         Bound(
             "k", 2.0, 80.0, "linear", "m^0.5 m/s", "repulsion gain; f_sep ∝ w1·k, so k is redundant with w1"
-        ),
-        Bound(
-            "k_cpa",
-            2.0,
-            200.0,
-            "linear",
-            "m^0.5 m/s",
-            "CPA gain (relative to k: the CPA/separation ratio); widened from 80, where a run ended",
         ),
         Bound("d_sep", 15.0, 50.0, "linear", "m", "intra-swarm repulsion range, at least d0"),
         Bound(
@@ -68,20 +46,10 @@ BOUNDS: dict[str, Bound] = {
             "s",
             "CPA look-ahead; 60 s ≥ D_safe2/closing speed at ≥ 5 m/s, i.e. no horizon limit",
         ),
-        Bound("m_on", 0.0, 5.0, "linear", "m", "CPA switch-on margin over d0"),
-        Bound(
-            "m_off",
-            0.0,
-            20.0,
-            "linear",
-            "m",
-            "CPA latched margin over d0 (decoded as max(m_off, m_on)); widened from 10, where a run ended",
-        ),
-        Bound("sin_min", 0.1, 0.9, "linear", "-", "encounter-class threshold: 6°..64°"),
-        Bound("overtake_miss_min", 0.1, 5.0, "linear", "m", "overtaking tie-break threshold"),
         Bound("D_safe1", 30.0, 150.0, "linear", "m", "flocking-neighbour range"),
     )
 }
+"""Search bounds of the model's parameters; an avoidance rule declares its own (`AvoidanceRule.bounds`)."""
 
 WEIGHTS: tuple[str, ...] = ("w1", "w2", "w3", "w4")
 RELATIVE: tuple[str, ...] = ("w1", "w2", "w3")
@@ -91,11 +59,28 @@ bounds (a run ended with w1 = w4 = 1000, both on the upper bound)."""
 AVOIDANCE: tuple[str, ...] = ("k_cpa", "d_sep", "D_safe2", "tau_h", "m_on", "m_off", "sin_min")
 DEFAULT_NAMES: tuple[str, ...] = RELATIVE + AVOIDANCE
 """Default `--optimize` set: w1..w3 relative to a fixed w4, and the avoidance parameters
-(k is redundant with w1)."""
+(k is redundant with w1). k_cpa, m_on, m_off and sin_min are the paper rule's (the rule the
+optimiser tunes unless told otherwise)."""
 
 
-def parse_names(text: str) -> tuple[str, ...]:
-    """`"w1,w2,D_safe2"` → names; `weights` and `avoidance` expand; raises ValueError on unknown names."""
+def bounds_for(p: Params) -> dict[str, Bound]:
+    """Every parameter `p` lets `optimize` tune: the model's and its avoidance rule's."""
+    return {**BOUNDS, **p.rule.bounds}
+
+
+def param_value(p: Params, name: str) -> float:
+    """The value of parameter `name` in `p`: a model key, or one of its avoidance rule's (whose
+    per-row gains report their effective value, e.g. k_cpa = k when unset)."""
+    if name in BOUNDS:
+        return float(getattr(p, name))
+    effective = p.rule.gains(p.avoidance, p)
+    return float(effective[name] if name in effective else getattr(p.avoidance, name))
+
+
+def parse_names(text: str, base: Params | None = None) -> tuple[str, ...]:
+    """`"w1,w2,D_safe2"` → names; `weights` and `avoidance` expand; raises ValueError on names that
+    neither the model nor the avoidance rule of `base` (default: the paper's method) can tune."""
+    known = bounds_for(base if base is not None else Params(avoidance="paper"))
     out: list[str] = []
     for tok in (t.strip() for t in text.split(",")):
         if not tok:
@@ -107,8 +92,8 @@ def parse_names(text: str) -> tuple[str, ...]:
             "default": DEFAULT_NAMES,
         }.get(tok)
         for name in group or (tok,):
-            if name not in BOUNDS:
-                raise ValueError(f"cannot optimise {name!r}; choose from {', '.join(BOUNDS)}")
+            if name not in known:
+                raise ValueError(f"cannot optimise {name!r}; choose from {', '.join(known)}")
             if name not in out:
                 out.append(name)
     if not out:
@@ -123,33 +108,46 @@ class Space:
     names: tuple[str, ...]
     base: Params
 
+    def __post_init__(self) -> None:
+        known = bounds_for(self.base)
+        unknown = [n for n in self.names if n not in known]
+        if unknown:
+            raise ValueError(
+                f"cannot optimise {', '.join(unknown)} with the avoidance rule {self.base.avoidance.rule!r}; "
+                f"choose from {', '.join(known)}"
+            )
+
     @property
     def dim(self) -> int:
         return len(self.names)
 
     def decode(self, x: Sequence[float] | F64) -> dict[str, float]:
-        """Natural values of x (clipped to [0, 1] first), m_off raised to at least m_on."""
+        """Natural values of x (clipped to [0, 1] first); the off side of each of the rule's
+        hysteresis pairs raised to at least its on side (m_off ≥ m_on)."""
         xc = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
+        bounds = bounds_for(self.base)
         out: dict[str, float] = {}
         for name, xi in zip(self.names, xc, strict=True):
-            b = BOUNDS[name]
+            b = bounds[name]
             if b.scale == "log":
                 out[name] = 10.0 ** (math.log10(b.lo) + float(xi) * (math.log10(b.hi) - math.log10(b.lo)))
             else:
                 out[name] = b.lo + float(xi) * (b.hi - b.lo)
-        m_on = out.get("m_on", self.base.m_on)
-        if "m_off" in out:
-            out["m_off"] = max(out["m_off"], m_on)
-        elif m_on > self.base.m_off:
-            out["m_off"] = m_on
+        for on, off in self.base.rule.hysteresis:
+            on_value = out.get(on, param_value(self.base, on))
+            if off in out:
+                out[off] = max(out[off], on_value)
+            elif on_value > param_value(self.base, off):
+                out[off] = on_value
         return out
 
     def encode(self, values: dict[str, Any]) -> F64:
         """x of natural values (missing names: from `base`), clipped to [0, 1]."""
+        bounds = bounds_for(self.base)
         xs = []
         for name in self.names:
-            b = BOUNDS[name]
-            v = float(values.get(name, _base_value(self.base, name)))
+            b = bounds[name]
+            v = float(values.get(name, param_value(self.base, name)))
             if b.scale == "log":
                 x = (math.log10(max(v, 1e-300)) - math.log10(b.lo)) / (math.log10(b.hi) - math.log10(b.lo))
             else:
@@ -159,8 +157,12 @@ class Space:
 
     def params(self, x: Sequence[float] | F64) -> Params:
         """The full parameter set evaluated for x."""
-        return self.base.with_overrides(self.decode(x), source="optimizer")
+        return self.base.with_overrides(self.overrides(self.decode(x)), source="optimizer")
 
-
-def _base_value(p: Params, name: str) -> float:
-    return p.k_cpa_effective if name == "k_cpa" else float(getattr(p, name))
+    def overrides(self, values: dict[str, float]) -> dict[str, Any]:
+        """`values` as a parameter table: model keys flat, the rule's in the `avoidance` table."""
+        table: dict[str, Any] = {k: v for k, v in values.items() if k in BOUNDS}
+        rule = {k: v for k, v in values.items() if k not in BOUNDS}
+        if rule:
+            table["avoidance"] = rule
+        return table

@@ -1,4 +1,4 @@
-"""Turn-aware joint velocity selection (`avoidance = "vo"`), the alternative to the paper's CPA push.
+"""Turn-aware joint velocity selection (`avoidance = "vo"`, the default), safe in dense encounters.
 
 Frame and units as in `zenswarm.model`: metres, seconds, m/s, z up; arrays are component-major
 (3, K). The rule only chooses the *direction* that replaces the target term f_tar; the intra-swarm
@@ -15,7 +15,7 @@ terms, the safety net and `constrain` are the model's, unchanged. Per focal UAV 
    at v_j. μ_ij(u) = min over t ∈ [0, τ_h] of |p_j(t) − p_i(t)|, closed form on both segments.
    acos~ is Abramowitz & Stegun 4.4.45 (|error| ≤ 7e-5 rad; a polynomial and one √).
 4. Latch (threat set O_i): pair (i, j) of different swarms within D_safe2 is latched when
-   μ_ij(u_pref) < d0 + b (b = vo_b_on, or vo_b_off if it was latched). Without a latched pair i
+   μ_ij(u_pref) < d0 + b (b = b_on, or b_off if it was latched). Without a latched pair i
    keeps u_pref, i.e. the ordinary target term.
 5. Joint choice for a latched UAV over every other-swarm UAV within D_safe2:
    μ_i(u) = min_j μ_ij(u),
@@ -33,20 +33,88 @@ the same value), and the argmin over candidates runs in the fixed candidate orde
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from functools import lru_cache
-from typing import Final, cast
+from types import MappingProxyType
+from typing import Annotated, Final, Literal, cast
 
+import msgspec
 import numpy as np
-from numpy.typing import NDArray
 
-from zenswarm.params import Params
+from zenswarm.avoidance import Avoidance, AvoidanceParams, Encounter, no_threats
+from zenswarm.params import Bound, NonNegative, Params
+from zenswarm.vectors import EPS, F64, I64, Bool, dot
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
-Bool = NDArray[np.bool_]
-
-_EPS: Final = 1e-9
 _N_EXTRA: Final = 2  # candidates 0 (u_pref) and 1 (current direction) precede the grid
+
+
+class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Parameters of the turn-aware joint velocity selection (see the module docstring)."""
+
+    rule: str = "vo"
+    b_on: NonNegative = 5.0
+    """Buffer over d0 of the planned miss; a pair latches below d0 + b_on [m]."""
+    b_off: NonNegative = 8.0
+    """Buffer over d0 that keeps a latched pair latched (hysteresis) [m]."""
+    yaw_step: Annotated[float, msgspec.Meta(gt=0, le=math.pi)] = math.radians(15.0)
+    """Yaw spacing Δψ of the candidate grid [rad]."""
+    yaw_count: Annotated[int, msgspec.Meta(ge=0, le=24)] = 8
+    """Candidate yaw offsets per side, δ ∈ {0, ±Δψ, …, ±count·Δψ}."""
+    pitch_step: Annotated[float, msgspec.Meta(gt=0, lt=math.pi / 2)] = 0.25
+    """Flight-path-angle spacing Δγ of the grid [rad] (clipped to the pitch limits)."""
+    pitch_count: Annotated[int, msgspec.Meta(ge=0, le=6)] = 2
+    """Candidate flight-path angles per side, γ ∈ {0, ±Δγ, …, ±count·Δγ}."""
+    w_dev: NonNegative = 2.0
+    """Cost weight of 1 − cos(angle to the target direction)."""
+    w_smooth: NonNegative = 0.6
+    """Cost weight of 1 − cos(turn from the current velocity)."""
+    w_port: NonNegative = 0.2
+    """Cost per rad of yaw offset to port (right-of-way: prefer starboard) [1/rad]."""
+    w_pitch: NonNegative = 0.5
+    """Cost per rad² of flight-path angle [1/rad²]."""
+    w_unsafe: NonNegative = 1000.0
+    """Cost of a candidate whose joint miss is below d0 + b_on."""
+    k_unsafe: NonNegative = 100.0
+    """Extra cost per metre of that shortfall [1/m]."""
+
+    def __post_init__(self) -> None:
+        if self.b_off < self.b_on:
+            raise ValueError(f"b_off ({self.b_off}) must be >= b_on ({self.b_on}) for the hysteresis")
+
+
+class VoRule:
+    """Turn-aware joint velocity selection: it replaces the target direction of UAVs in conflict."""
+
+    name = "vo"
+    params = VoParams
+    row_gains: tuple[str, ...] = ()
+    conflict_keeps: Literal["velocity", "target"] = "target"
+    hysteresis = (("b_on", "b_off"),)
+    bounds: Mapping[str, Bound] = MappingProxyType({})
+
+    def gains(self, q: VoParams, p: Params) -> dict[str, float]:
+        return {}
+
+    def decide(self, enc: Encounter, q: VoParams, p: Params) -> Avoidance:
+        if not len(enc.other):
+            in_o, threats = no_threats(enc)
+            return Avoidance(latched=in_o, threats=threats, direction=enc.goal_dir)
+        direction, in_o, threats = select(
+            enc.vel,
+            enc.fixed_wing,
+            enc.goal_dir,
+            enc.focal,
+            enc.pair_i,
+            enc.pair_j,
+            enc.other,
+            enc.diff,
+            enc.latched,
+            q,
+            p,
+        )
+        # the safety net acts on every other-swarm pair inside d0
+        net = enc.other[enc.r[enc.other] < p.d0]
+        return Avoidance(latched=in_o, threats=threats, direction=direction, net=net)
 
 
 @lru_cache(maxsize=16)
@@ -121,11 +189,6 @@ def miss2(
     return np.maximum(np.minimum(d1, d2), 0.0)
 
 
-def _dot(a: F64, b: F64) -> F64:
-    ab = a * b
-    return cast(F64, ab[0] + ab[1] + ab[2])
-
-
 def select(
     vel: F64,
     fixed_wing: Bool,
@@ -136,6 +199,7 @@ def select(
     other: I64,
     diff: F64,
     latched: Bool,
+    q: VoParams,
     p: Params,
 ) -> tuple[F64, Bool, I64]:
     """The rule for the `focal` UAVs: direction (3, M) unit, new latches (P,), threats (M,).
@@ -158,8 +222,8 @@ def select(
 
     # per focal: own velocity, its speed and unit, the preferred velocity
     vi = vel.take(focal, axis=1)
-    vi_n = np.sqrt(_dot(vi, vi))
-    moving = vi_n > _EPS
+    vi_n = np.sqrt(dot(vi, vi))
+    moving = vi_n > EPS
     vi_hat = vi / np.where(moving, vi_n, 1.0)
     u_pref = v0 * goal_dir
 
@@ -177,9 +241,9 @@ def select(
     vj = vel.take(pair_j.take(other), axis=1)
     vi_q = vi.take(q_slot, axis=1)
     w = vj - 0.5 * vi_q
-    pp, pw, pb = _dot(rel, rel), _dot(rel, w), _dot(rel, vj)
-    ww, wb, bb = _dot(w, w), _dot(w, vj), _dot(vj, vj)
-    vu_pref = _dot(vi, u_pref)
+    pp, pw, pb = dot(rel, rel), dot(rel, w), dot(rel, vj)
+    ww, wb, bb = dot(w, w), dot(w, vj), dot(vj, vj)
+    vu_pref = dot(vi, u_pref)
     cos_pref = np.where(moving, vu_pref / (np.where(moving, vi_n, 1.0) * v0), 1.0)
     t_pref = turn_time(cos_pref, vu_pref, fixed_wing.take(focal), vi_n * vi_n)
     up_q = u_pref.take(q_slot, axis=1)
@@ -190,14 +254,14 @@ def select(
         ww,
         wb,
         bb,
-        _dot(rel, up_q),
-        _dot(w, up_q),
-        _dot(vj, up_q),
+        dot(rel, up_q),
+        dot(w, up_q),
+        dot(vj, up_q),
         v0 * v0,
         t_pref.take(q_slot),
         horizon,
     )
-    thr = p.d0 + np.where(latched.take(other), p.vo_b_off, p.vo_b_on)
+    thr = p.d0 + np.where(latched.take(other), q.b_off, q.b_on)
     bad = mu2_pref < thr * thr
     in_o[other[bad]] = True
     threats = np.bincount(q_slot[bad], minlength=m).astype(np.int64, copy=False)
@@ -209,41 +273,41 @@ def select(
     use = np.flatnonzero(threats.take(q_slot) > 0)  # pairs are sorted by focal: blocks stay contiguous
     qs = q_slot.take(use)
     a_c, b_c, g_c, delta, gamma = candidate_grid(
-        p.vo_yaw_step, p.vo_yaw_count, p.vo_pitch_step, p.vo_pitch_count, p.pitch_min, p.pitch_max
+        q.yaw_step, q.yaw_count, q.pitch_step, q.pitch_count, p.pitch_min, p.pitch_max
     )
     g_dir = goal_dir.take(conflicted, axis=1)
     h = np.stack((g_dir[0], g_dir[1], np.zeros(len(conflicted))))
-    h_n = np.sqrt(_dot(h, h))
+    h_n = np.sqrt(dot(h, h))
     vh = vi_hat.take(conflicted, axis=1)
     v_h = np.stack((vh[0], vh[1], np.zeros(len(conflicted))))
-    v_hn = np.sqrt(_dot(v_h, v_h))
+    v_hn = np.sqrt(dot(v_h, v_h))
     level = h_n > 1e-6
     fallback = np.where(v_hn > 1e-6, v_h / np.where(v_hn > 1e-6, v_hn, 1.0), np.array([[1.0], [0.0], [0.0]]))
     h = np.where(level, h / np.where(level, h_n, 1.0), fallback)
     port = np.stack((-h[1], h[0], np.zeros(len(conflicted))))
 
-    def grid_dot(x: F64, at: I64) -> F64:
+    def griddot(x: F64, at: I64) -> F64:
         """(K, C) dots x·u_c/v0 of columns x (3, K) with the grid of conflicted slot `at` (K,)."""
-        xh = _dot(x, h.take(at, axis=1))
-        xl = _dot(x, port.take(at, axis=1))
+        xh = dot(x, h.take(at, axis=1))
+        xl = dot(x, port.take(at, axis=1))
         return cast(F64, xh[:, None] * a_c + xl[:, None] * b_c + x[2][:, None] * g_c)
 
-    def all_dot(x: F64, at: I64) -> F64:
+    def alldot(x: F64, at: I64) -> F64:
         """(K, C_all) dots x·u [m·m/s]: u_pref, the current direction, then the grid."""
         extra = np.stack(
-            (_dot(x, u_pref.take(conflicted.take(at), axis=1)), v0 * _dot(x, cur.take(at, axis=1))), axis=1
+            (dot(x, u_pref.take(conflicted.take(at), axis=1)), v0 * dot(x, cur.take(at, axis=1))), axis=1
         )
-        return np.concatenate((extra, v0 * grid_dot(x, at)), axis=1)
+        return np.concatenate((extra, v0 * griddot(x, at)), axis=1)
 
     cur = np.where(moving.take(conflicted), vh, g_dir)  # current direction (goal if hovering)
     k_all = np.arange(len(conflicted), dtype=np.int64)
     # focal terms (M', C): turn time, smoothness, deviation from the goal direction
-    vu = all_dot(vi.take(conflicted, axis=1), k_all)
+    vu = alldot(vi.take(conflicted, axis=1), k_all)
     vn = vi_n.take(conflicted)
     mov = moving.take(conflicted)
     cos_turn = np.where(mov[:, None], vu / (np.where(mov, vn, 1.0)[:, None] * v0), 1.0)
     turn = turn_time(cos_turn, vu, fixed_wing.take(focal).take(conflicted)[:, None], (vn * vn)[:, None])
-    dev = 1.0 - all_dot(g_dir, k_all) / v0
+    dev = 1.0 - alldot(g_dir, k_all) / v0
 
     # pair terms (Q', C): the squared miss of every candidate
     k_q = np.searchsorted(conflicted, qs)  # conflicted index of each used pair
@@ -255,9 +319,9 @@ def select(
         ww.take(use)[:, None],
         wb.take(use)[:, None],
         bb.take(use)[:, None],
-        all_dot(rel_u, k_q),
-        all_dot(w_u, k_q),
-        all_dot(vj_u, k_q),
+        alldot(rel_u, k_q),
+        alldot(w_u, k_q),
+        alldot(vj_u, k_q),
         v0 * v0,
         turn.take(k_q, axis=0),
         horizon,
@@ -266,11 +330,11 @@ def select(
     mu = np.sqrt(np.minimum.reduceat(mu2, starts, axis=0))  # (M', C) joint miss
 
     const = np.concatenate(
-        (np.zeros(_N_EXTRA), p.vo_w_port * np.maximum(delta, 0.0) + p.vo_w_pitch * gamma * gamma)
+        (np.zeros(_N_EXTRA), q.w_port * np.maximum(delta, 0.0) + q.w_pitch * gamma * gamma)
     )
-    safe_d = p.d0 + p.vo_b_on
-    cost = p.vo_w_dev * dev + p.vo_w_smooth * (1.0 - cos_turn) + const
-    cost = cost + np.where(mu < safe_d, p.vo_w_unsafe + p.vo_k_unsafe * (safe_d - mu), 0.0)
+    safe_d = p.d0 + q.b_on
+    cost = q.w_dev * dev + q.w_smooth * (1.0 - cos_turn) + const
+    cost = cost + np.where(mu < safe_d, q.w_unsafe + q.k_unsafe * (safe_d - mu), 0.0)
     best = np.argmin(cost, axis=1)
     # the chosen direction (3, M'): rebuild the candidate from its constants
     grid_k = np.maximum(best - _N_EXTRA, 0)
@@ -281,3 +345,6 @@ def select(
     direction = goal_dir.copy()
     direction[:, conflicted] = chosen
     return direction, in_o, threats
+
+
+RULE = VoRule()
