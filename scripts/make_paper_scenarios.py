@@ -1,4 +1,4 @@
-"""Regenerate scenarios/*.toml from the paper's tables (../shared/spec/paper-scenarios.toml).
+"""Regenerate scenarios/*.toml from the paper's tables (docs/spec/paper-scenarios.toml).
 
 Usage: python scripts/make_paper_scenarios.py [PAPER_TOML] [OUT_DIR]
 Writes paper-1..4 (UAV5 at z = -6, defect S1), paper-1..4-printed (z = +6 as printed), t1..t6.
@@ -59,8 +59,9 @@ def _scenario(
 
 
 def main(argv: list[str]) -> int:
-    src = Path(argv[0]) if argv else Path(__file__).resolve().parents[2] / "shared/spec/paper-scenarios.toml"
-    out = Path(argv[1]) if len(argv) > 1 else Path(__file__).resolve().parents[1] / "scenarios"
+    root = Path(__file__).resolve().parents[1]
+    src = Path(argv[0]) if argv else root / "docs/spec/paper-scenarios.toml"
+    out = Path(argv[1]) if len(argv) > 1 else root / "scenarios"
     data = tomllib.loads(src.read_text())
     out.mkdir(parents=True, exist_ok=True)
     for sc in data["scenario"]:
