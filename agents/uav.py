@@ -45,8 +45,8 @@ SNAPSHOT_TIMEOUT_S = 20.0
 """Lockstep: the longest wait for the peer states a tick announced."""
 REALTIME_GRACE = 0.3
 """Realtime: wait at most this fraction of a tick period for the peers' previous-tick states. Short,
-so that a UAV publishes on time even when a peer is late: a long wait (0.9) made late UAVs delay
-the others in a cascade, and under load each UAV coasted through 5-20x more ticks."""
+so that a UAV publishes on time even when a peer is late: with a long wait (e.g. 0.9) one late UAV
+makes the others late for the next tick, which cascades under load into many coasted ticks."""
 
 
 class AgentError(ServiceError):

@@ -3,7 +3,8 @@
 * `analysis.fitness` – model.md §4 order parameters, transfer functions, fitness, safety terms (numpy).
 * `analysis.metrics` – `run_metrics(traj)`, `RunningMetrics`, pairwise distances (numpy).
 * `analysis.outputs` – `write_outputs`, `read_trajectory`, `render_report` (imports matplotlib lazily).
-* `analysis.plots` – the two figures; the only module that imports matplotlib.
+* `analysis.plots` – the two figures; imports matplotlib at module level.
+* `analysis.convergence` – the optimiser's convergence plot; imports matplotlib on call.
 
 Importing this package does not import matplotlib.
 """

@@ -1,7 +1,8 @@
 """The paper's two figures per run: 3D trajectories and pairwise distances over time.
 
-The only module of the repository that imports matplotlib (Agg backend, no windows). Functions
-return a `Figure` and save it when given a path. Units: m, s; world frame (z up).
+Imports matplotlib at module level (Agg backend, no windows); apart from it only
+`analysis.convergence` uses matplotlib, and imports it on call. Functions return a `Figure` and
+save it when given a path. Units: m, s; world frame (z up).
 """
 
 from __future__ import annotations

@@ -362,7 +362,7 @@ class Bus:
             # not `express`: an express message bypasses batching and goes out as its own frame,
             # so the router forwards a tick's N states to each subscriber as N separate writes and
             # every client wakes (rx thread, callback thread, event loop) once per message instead
-            # of once per burst; in lockstep fan-out that cost ~3x the tick rate (N=30: 13 vs 44/s)
+            # of once per burst; in lockstep fan-out that divides the tick rate by about 3
             pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
             self._publishers[key] = pub
         pub.put(payload)

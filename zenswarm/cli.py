@@ -1,4 +1,5 @@
-"""`zenswarm` command line: dispatches to one module per subcommand (imported lazily).
+"""`zenswarm` command line: dispatches to one module per subcommand, each imported by name from
+`COMMANDS` when the parser is built (they defer zenoh, matplotlib and cma to `run`).
 
 Each module in `COMMANDS` defines `HELP: str`, `add_arguments(parser)` and `run(args) -> int`.
 Exit codes: 0 success, 1 the run failed (e.g. a process died), 2 bad input (message on stderr).

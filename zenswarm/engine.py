@@ -77,7 +77,8 @@ def candidate_pairs(pos: F64, p: Params, neighbours: Neighbours = "auto") -> tup
 
 
 class Engine:
-    """Steps a scenario; `state()` and `step()` are exposed for tests and the distributed twin.
+    """Steps a scenario with `step()`; tests and the distributed twin read `pos`, `vel`, `active` and
+    `latched()` directly.
 
     `pos`/`vel` are (N, 3) over all UAVs of the scenario and updated in place; an arrived UAV keeps
     its last state. CPA latches are kept as the sorted keys i·N + j (scenario indices) of the

@@ -80,7 +80,7 @@ def binding_cpus(binding: Binding, n_processes: int) -> tuple[int, ...]:
     """The CPUs to bind `n_processes` children to, round-robin; () for none.
 
     Bound, a process keeps its caches warm: with 12 processes on 2 cores (N = 9) lockstep ran
-    15-30 % faster (README.md, Benchmarks). "auto" binds only when the processes outnumber the
+    15-30 % faster (benchmarks/README.md). "auto" binds only when the processes outnumber the
     CPUs, so that several small launches on a big machine (a sweep) do not pile onto its first CPUs.
     """
     cpus = usable_cpus()

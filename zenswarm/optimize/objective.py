@@ -11,14 +11,15 @@ likewise). Over the M scenes of an evaluation (maximised):
 with n_v = #{s : V_s > 0}, n_u = #{s : U_s > 0}, and F_s = F_eq23 · G_s, where G_s = F1(η_s, 0.9, 0.3)
 (eq 20) rewards progress to the goal: η_s is the mean over UAVs of (|p(0) − g| − |p(last) − g|) /
 (v0 · flight time), 1 for a straight flight at cruise speed. Without G the §4.2 fitness is maximal for a
-flock that ignores its target (w4 → 0, alignment ≫): a first 30-generation run found exactly that.
+flock that ignores its target (w4 → 0, alignment ≫), and CMA-ES finds that optimum.
 
 **Why an intra-swarm term.** ξ_col of eq 16 already counts intra-swarm pairs inside d_col, but only as
 a mean over all pairs and samples: a brief squeeze of one swarm during an avoidance manoeuvre costs
-F (F2 is sharp) on *that* scene only, which the mean over many scenes dilutes. A run that guarded only
-inter-swarm pairs learnt an aggressive CPA response (k_cpa, D_safe2, tau_h on their upper bounds)
-that pushed members of one swarm to 5.8 m of each other in paper-4 (F 0.996 → 0.001). Counting
-intra-swarm intrusions after the self-organisation phase like inter-swarm ones forbids that trade.
+F (F2 is sharp) on *that* scene only, which the mean over many scenes dilutes. Guarding only
+inter-swarm pairs lets CMA-ES trade intra-swarm spacing for an aggressive CPA response (k_cpa,
+D_safe2, tau_h on their upper bounds) that squeezes one swarm's members to a few metres in
+paper-4. Counting intra-swarm intrusions after the self-organisation phase like inter-swarm ones
+forbids that trade.
 
 Because F̄ ∈ [0, 1] and σ̄ ∈ [0, 1), each extra violating scene costs more than any possible gain in
 F̄ and depth: J is lexicographic in (fewer violating scenes, then F̄ − σ̄). σ is 0 iff the scene is
