@@ -1,4 +1,4 @@
-"""README table: published parameters vs the optimized set, on the validation set and the paper scenarios.
+"""The table of docs/optimize.md: published vs optimized parameters, on validation and paper scenes.
 
     python -m benchmarks.optimize_table [--optimized zenswarm/optimize/optimized.toml] [--workers 2]
 
