@@ -48,9 +48,7 @@ def test_relative_links_resolve(doc: Path):
             continue
         path, _, anchor = target.partition("#")
         dest = (doc.parent / path).resolve() if path else doc
-        if not dest.exists():
-            broken.append(target)
-        elif anchor and dest.is_file() and dest.suffix == ".md" and anchor not in _anchors(dest):
+        if not dest.exists() or (anchor and dest.suffix == ".md" and anchor not in _anchors(dest)):
             broken.append(target)
     assert broken == [], f"{doc.relative_to(REPO)}: broken links {broken}"
 
