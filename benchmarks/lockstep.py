@@ -26,10 +26,12 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, get_args
+from typing import TYPE_CHECKING, get_args
 
 if TYPE_CHECKING:
     from collections.abc import Callable
+
+    import zenoh
 
     from zenswarm.launch.supervisor import Binding
 
@@ -257,7 +259,7 @@ def run_raw(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[str,
     return {"ticks_per_s": clock_rate(log)}
 
 
-def _raw_session(ep: str) -> Any:
+def _raw_session(ep: str) -> zenoh.Session:
     import zenoh
 
     from zenswarm.bus import _config

@@ -59,7 +59,7 @@ def _init_log() -> None:
         _log_ready = True
 
 
-def _config(name: str, **endpoints: str) -> Any:
+def _config(name: str, **endpoints: str) -> zenoh.Config:
     conf = zenoh.Config.from_file(str(broker_config.path(name)))
     for key, endpoint in endpoints.items():
         conf.insert_json5(f"{key}/endpoints", json.dumps([endpoint]))
@@ -167,7 +167,7 @@ class _ChannelBridge(_Bridge[Sample]):
     def __init__(self, loop: asyncio.AbstractEventLoop, prefixes: tuple[str, ...]) -> None:
         super().__init__(loop)
         self.eager = False
-        self.fifo: Any = None  # the zenoh subscriber with the FIFO channel
+        self.fifo: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None  # the FIFO channel
         self._prefixes = prefixes
         self._lock = threading.Lock()
         self._announced: collections.Counter[bytes] = collections.Counter()  # woken for, not pulled
@@ -247,7 +247,7 @@ class _ChannelBridge(_Bridge[Sample]):
 class Subscription(Generic[T]):
     """An async iterator over a subscription; `close()` (or leaving `async with`) undeclares it."""
 
-    def __init__(self, bridge: _Bridge[T], entities: list[Any]) -> None:
+    def __init__(self, bridge: _Bridge[T], entities: list[zenoh.Subscriber[Any]]) -> None:
         self._bridge = bridge
         self._entities = entities
 
@@ -298,8 +298,8 @@ class Subscription(Generic[T]):
 class Token:
     """A liveliness token; `close()` withdraws it (peers see the member leave)."""
 
-    def __init__(self, entity: Any) -> None:
-        self._entity = entity
+    def __init__(self, entity: zenoh.LivelinessToken) -> None:
+        self._entity: zenoh.LivelinessToken | None = entity
 
     def close(self) -> None:
         if self._entity is not None:
@@ -313,8 +313,8 @@ class Bus:
     def __init__(self, connect: str, *, config: str = "client.json5") -> None:
         self.connect = connect
         self._config_name = config
-        self._session: Any = None
-        self._publishers: dict[str, Any] = {}
+        self._session: zenoh.Session | None = None
+        self._publishers: dict[str, zenoh.Publisher] = {}
         self._closables: list[Subscription[Any] | Token] = []
 
     async def __aenter__(self) -> Self:
@@ -350,7 +350,7 @@ class Bus:
         session.close()
 
     @property
-    def session(self) -> Any:
+    def session(self) -> zenoh.Session:
         if self._session is None:
             raise BusError("the bus is not open")
         return self._session
@@ -384,7 +384,7 @@ class Bus:
 
             put_kind = zenoh.SampleKind.PUT
 
-            def waker(sample: Any) -> None:
+            def waker(sample: zenoh.Sample) -> None:
                 if sample.kind == put_kind:  # (the channel side keeps PUTs only, too)
                     lazy.signal(sample.payload.to_bytes())
 
@@ -406,7 +406,7 @@ class Bus:
         push = bridge.push
         put_kind = zenoh.SampleKind.PUT
 
-        def on_sample(s: Any) -> None:
+        def on_sample(s: zenoh.Sample) -> None:
             if s.kind == put_kind:
                 push(Sample(str(s.key_expr), s.payload.to_bytes()))
 
@@ -426,7 +426,7 @@ class Bus:
         push = bridge.push
         put_kind = zenoh.SampleKind.PUT
 
-        def on_sample(s: Any) -> None:
+        def on_sample(s: zenoh.Sample) -> None:
             push(Presence(str(s.key_expr), s.kind == put_kind))
 
         entity = self.session.liveliness().declare_subscriber(
@@ -440,7 +440,7 @@ class Bus:
         done: asyncio.Future[None] = loop.create_future()
         found: list[str] = []
 
-        def on_reply(reply: Any) -> None:
+        def on_reply(reply: zenoh.Reply) -> None:
             if reply.ok is not None:
                 found.append(str(reply.ok.key_expr))
 
@@ -488,7 +488,7 @@ def run_router(
         while not stop.wait(0.2):
             pass
     finally:
-        session.close()  # type: ignore[no-untyped-call]
+        session.close()
 
 
 async def aiter_until(sub: Subscription[T], deadline: float) -> AsyncIterator[T]:
