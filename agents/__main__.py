@@ -12,7 +12,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from zenswarm.bus import BusError
 from zenswarm.commands.common import load_run_scenario
 from zenswarm.keys import KeyChunkError
 
@@ -45,7 +44,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return asyncio.run(
             run_uav(me, scenario.params, args.run_id, args.connect, watch_parent=args.watch_parent)
         )
-    except (BusError, KeyChunkError) as exc:
+    except KeyChunkError as exc:
         print(f"uav {args.uav_id}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -37,7 +36,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         from zenswarm.commands.report import report_dir
 
         return report_dir(args.dir, plots=not args.no_plots)
-    from zenswarm.bus import BusError
     from zenswarm.commands.common import load_run_scenario
 
     scenario = load_run_scenario(args.scenario, args.params, prog="recorder")
@@ -48,9 +46,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = RecorderConfig(scenario, args.run_id, args.connect, args.out, args.mode, plots=not args.no_plots)
     try:
         return asyncio.run(run_recorder(cfg, watch_parent=args.watch_parent))
-    except BusError as exc:
-        print(f"recorder: error: {exc}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
         return 130
 

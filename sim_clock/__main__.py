@@ -11,7 +11,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from zenswarm.bus import BusError
 from zenswarm.commands.common import load_run_scenario
 
 
@@ -57,9 +56,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     try:
         return asyncio.run(run_clock(cfg, watch_parent=args.watch_parent))
-    except BusError as exc:
-        print(f"clock: error: {exc}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt:
         return 130
 

@@ -3,7 +3,8 @@
 `run_service(name, body)` runs the coroutine `body` under structured concurrency: SIGTERM/SIGINT
 cancel it (so every `async with` closes its zenoh session cleanly: an open session hangs exit),
 and with `watch_parent` it also stops when the process that started it has died, so a killed
-launcher leaves no orphans. A `ServiceError` is printed as one line and gives exit code 1.
+launcher leaves no orphans. A `ServiceError` or a `BusError` (router unreachable, session lost)
+is printed as one line and gives exit code 1.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import signal
 import sys
 from collections.abc import Awaitable, Callable
 
+from zenswarm.bus import BusError
+
 PARENT_POLL_S = 0.5
 
 
@@ -22,7 +25,7 @@ class ServiceError(RuntimeError):
 
 
 async def run_service(name: str, body: Callable[[], Awaitable[int]], *, watch_parent: bool = False) -> int:
-    """Run `body()` to completion; returns its exit code, 128+signal, or 1 on `ServiceError`."""
+    """Run `body()` to completion; returns its exit code, 128+signal, or 1 on `ServiceError`/`BusError`."""
     loop = asyncio.get_running_loop()
     main = asyncio.current_task()
     assert main is not None
@@ -41,7 +44,7 @@ async def run_service(name: str, body: Callable[[], Awaitable[int]], *, watch_pa
     async def work() -> int:
         try:
             return await body()
-        except ServiceError as exc:
+        except (ServiceError, BusError) as exc:  # (outside the task group they would come wrapped)
             failures.append(str(exc))
             return 1
 

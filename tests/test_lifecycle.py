@@ -1,0 +1,23 @@
+"""How a service process reports a failure: one line on stderr and exit code 1, no traceback."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from zenswarm.bus import BusError
+from zenswarm.launch.lifecycle import ServiceError, run_service
+
+
+@pytest.mark.parametrize("error", [ServiceError, BusError])
+def test_a_service_or_bus_error_is_one_line_and_exit_code_1(
+    error: type[Exception], capsys: pytest.CaptureFixture[str]
+) -> None:
+    # A BusError (router unreachable, session lost) used to escape the task group as an
+    # ExceptionGroup traceback: the `except BusError` around asyncio.run in each __main__ never matched.
+    async def body() -> int:
+        raise error("cannot connect to the zenoh router at tcp/127.0.0.1:1")
+
+    assert asyncio.run(run_service("clock", body)) == 1
+    assert capsys.readouterr().err == "clock: error: cannot connect to the zenoh router at tcp/127.0.0.1:1\n"
