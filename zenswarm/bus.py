@@ -21,7 +21,6 @@ import json
 import os
 import signal
 import threading
-from collections.abc import AsyncIterator
 from types import TracebackType
 from typing import Any, Generic, NamedTuple, Self, TypeVar
 
@@ -489,16 +488,3 @@ def run_router(
             pass
     finally:
         session.close()
-
-
-async def aiter_until(sub: Subscription[T], deadline: float) -> AsyncIterator[T]:
-    """Items of `sub` until the loop time `deadline` (then stops quietly)."""
-    loop = asyncio.get_running_loop()
-    while True:
-        left = deadline - loop.time()
-        if left <= 0:
-            return
-        try:
-            yield await sub.next(left)
-        except (TimeoutError, StopAsyncIteration):
-            return
