@@ -281,3 +281,18 @@ def test_a_lazy_subscription_wakes_only_for_urgent_keys_and_keeps_the_order(rout
             assert [s.payload for s in await sub.batch(5.0)] == [b"late"]
 
     asyncio.run(scenario())
+
+
+def test_a_closed_lazy_subscription_raises_no_zenoh_error(router: str) -> None:
+    """Its FIFO channel is undeclared with it: reading it then raised zenoh.ZError ("Undeclared
+    subscriber") past the seam, where the services expected the end of the subscription."""
+
+    async def scenario() -> None:
+        async with Bus(router) as a:
+            lazy = a.subscribe(
+                f"{keys.run_root('lazy-closed')}/**", wake_on=keys.wake_prefixes("lazy-closed")
+            )
+            lazy.close()
+            assert lazy.pending() == []
+
+    asyncio.run(scenario())

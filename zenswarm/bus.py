@@ -186,16 +186,20 @@ class _ChannelBridge(_Bridge[Sample]):
         if fifo is None:
             return
         put, prefixes, items = zenoh.SampleKind.PUT, self._prefixes, self._items
-        while (s := fifo.try_recv()) is not None:
-            if s.kind == put:
-                key = str(s.key_expr)
-                payload = s.payload.to_bytes()
-                items.append(Sample(key, payload))
-                if key.startswith(prefixes):
-                    self._found += 1
-                    with self._lock:
-                        if not _take_one(self._announced, payload):
-                            self._early[payload] += 1
+        try:
+            while (s := fifo.try_recv()) is not None:
+                if s.kind == put:
+                    key = str(s.key_expr)
+                    payload = s.payload.to_bytes()
+                    items.append(Sample(key, payload))
+                    if key.startswith(prefixes):
+                        self._found += 1
+                        with self._lock:
+                            if not _take_one(self._announced, payload):
+                                self._early[payload] += 1
+        except zenoh.ZError:  # the channel is undeclared (closed by us, or with its session)
+            self.fifo = None
+            self.closed = True
 
     def _due(self) -> bool:
         self._pull()
