@@ -116,8 +116,6 @@ class UavProcess:
                         f"tick {tick.tick}: only {len(self.logic.peers.at(tick.tick - 1)) + 1} of "
                         f"{tick.n_states} states of tick {tick.tick - 1} after {SNAPSHOT_TIMEOUT_S:.0f} s"
                     ) from None
-            except StopAsyncIteration:
-                raise AgentError("the subscription closed (session lost)") from None
             for sample in batch:
                 stop = self._handle(bus, sample)
                 if stop is not None:

@@ -32,7 +32,7 @@ import numpy as np
 from analysis.metrics import RunningMetrics
 from zenswarm import keys
 from zenswarm.bus import Bus
-from zenswarm.launch.lifecycle import ServiceError, run_service
+from zenswarm.launch.lifecycle import run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
     Inbox,
@@ -333,8 +333,6 @@ async def record_run(cfg: RecorderConfig) -> int:
                     batch = await sub.batch(BATCH_PERIOD_S)
                 except TimeoutError:
                     batch = sub.pending()
-                except StopAsyncIteration:
-                    raise ServiceError("the subscription closed (session lost)") from None
                 for sample in batch:
                     if sample.key.startswith(ours):
                         continue

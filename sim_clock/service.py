@@ -206,8 +206,6 @@ class ClockService:
                     first = await sub.next(0.5)
                 except TimeoutError:
                     continue
-                except StopAsyncIteration:
-                    raise ClockError("the subscription closed (session lost)") from None
                 for sample in [first, *sub.pending()]:
                     self._on_sample(sample)
         finally:

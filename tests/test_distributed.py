@@ -28,8 +28,9 @@ from analysis.outputs import read_trajectory
 from analysis.recorder import read_log
 from tests.conftest import ROOT, child_env
 from zenswarm import keys
-from zenswarm.bus import Bus
+from zenswarm.bus import Bus, BusError
 from zenswarm.engine import simulate
+from zenswarm.launch.lifecycle import run_service
 from zenswarm.messages import SCHEMA_VERSION, Inbox, UavState, encode
 from zenswarm.scenario import load_scenario
 
@@ -296,3 +297,56 @@ def test_a_closed_lazy_subscription_raises_no_zenoh_error(router: str) -> None:
             assert lazy.pending() == []
 
     asyncio.run(scenario())
+
+
+def test_waiting_on_a_closed_subscription_raises_bus_error(router: str) -> None:
+    """Closed by us or by zenoh (its drop callback, when the session goes), a subscription raises
+    the bus's own BusError to whoever waits on it, eager, lazy or liveliness alike."""
+    run = "closed-test"
+    closed = "the subscription closed (session lost)"
+
+    async def scenario() -> None:
+        async with Bus(router) as a:
+            eager = a.subscribe(keys.all_states(run))
+            lazy = a.subscribe(f"{keys.run_root(run)}/**", wake_on=keys.wake_prefixes(run))
+            members = a.watch_liveliness(keys.all_alive(run))
+            for sub in (eager, lazy, members):
+                sub.close()
+            for sub in (eager, lazy, members):
+                with pytest.raises(BusError, match=re.escape(closed)):
+                    await sub.next(1.0)
+                with pytest.raises(BusError, match=re.escape(closed)):
+                    await sub.batch(1.0)
+            with pytest.raises(BusError, match=re.escape(closed)):
+                async for _ in eager:
+                    pass
+
+        async with Bus(router) as b:  # the session closes under consumers that are waiting
+            eager = b.subscribe(keys.all_states(run))
+            lazy = b.subscribe(f"{keys.run_root(run)}/**", wake_on=keys.wake_prefixes(run))
+            members = b.watch_liveliness(keys.all_alive(run))
+            waiting = [
+                asyncio.create_task(eager.next(10.0)),
+                asyncio.create_task(lazy.batch(10.0)),
+                asyncio.create_task(members.next(10.0)),
+            ]
+            await asyncio.sleep(0)  # let each one start waiting
+            b.session.close()  # (not Bus.close: zenoh's drop callbacks must end the waits)
+            done = await asyncio.gather(*waiting, return_exceptions=True)
+            assert [type(d) for d in done] == [BusError] * 3, done
+
+    asyncio.run(scenario())
+
+
+def test_a_service_whose_session_closes_says_so_in_one_line(
+    router: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    async def body() -> int:
+        async with Bus(router) as bus:
+            sub = bus.subscribe(f"{keys.run_root('lost')}/**", wake_on=keys.wake_prefixes("lost"))
+            bus.session.close()
+            await sub.batch(5.0)
+        return 0
+
+    assert asyncio.run(run_service("recorder", body)) == 1
+    assert capsys.readouterr().err == "recorder: error: the subscription closed (session lost)\n"

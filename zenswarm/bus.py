@@ -7,7 +7,8 @@ wake-up (append, then test for "was empty", then `call_soon_threadsafe`): one wa
 not per message. Callbacks only append; they never call zenoh or block.
 
 Foreign types stop here: subscribers yield `Sample(key, payload: bytes)` and liveliness
-subscribers yield `Presence(key, alive)`.
+subscribers yield `Presence(key, alive)`; waiting on a subscription that has closed raises
+`BusError` (so does iterating it: a subscription never just ends).
 
 `run_router(endpoint)` runs the embedded router (a session in mode "router") until SIGTERM/SIGINT.
 """
@@ -45,7 +46,11 @@ class Presence(NamedTuple):
 
 
 class BusError(RuntimeError):
-    """The session could not be opened (router unreachable) or was used after close."""
+    """The session could not be opened (router unreachable) or was used after close, or a
+    subscription was waited on after it closed (the session was lost or closed)."""
+
+
+_CLOSED = "the subscription closed (session lost)"
 
 
 _log_ready = False
@@ -98,7 +103,7 @@ class _Bridge(Generic[T]):
         """Return once there is something to act on."""
         while not self._due():
             if self.closed:
-                raise StopAsyncIteration
+                raise BusError(_CLOSED)
             self._event.clear()
             if self._due():  # re-test after clearing: a push in between has set the event already
                 break
@@ -108,7 +113,7 @@ class _Bridge(Generic[T]):
         self._pull()
         while not self._items:
             if self.closed:
-                raise StopAsyncIteration
+                raise BusError(_CLOSED)
             self._event.clear()
             self._pull()
             if self._items:
@@ -212,7 +217,7 @@ class _ChannelBridge(_Bridge[Sample]):
         loop = self._loop
         while not self._due():
             if self.closed:
-                raise StopAsyncIteration
+                raise BusError(_CLOSED)
             if self._announced:  # woken for a sample still on its way in
                 # zenoh's receive thread is about to push it (no GIL needed): yield the CPU a few
                 # times first; an event-loop timer would cost a whole millisecond (epoll's unit)
@@ -248,7 +253,9 @@ class _ChannelBridge(_Bridge[Sample]):
 
 
 class Subscription(Generic[T]):
-    """An async iterator over a subscription; `close()` (or leaving `async with`) undeclares it."""
+    """An async iterator over a subscription; `close()` (or leaving `async with`) undeclares it.
+
+    Once closed (by `close()`, or by zenoh when the session is lost), waiting on it raises `BusError`."""
 
     def __init__(self, bridge: _Bridge[T], entities: list[zenoh.Subscriber[Any]]) -> None:
         self._bridge = bridge
@@ -261,13 +268,13 @@ class Subscription(Generic[T]):
         return await self._bridge.get()
 
     async def next(self, timeout: float) -> T:
-        """The next item; raises TimeoutError after `timeout` s, StopAsyncIteration when closed."""
+        """The next item; raises TimeoutError after `timeout` s, BusError when closed."""
         async with asyncio.timeout(timeout):
             return await self._bridge.get()
 
     async def batch(self, timeout: float | None) -> list[T]:
         """Everything queued once there is something to act on (see `eager`); raises
-        TimeoutError after `timeout` s (None: never) and StopAsyncIteration when closed. May be empty."""
+        TimeoutError after `timeout` s (None: never) and BusError when closed. May be empty."""
         async with asyncio.timeout(timeout):
             await self._bridge.ready()
         return self._bridge.drain()
