@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from analysis.fitness import fitness, safety
+from analysis.outputs import read_trajectory
+from tests.helpers import SCENARIOS
 from zenswarm.cli import main
 from zenswarm.engine import simulate
 from zenswarm.optimize.batch import BatchStats, run_batch, run_blocks
@@ -349,19 +350,12 @@ def test_optimize_command_end_to_end(tmp_path, capsys, monkeypatch):
     assert "seed 7" in text
     assert (out / "params.toml").exists()
     assert len(read_history(out)) == 2
-    assert (
-        main(
-            [
-                "simulate",
-                "scenarios/t1.toml",
-                "--params",
-                str(out / "params.toml"),
-                "--no-plots",
-                "--out",
-                str(tmp_path / "sim"),
-            ]
-        )
-        in (0,)
-        if Path("scenarios/t1.toml").exists()
-        else True
-    )
+    # the tuned parameters fly: `simulate --params` takes the file and the run records its values
+    # (the scenario's path is absolute: the relative one never existed after the chdir)
+    sim = tmp_path / "sim"
+    params = ["--params", str(out / "params.toml"), "--no-plots", "--out", str(sim)]
+    assert main(["simulate", str(SCENARIOS / "t1.toml"), *params]) == 0
+    tuned = load_params(out / "params.toml").table
+    assert set(parse_names("weights")) <= set(tuned)  # (so the comparison below is not vacuous)
+    flown = read_trajectory(sim / "trajectory.npz").params
+    assert {name: getattr(flown, name) for name in tuned} == tuned
