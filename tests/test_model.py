@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import example, given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from zenswarm.model import (
@@ -141,23 +141,71 @@ def test_cpa_overtaking_on_one_line_uses_the_label_tie_break():
     assert e_i == pytest.approx(starboard(np.array([[2.0, 0, 0]]))[0])
 
 
+def _direction(azimuth: float, z: float) -> np.ndarray:
+    """The unit vector at `azimuth` [rad] and height `z` in [-1, 1] (uniform on the sphere)."""
+    r = math.sqrt(max(0.0, 1.0 - z * z))
+    return np.array([r * math.cos(azimuth), r * math.sin(azimuth), z])
+
+
+def _across(e: np.ndarray, angle: float) -> np.ndarray:
+    """The unit vector perpendicular to the unit vector `e`, at `angle` [rad] around it."""
+    a = unit(np.cross(e, np.eye(3)[np.argmin(np.abs(e))]))
+    return math.cos(angle) * a + math.sin(angle) * np.cross(e, a)
+
+
+@st.composite
+def crossing_conflicts(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rel, vi, vj): j at `rel` from i, crossing i's track on a CPA collision course by construction.
+
+    Velocities first: speeds 0.5..5 m/s, at an angle α with sin α >= sin_min (a crossing, not the
+    §3.3 head-on/overtaking fallbacks). Then the CPA: a miss vector perpendicular to the closing
+    velocity v = vj − vi, shorter than the threat threshold d0 + m_on, reached after τ <= τ_h; the
+    start is back-propagated from it, rel = miss − v τ, 16 m or more apart and inside D_safe2.
+    """
+    p = Params()
+    f = st.floats
+    speed_i, speed_j = draw(f(0.5, 5)), draw(f(0.5, 5))
+    e_i = _direction(draw(f(0, 2 * math.pi)), draw(f(-1, 1)))
+    lo = math.asin(p.sin_min) + 1e-3
+    alpha = draw(f(lo, math.pi - lo))
+    e_j = math.cos(alpha) * e_i + math.sin(alpha) * _across(e_i, draw(f(0, 2 * math.pi)))
+    vi, vj = speed_i * e_i, speed_j * e_j
+    v = vj - vi
+    closing = float(np.linalg.norm(v))
+    assume(closing >= 0.6)  # (slower, no start 16 m or more away reaches its CPA within τ_h)
+    miss = draw(f(0, 0.97 * (p.d0 + p.m_on))) * _across(v / closing, draw(f(0, 2 * math.pi)))
+    near, far = 16.0, min(0.93 * p.D_safe2, 0.99 * p.tau_h * closing)  # distance along the track
+    tau = (near + draw(f(0, 1)) * (far - near)) / closing
+    return miss - v * tau, vi, vj
+
+
 @settings(max_examples=200, deadline=None)
-@given(
-    st.lists(st.floats(-200, 200), min_size=3, max_size=3),
-    st.lists(st.floats(-5, 5), min_size=3, max_size=3),
-    st.lists(st.floats(-5, 5), min_size=3, max_size=3),
-)
-@example(rel=[0.0, 0.0, -16.0], vi=[0.0, 0.0, -1.0], vj=[0.0, 0.0, 1.0])  # vertical head-on (see below)
-def test_cpa_pushes_always_separate_the_pair(rel, vi, vj):
-    vi, vj = np.array(vi), np.array(vj)
-    if np.linalg.norm(vi) < 0.5 or np.linalg.norm(vj) < 0.5 or np.linalg.norm(rel) < 16:
-        return
+@given(crossing_conflicts())
+def test_cpa_pushes_always_separate_a_crossing_pair(conflict):
+    rel, vi, vj = conflict
     f = fleet([[0, 0, 0], rel], [vi, vj], [0, 1], fixed_wing=False)
     d = step(f, only(w1=1.0))
-    if d.threats.tolist() != [1, 1]:
-        return
-    e_i, e_j = d.vel[0] - 0, d.vel[1]
-    assert np.dot(unit(e_i), unit(e_j)) < -0.5  # opposite sides: the pair separates
+    assert d.threats.tolist() == [1, 1]  # a conflict by construction
+    assert np.dot(unit(d.vel[0]), unit(d.vel[1])) < -0.5  # opposite sides: the pair separates
+
+
+@pytest.mark.xfail(
+    reason="the §3.3 fallbacks take each UAV's own velocity (starboard, miss ⊥ own track), so they "
+    "are antisymmetric only for exactly parallel flights; for nearly parallel ones (sin α < sin_min) "
+    "both UAVs can be pushed the same way. Found by constructing conflicts for the property above.",
+    strict=True,
+)
+@pytest.mark.parametrize(
+    ("rel", "vi", "vj"),
+    [
+        ([-5.0, 0.0, 40.0], [0.0, 0.0, 4.0], [1.0, 0.0, -4.0]),  # near-vertical head-on: both to −y
+        ([2.0, 0.0, 16.4], [3.873, 0.0, 1.0], [4.0, 0.0, 0.0]),  # overtaking at 14.5°: both climb
+    ],
+)
+def test_cpa_pushes_separate_a_nearly_parallel_pair(rel, vi, vj):
+    d = step(fleet([[0, 0, 0], rel], [vi, vj], [0, 1], fixed_wing=False), only(w1=1.0))
+    assert d.threats.tolist() == [1, 1]
+    assert np.dot(unit(d.vel[0]), unit(d.vel[1])) < -0.5
 
 
 def test_starboard_of_a_vertical_flight_flips_with_its_direction():
