@@ -268,8 +268,11 @@ def test_a_lazy_subscription_wakes_only_for_urgent_keys_and_keeps_the_order(rout
                 while not sub.pending():
                     a.publish(state_key, b"warm-up")
                     await asyncio.sleep(0.05)
-            await asyncio.sleep(0.2)
-            sub.pending()
+                # warm-ups may still be on their way: a tick published behind them (the router
+                # keeps one publisher session's order) wakes a batch once they have all arrived
+                a.publish(tick_key, b"fence")
+                while b"fence" not in [s.payload for s in await sub.batch(5.0)]:
+                    pass
             for n in range(5):
                 a.publish(state_key, b"s%d" % n)
             with pytest.raises(TimeoutError):  # states alone do not wake a lazy subscription
