@@ -78,7 +78,6 @@ class Progress:
     t: float = 0.0
     min_inter: float | None = None
     stop_reason: str | None = None
-    lost: str | None = None
     started_at: float | None = None
     stop_at: float | None = None
 
@@ -226,7 +225,7 @@ async def _supervise(
 
     from zenswarm import keys
     from zenswarm.bus import Bus, BusError
-    from zenswarm.messages import Inbox, Lost, Metrics, Start, Stop
+    from zenswarm.messages import Inbox, Metrics, Start, Stop
 
     inbox = Inbox(run_id)
     total = round(scenario.params.t_max / scenario.params.dt)
@@ -258,8 +257,6 @@ async def _supervise(
                                 progress.tick, progress.t = msg.tick, msg.t
                                 progress.stop_reason = msg.reason
                                 progress.stop_at = time.monotonic()
-                            case Lost():
-                                progress.lost = f"UAV {msg.uav_id} lost at tick {msg.tick}"
                             case _:
                                 pass
                     if not started:
