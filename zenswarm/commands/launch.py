@@ -36,7 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", type=Path, help="scenario TOML file (see scenarios/)")
     add_run_arguments(parser)
     parser.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep", help="clock mode")
-    parser.add_argument("--rate", type=float, default=1.0, help="realtime: sim seconds per wall second")
+    parser.add_argument(
+        "--rate", type=float, help="realtime only: sim seconds per wall second (default: the clock's, 1)"
+    )
     parser.add_argument(
         "--listen", metavar="ENDPOINT", help="router endpoint (default: a free loopback port)"
     )
@@ -88,7 +90,10 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_run_scenario(args.scenario, args.params)
     if scenario is None:
         return 2
-    if args.rate <= 0:
+    if args.rate is not None and args.mode != "realtime":
+        print("zenswarm: --rate applies to --mode realtime only", file=sys.stderr)
+        return 2
+    if args.rate is not None and args.rate <= 0:
         print(f"zenswarm: --rate must be > 0, got {args.rate}", file=sys.stderr)
         return 2
     if args.listen and args.connect:
@@ -213,7 +218,8 @@ async def _supervise(
     joined = [*common, "--connect", endpoint, "--watch-parent"]
     rec_args = [*joined, "--out", str(out), "--mode", args.mode] + (["--no-plots"] if args.no_plots else [])
     sup.start("recorder", "recorder", "analysis", ["record", *rec_args])
-    clock_args = [*joined, "--mode", args.mode, "--rate", str(args.rate), "--wait-for", "recorder/recorder"]
+    rate = [] if args.rate is None else ["--rate", str(args.rate)]
+    clock_args = [*joined, "--mode", args.mode, *rate, "--wait-for", "recorder/recorder"]
     clock = sup.start("clock", "clock", "sim_clock", clock_args)
     uavs = {
         u.id: sup.start("uav", f"uav-{u.id}", "agents", [*joined, "--uav-id", u.id]) for u in scenario.uavs
