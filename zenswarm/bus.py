@@ -7,7 +7,8 @@ wake-up (append, then test for "was empty", then `call_soon_threadsafe`): one wa
 not per message. Callbacks only append; they never call zenoh or block.
 
 Foreign types stop here: subscribers yield `Sample(key, payload: bytes)` and liveliness
-subscribers yield `Presence(key, alive)`.
+subscribers yield `Presence(key, alive)`; waiting on a subscription that has closed raises
+`BusError` (so does iterating it: a subscription never just ends).
 
 `run_router(endpoint)` runs the embedded router (a session in mode "router") until SIGTERM/SIGINT.
 """
@@ -21,7 +22,6 @@ import json
 import os
 import signal
 import threading
-from collections.abc import AsyncIterator
 from types import TracebackType
 from typing import Any, Generic, NamedTuple, Self, TypeVar
 
@@ -46,7 +46,11 @@ class Presence(NamedTuple):
 
 
 class BusError(RuntimeError):
-    """The session could not be opened (router unreachable) or was used after close."""
+    """The session could not be opened (router unreachable) or was used after close, or a
+    subscription was waited on after it closed (the session was lost or closed)."""
+
+
+_CLOSED = "the subscription closed (session lost)"
 
 
 _log_ready = False
@@ -59,7 +63,7 @@ def _init_log() -> None:
         _log_ready = True
 
 
-def _config(name: str, **endpoints: str) -> Any:
+def _config(name: str, **endpoints: str) -> zenoh.Config:
     conf = zenoh.Config.from_file(str(broker_config.path(name)))
     for key, endpoint in endpoints.items():
         conf.insert_json5(f"{key}/endpoints", json.dumps([endpoint]))
@@ -99,7 +103,7 @@ class _Bridge(Generic[T]):
         """Return once there is something to act on."""
         while not self._due():
             if self.closed:
-                raise StopAsyncIteration
+                raise BusError(_CLOSED)
             self._event.clear()
             if self._due():  # re-test after clearing: a push in between has set the event already
                 break
@@ -109,7 +113,7 @@ class _Bridge(Generic[T]):
         self._pull()
         while not self._items:
             if self.closed:
-                raise StopAsyncIteration
+                raise BusError(_CLOSED)
             self._event.clear()
             self._pull()
             if self._items:
@@ -167,7 +171,7 @@ class _ChannelBridge(_Bridge[Sample]):
     def __init__(self, loop: asyncio.AbstractEventLoop, prefixes: tuple[str, ...]) -> None:
         super().__init__(loop)
         self.eager = False
-        self.fifo: Any = None  # the zenoh subscriber with the FIFO channel
+        self.fifo: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None  # the FIFO channel
         self._prefixes = prefixes
         self._lock = threading.Lock()
         self._announced: collections.Counter[bytes] = collections.Counter()  # woken for, not pulled
@@ -187,16 +191,20 @@ class _ChannelBridge(_Bridge[Sample]):
         if fifo is None:
             return
         put, prefixes, items = zenoh.SampleKind.PUT, self._prefixes, self._items
-        while (s := fifo.try_recv()) is not None:
-            if s.kind == put:
-                key = str(s.key_expr)
-                payload = s.payload.to_bytes()
-                items.append(Sample(key, payload))
-                if key.startswith(prefixes):
-                    self._found += 1
-                    with self._lock:
-                        if not _take_one(self._announced, payload):
-                            self._early[payload] += 1
+        try:
+            while (s := fifo.try_recv()) is not None:
+                if s.kind == put:
+                    key = str(s.key_expr)
+                    payload = s.payload.to_bytes()
+                    items.append(Sample(key, payload))
+                    if key.startswith(prefixes):
+                        self._found += 1
+                        with self._lock:
+                            if not _take_one(self._announced, payload):
+                                self._early[payload] += 1
+        except zenoh.ZError:  # the channel is undeclared (closed by us, or with its session)
+            self.fifo = None
+            self.closed = True
 
     def _due(self) -> bool:
         self._pull()
@@ -209,7 +217,7 @@ class _ChannelBridge(_Bridge[Sample]):
         loop = self._loop
         while not self._due():
             if self.closed:
-                raise StopAsyncIteration
+                raise BusError(_CLOSED)
             if self._announced:  # woken for a sample still on its way in
                 # zenoh's receive thread is about to push it (no GIL needed): yield the CPU a few
                 # times first; an event-loop timer would cost a whole millisecond (epoll's unit)
@@ -245,9 +253,11 @@ class _ChannelBridge(_Bridge[Sample]):
 
 
 class Subscription(Generic[T]):
-    """An async iterator over a subscription; `close()` (or leaving `async with`) undeclares it."""
+    """An async iterator over a subscription; `close()` (or leaving `async with`) undeclares it.
 
-    def __init__(self, bridge: _Bridge[T], entities: list[Any]) -> None:
+    Once closed (by `close()`, or by zenoh when the session is lost), waiting on it raises `BusError`."""
+
+    def __init__(self, bridge: _Bridge[T], entities: list[zenoh.Subscriber[Any]]) -> None:
         self._bridge = bridge
         self._entities = entities
 
@@ -258,13 +268,13 @@ class Subscription(Generic[T]):
         return await self._bridge.get()
 
     async def next(self, timeout: float) -> T:
-        """The next item; raises TimeoutError after `timeout` s, StopAsyncIteration when closed."""
+        """The next item; raises TimeoutError after `timeout` s, BusError when closed."""
         async with asyncio.timeout(timeout):
             return await self._bridge.get()
 
     async def batch(self, timeout: float | None) -> list[T]:
         """Everything queued once there is something to act on (see `eager`); raises
-        TimeoutError after `timeout` s (None: never) and StopAsyncIteration when closed. May be empty."""
+        TimeoutError after `timeout` s (None: never) and BusError when closed. May be empty."""
         async with asyncio.timeout(timeout):
             await self._bridge.ready()
         return self._bridge.drain()
@@ -298,8 +308,8 @@ class Subscription(Generic[T]):
 class Token:
     """A liveliness token; `close()` withdraws it (peers see the member leave)."""
 
-    def __init__(self, entity: Any) -> None:
-        self._entity = entity
+    def __init__(self, entity: zenoh.LivelinessToken) -> None:
+        self._entity: zenoh.LivelinessToken | None = entity
 
     def close(self) -> None:
         if self._entity is not None:
@@ -313,8 +323,8 @@ class Bus:
     def __init__(self, connect: str, *, config: str = "client.json5") -> None:
         self.connect = connect
         self._config_name = config
-        self._session: Any = None
-        self._publishers: dict[str, Any] = {}
+        self._session: zenoh.Session | None = None
+        self._publishers: dict[str, zenoh.Publisher] = {}
         self._closables: list[Subscription[Any] | Token] = []
 
     async def __aenter__(self) -> Self:
@@ -350,7 +360,7 @@ class Bus:
         session.close()
 
     @property
-    def session(self) -> Any:
+    def session(self) -> zenoh.Session:
         if self._session is None:
             raise BusError("the bus is not open")
         return self._session
@@ -384,7 +394,7 @@ class Bus:
 
             put_kind = zenoh.SampleKind.PUT
 
-            def waker(sample: Any) -> None:
+            def waker(sample: zenoh.Sample) -> None:
                 if sample.kind == put_kind:  # (the channel side keeps PUTs only, too)
                     lazy.signal(sample.payload.to_bytes())
 
@@ -406,7 +416,7 @@ class Bus:
         push = bridge.push
         put_kind = zenoh.SampleKind.PUT
 
-        def on_sample(s: Any) -> None:
+        def on_sample(s: zenoh.Sample) -> None:
             if s.kind == put_kind:
                 push(Sample(str(s.key_expr), s.payload.to_bytes()))
 
@@ -426,7 +436,7 @@ class Bus:
         push = bridge.push
         put_kind = zenoh.SampleKind.PUT
 
-        def on_sample(s: Any) -> None:
+        def on_sample(s: zenoh.Sample) -> None:
             push(Presence(str(s.key_expr), s.kind == put_kind))
 
         entity = self.session.liveliness().declare_subscriber(
@@ -440,7 +450,7 @@ class Bus:
         done: asyncio.Future[None] = loop.create_future()
         found: list[str] = []
 
-        def on_reply(reply: Any) -> None:
+        def on_reply(reply: zenoh.Reply) -> None:
             if reply.ok is not None:
                 found.append(str(reply.ok.key_expr))
 
@@ -488,17 +498,4 @@ def run_router(
         while not stop.wait(0.2):
             pass
     finally:
-        session.close()  # type: ignore[no-untyped-call]
-
-
-async def aiter_until(sub: Subscription[T], deadline: float) -> AsyncIterator[T]:
-    """Items of `sub` until the loop time `deadline` (then stops quietly)."""
-    loop = asyncio.get_running_loop()
-    while True:
-        left = deadline - loop.time()
-        if left <= 0:
-            return
-        try:
-            yield await sub.next(left)
-        except (TimeoutError, StopAsyncIteration):
-            return
+        session.close()
