@@ -153,18 +153,19 @@ def crossing_conflicts(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, np.ndar
     velocity v = vj − vi, shorter than the threat threshold d0 + m_on, reached after τ <= τ_h; the
     start is back-propagated from it, rel = miss − v τ, 16 m or more apart and inside D_safe2.
     """
-    p = Params()
+    p = Params(avoidance="paper")
+    q = p.avoidance
     f = st.floats
     speed_i, speed_j = draw(f(0.5, 5)), draw(f(0.5, 5))
     e_i = _direction(draw(f(0, 2 * math.pi)), draw(f(-1, 1)))
-    lo = math.asin(p.sin_min) + 1e-3
+    lo = math.asin(q.sin_min) + 1e-3
     alpha = draw(f(lo, math.pi - lo))
     e_j = math.cos(alpha) * e_i + math.sin(alpha) * _across(e_i, draw(f(0, 2 * math.pi)))
     vi, vj = speed_i * e_i, speed_j * e_j
     v = vj - vi
     closing = float(np.linalg.norm(v))
     assume(closing >= 0.6)  # (slower, no start 16 m or more away reaches its CPA within τ_h)
-    miss = draw(f(0, 0.97 * (p.d0 + p.m_on))) * _across(v / closing, draw(f(0, 2 * math.pi)))
+    miss = draw(f(0, 0.97 * (p.d0 + q.m_on))) * _across(v / closing, draw(f(0, 2 * math.pi)))
     near, far = 16.0, min(0.93 * p.D_safe2, 0.99 * p.tau_h * closing)  # distance along the track
     tau = (near + draw(f(0, 1)) * (far - near)) / closing
     return miss - v * tau, vi, vj
