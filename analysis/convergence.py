@@ -29,11 +29,13 @@ def plot_convergence(
     *,
     start: Mapping[str, float] | None = None,
     w4: float | None = None,
+    rule: str = "paper",
 ) -> Path:
     """Write the figure to `path` (PNG) and return it.
 
     `start`: the decoded x0 (drawn as a star before generation 0); `w4`: the run's w4 when it is held
-    fixed, to scale the published weights to it.
+    fixed, to scale the published weights to it; `rule`: the avoidance rule tuned (its defaults are
+    the reference lines of its parameters).
     """
     import matplotlib
 
@@ -42,7 +44,7 @@ def plot_convergence(
     from matplotlib.ticker import MaxNLocator, ScalarFormatter
 
     from zenswarm.optimize.space import bounds_for, param_value
-    from zenswarm.params import PAPER_METHOD, Params
+    from zenswarm.params import Params
 
     gens = [h["generation"] for h in history]
     ncols = 4 if len(names) > 6 else 3 if len(names) > 2 else max(1, len(names))
@@ -79,7 +81,7 @@ def plot_convergence(
         "J = mean F − 2·(scenes with inter- or intra-swarm violations) − depth term",
         fontsize=10,
     )
-    published = Params().with_overrides(PAPER_METHOD, source="published")
+    published = Params(avoidance=rule)
     bounds = bounds_for(published)
     w_scale = 1.0 if w4 is None else w4 / published.w4
     for n, name in enumerate(names):

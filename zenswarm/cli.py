@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "evaluate": "zenswarm.commands.evaluate",
     "launch": "zenswarm.commands.launch",
     "report": "zenswarm.commands.report",
+    "check-rule": "zenswarm.commands.check_rule",
 }
 
 

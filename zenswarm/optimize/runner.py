@@ -504,6 +504,7 @@ def finish(cfg: RunConfig, st: _State, out: Path) -> dict[str, Any]:
             out / "convergence.png",
             start=_named(space, cfg.x0),
             w4=None if "w4" in cfg.names else space.base.w4,
+            rule=space.base.avoidance.rule,
         )
     return summary
 
