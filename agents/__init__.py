@@ -1,4 +1,4 @@
-"""UAV processes: `python -m agents --scenario F --uav-id ID --run-id R --connect ENDPOINT`.
+"""UAV processes: `python -m zenswarm.agents --scenario F --uav-id ID --run-id R --connect ENDPOINT`.
 
-`agents.logic` is the pure decision logic; `agents.uav` is the asyncio shell around it.
+`zenswarm.agents.logic` is the pure decision logic; `zenswarm.agents.uav` is the asyncio shell around it.
 """

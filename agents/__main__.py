@@ -1,4 +1,4 @@
-"""`python -m agents`: run one UAV process of a scenario.
+"""`python -m zenswarm.agents`: run one UAV process of a scenario.
 
 The scenario file is read only for this UAV's own entry (id, swarm, type, target, initial state)
 and the run parameters; everything about other UAVs comes from the bus.
@@ -13,12 +13,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from zenswarm.bus import BusError
-from zenswarm.commands.common import load_run_scenario
 from zenswarm.keys import KeyChunkError
+from zenswarm.params import ParamsError
+from zenswarm.scenario import ScenarioError, load_run_scenario
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m agents", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m zenswarm.agents", description=__doc__)
     parser.add_argument("--scenario", type=Path, required=True, help="scenario TOML file")
     parser.add_argument("--uav-id", required=True, help="this UAV's id in the scenario")
     parser.add_argument("--run-id", required=True, help="run id (key namespace)")
@@ -32,14 +33,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    scenario = load_run_scenario(args.scenario, args.params, prog=f"uav {args.uav_id}")
-    if scenario is None:
+    try:
+        scenario = load_run_scenario(args.scenario, args.params)
+    except (ScenarioError, ParamsError) as exc:
+        print(f"uav {args.uav_id}: error: {exc}", file=sys.stderr)
         return 2
     me = next((u for u in scenario.uavs if u.id == args.uav_id), None)
     if me is None:
         print(f"uav {args.uav_id}: error: no UAV {args.uav_id!r} in {args.scenario}", file=sys.stderr)
         return 2
-    from agents.uav import run_uav
+    from zenswarm.agents.uav import run_uav
 
     try:
         return asyncio.run(

@@ -20,10 +20,10 @@ import sys
 import time
 from dataclasses import dataclass
 
-from agents.logic import UavLogic
 from zenswarm import keys
+from zenswarm.agents.logic import UavLogic
 from zenswarm.bus import Bus, Sample, Subscription
-from zenswarm.launch.lifecycle import ServiceError, run_service
+from zenswarm.lifecycle import ServiceError, run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
     Inbox,

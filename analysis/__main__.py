@@ -1,4 +1,4 @@
-"""`python -m analysis record ...`: the recorder service; `python -m analysis report DIR`: re-render.
+"""`python -m zenswarm.analysis record ...`: the recorder service; `... report DIR`: re-render.
 
 record: subscribes to every message of a run, appends them to DIR/states.log, publishes running
 metrics, and at the clock's Stop writes metrics.json, trajectory.npz and the figures.
@@ -14,7 +14,7 @@ from pathlib import Path
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m analysis", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m zenswarm.analysis", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     rec = sub.add_parser("record", help="record a run (service)")
     rec.add_argument("--scenario", type=Path, required=True, help="scenario TOML file")
@@ -34,16 +34,17 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "report":
-        from zenswarm.commands.report import report_dir
-
-        return report_dir(args.dir, plots=not args.no_plots)
+        return _report(args.dir, plots=not args.no_plots)
     from zenswarm.bus import BusError
-    from zenswarm.commands.common import load_run_scenario
+    from zenswarm.params import ParamsError
+    from zenswarm.scenario import ScenarioError, load_run_scenario
 
-    scenario = load_run_scenario(args.scenario, args.params, prog="recorder")
-    if scenario is None:
+    try:
+        scenario = load_run_scenario(args.scenario, args.params)
+    except (ScenarioError, ParamsError) as exc:
+        print(f"recorder: error: {exc}", file=sys.stderr)
         return 2
-    from analysis.recorder import RecorderConfig, run_recorder
+    from zenswarm.analysis.recorder import RecorderConfig, run_recorder
 
     cfg = RecorderConfig(scenario, args.run_id, args.connect, args.out, args.mode, plots=not args.no_plots)
     try:
@@ -53,6 +54,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 130
+
+
+def _report(out_dir: Path, *, plots: bool) -> int:
+    from zenswarm.analysis.outputs import summary_line
+    from zenswarm.analysis.recorder import LOG_FILE, report_dir
+
+    try:
+        metrics, torn = report_dir(out_dir, plots=plots)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"report: error: {exc}", file=sys.stderr)
+        return 2
+    if torn:
+        print(f"report: note: {out_dir / LOG_FILE} ends in a torn record (ignored)", file=sys.stderr)
+    print(summary_line(metrics))
+    print(f"wrote {out_dir}/")
+    return 0
 
 
 if __name__ == "__main__":

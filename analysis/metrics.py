@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from analysis.fitness import (
+from zenswarm.analysis.fitness import (
     F64,
     I64,
     Bool,

@@ -25,7 +25,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from analysis.metrics import run_metrics
+from zenswarm.analysis.metrics import run_metrics
 from zenswarm.params import Params
 from zenswarm.trajectory import Trajectory
 
@@ -99,7 +99,7 @@ def read_trajectory(npz_path: Path) -> Trajectory:
 
 def write_figures(traj: Trajectory, out_dir: Path) -> list[Path]:
     """Render trajectories.png and distances.png into `out_dir` (imports matplotlib)."""
-    from analysis.plots import plot_all
+    from zenswarm.analysis.plots import plot_all
 
     written = []
     for name, png in plot_all(traj).items():
@@ -135,3 +135,17 @@ def render_report(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     if plots:
         write_figures(traj, out_dir)
     return metrics
+
+
+def summary_line(metrics: dict[str, object]) -> str:
+    """One line a user reads first: separation, arrival, run length."""
+    pair = metrics.get("min_inter_swarm_pair") or ["-", "-"]
+    assert isinstance(pair, list)
+    d = metrics.get("min_inter_swarm_distance_m")
+    at = metrics["min_inter_swarm_time_s"]
+    dist = "n/a (one swarm)" if d is None else f"{d:.2f} m ({pair[0]}-{pair[1]} at {at} s)"
+    return (
+        f"min inter-swarm distance {dist}, safe distance {metrics['safe_distance_m']} m, "
+        f"violations {metrics['violations']}, all arrived: {metrics['all_arrived']}, "
+        f"t_end {metrics['t_end_s']} s"
+    )

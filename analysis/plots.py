@@ -22,8 +22,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
-from analysis.fitness import I64, active_mask
-from analysis.metrics import PairDistances, all_pairs, pair_distances, pair_minima
+from zenswarm.analysis.fitness import I64, active_mask
+from zenswarm.analysis.metrics import PairDistances, all_pairs, pair_distances, pair_minima
 from zenswarm.trajectory import Trajectory
 
 SWARM_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")

@@ -29,10 +29,10 @@ from typing import Any, BinaryIO, Final
 import msgspec
 import numpy as np
 
-from analysis.metrics import RunningMetrics
 from zenswarm import keys
+from zenswarm.analysis.metrics import RunningMetrics
 from zenswarm.bus import Bus
-from zenswarm.launch.lifecycle import ServiceError, run_service
+from zenswarm.lifecycle import ServiceError, run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
     Inbox,
@@ -190,9 +190,27 @@ def trajectory_from_log(path: Path) -> Trajectory:
 
 def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     """Write metrics.json, trajectory.npz (and figures) from `out_dir/states.log`."""
-    from analysis.outputs import write_outputs
+    from zenswarm.analysis.outputs import write_outputs
 
     return write_outputs(trajectory_from_log(Path(out_dir) / LOG_FILE), Path(out_dir), plots=plots)
+
+
+def report_dir(out_dir: Path, *, plots: bool = True) -> tuple[dict[str, Any], bool]:
+    """Rebuild `out_dir`'s metrics.json, trajectory.npz and figures from its recording.
+
+    A folder written by `zenswarm launch` holds `states.log` (every message as recorded); the
+    outputs are rebuilt from it, so this also completes the outputs of a run that crashed. A folder
+    with only a trajectory.npz (from `zenswarm simulate`) is re-rendered from that. Returns the
+    metrics and whether the log ended in a torn record (ignored); raises FileNotFoundError or
+    ValueError for a folder that is not a run folder.
+    """
+    log = Path(out_dir) / LOG_FILE
+    if log.is_file():
+        torn = read_log(log).torn
+        return finalize(out_dir, plots=plots), torn
+    from zenswarm.analysis.outputs import render_report
+
+    return render_report(out_dir, plots=plots), False
 
 
 @dataclass

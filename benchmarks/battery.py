@@ -5,7 +5,7 @@ Usage: ``nice -n 10 .venv/bin/python -m benchmarks.battery [--count 250] [--seed
 
 Generates `count` encounters with `zenswarm.battery.generate_battery(count, seed)` (the scenes of
 `zenswarm battery --count N --seed S`), flies each with `avoidance = "paper"` and `"vo"` (every other
-parameter at its default) through `battery_run.run_battery`, and reports per rule: pass rate (min
+parameter at its default) through `analysis.battery_run.run_battery`, and reports per rule: pass rate (min
 inter-swarm distance ≥ d0 and every swarm arrived), inter-swarm violations (UAV pairs closer than
 d0), worst and median minimum distance, median and max path overhead (A4 per UAV, max per scene),
 arrivals, the battery-wide A2/A3 numbers (min intra-swarm distance for t ≥ 20 s, max turn per step,
@@ -37,7 +37,7 @@ def _worker(path: str, overrides: Any) -> Row:
     """`battery_run.evaluate_scene` plus the battery-wide A2/A3 numbers of one scene."""
     import numpy as np
 
-    from zenswarm.commands.battery_run import scene_metrics
+    from zenswarm.analysis.battery_run import scene_metrics
     from zenswarm.engine import simulate
     from zenswarm.scenario import load_scenario
 
@@ -81,7 +81,7 @@ def _worker(path: str, overrides: Any) -> Row:
 
 def summarise_rule(rows: list[Row]) -> Row:
     """The side-by-side numbers of one rule (see the module docstring)."""
-    from zenswarm.commands.battery_run import summarise
+    from zenswarm.analysis.battery_run import summarise
 
     s = summarise(rows)
     ok = [r for r in rows if "error" not in r]
@@ -162,7 +162,7 @@ def format_side_by_side(summaries: dict[str, Row]) -> str:
 
 def draw_worst(battery_dir: Path, rule: str, scene: str, out_dir: Path) -> list[str]:
     """Re-fly `scene` with `rule` and save its tracks and distances figures; returns the file names."""
-    from analysis.plots import close, plot_distances, plot_trajectories
+    from zenswarm.analysis.plots import close, plot_distances, plot_trajectories
     from zenswarm.engine import simulate
     from zenswarm.scenario import load_scenario
 
@@ -195,8 +195,8 @@ def _write(
 
 
 def main(argv: list[str] | None = None) -> int:
+    from zenswarm.analysis.battery_run import run_battery
     from zenswarm.battery import generate_battery, write_battery
-    from zenswarm.commands.battery_run import run_battery
     from zenswarm.params import load_params
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -134,15 +134,13 @@ def run_floor(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[st
     ep = free_loopback_endpoint()
     run_id = f"floor-{len(ids)}"
     bind = binder(binding, len(ids))
-    procs = [
-        bind(subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env()))
-    ]
+    procs = [bind(subprocess.Popen([sys.executable, "-m", "zenswarm.router", "--listen", ep], env=env()))]
     time.sleep(1.0)
     clock_log = out / "clock.log"
     clock_cmd = [
         sys.executable,
         "-m",
-        "sim_clock",
+        "zenswarm.sim_clock",
         "--scenario",
         str(scn),
         "--run-id",
@@ -238,9 +236,7 @@ def run_raw(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[str,
     params = load_scenario(scn).params
     ticks = round(params.t_max / params.dt)
     bind = binder(binding, len(ids))
-    router = bind(
-        subprocess.Popen([sys.executable, "-m", "broker_config", "router", "--listen", ep], env=env())
-    )
+    router = bind(subprocess.Popen([sys.executable, "-m", "zenswarm.router", "--listen", ep], env=env()))
     time.sleep(1.0)
     log = out / "clock.log"
     with open(log, "wb") as fh:

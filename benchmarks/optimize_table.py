@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from zenswarm.commands.evaluate import evaluate
+from zenswarm.optimize.evaluation import evaluate
 from zenswarm.optimize.scenes import VALIDATION_SEED
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -9,7 +9,7 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-NAMES = ("router.json5", "client.json5", "client-docker.json5")
+NAMES = ("router.json5", "client.json5")
 
 
 def path(name: str) -> Path:

@@ -13,4 +13,4 @@ COPY scenarios ./scenarios
 RUN pip install --no-cache-dir .
 # 7447/tcp: the zenoh protocol (router only)
 EXPOSE 7447
-CMD ["python", "-m", "broker_config", "router", "--listen", "tcp/0.0.0.0:7447"]
+CMD ["python", "-m", "zenswarm.router", "--listen", "tcp/0.0.0.0:7447"]

@@ -15,51 +15,51 @@ services:
     build: { context: .., dockerfile: docker/Dockerfile }
     image: zenswarm:latest
     init: true
-    command: ["python", "-m", "broker_config", "router", "--listen", "tcp/0.0.0.0:7447"]
+    command: ["python", "-m", "zenswarm.router", "--listen", "tcp/0.0.0.0:7447"]
     ports: ["7447:7447"]
 
   recorder:
     <<: *service
-    command: ["python", "-m", "analysis", "record", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--out", "/runs/paper-4-docker"]
+    command: ["python", "-m", "zenswarm.analysis", "record", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--out", "/runs/paper-4-docker"]
     volumes: ["../runs:/runs"]
 
   clock:
     <<: *service
     depends_on: [router, recorder]
-    command: ["python", "-m", "sim_clock", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--mode", "lockstep", "--wait-for", "recorder/recorder"]
+    command: ["python", "-m", "zenswarm.sim_clock", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--mode", "lockstep", "--wait-for", "recorder/recorder"]
 
   uav1:
     <<: *service
-    command: ["python", "-m", "agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav1"]
+    command: ["python", "-m", "zenswarm.agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav1"]
 
   uav2:
     <<: *service
-    command: ["python", "-m", "agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav2"]
+    command: ["python", "-m", "zenswarm.agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav2"]
 
   uav3:
     <<: *service
-    command: ["python", "-m", "agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav3"]
+    command: ["python", "-m", "zenswarm.agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav3"]
 
   uav4:
     <<: *service
-    command: ["python", "-m", "agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav4"]
+    command: ["python", "-m", "zenswarm.agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav4"]
 
   uav5:
     <<: *service
-    command: ["python", "-m", "agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav5"]
+    command: ["python", "-m", "zenswarm.agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav5"]
 
   uav6:
     <<: *service
-    command: ["python", "-m", "agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav6"]
+    command: ["python", "-m", "zenswarm.agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav6"]
 
   uav7:
     <<: *service
-    command: ["python", "-m", "agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav7"]
+    command: ["python", "-m", "zenswarm.agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav7"]
 
   uav8:
     <<: *service
-    command: ["python", "-m", "agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav8"]
+    command: ["python", "-m", "zenswarm.agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav8"]
 
   uav9:
     <<: *service
-    command: ["python", "-m", "agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav9"]
+    command: ["python", "-m", "zenswarm.agents", "--scenario", "scenarios/paper-4.toml", "--run-id", "paper-4-docker", "--connect", "tcp/router:7447", "--uav-id", "uav9"]

@@ -1,4 +1,4 @@
-"""`python -m sim_clock`: drive the ticks of one run (lockstep or realtime).
+"""`python -m zenswarm.sim_clock`: drive the ticks of one run (lockstep or realtime).
 
 The scenario file gives only the UAV ids to wait for and the run parameters (dt, t_max).
 """
@@ -12,11 +12,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from zenswarm.bus import BusError
-from zenswarm.commands.common import load_run_scenario
+from zenswarm.params import ParamsError
+from zenswarm.scenario import ScenarioError, load_run_scenario
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m sim_clock", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m zenswarm.sim_clock", description=__doc__)
     parser.add_argument("--scenario", type=Path, required=True, help="scenario TOML file")
     parser.add_argument("--run-id", required=True, help="run id (key namespace)")
     parser.add_argument("--connect", required=True, metavar="ENDPOINT", help="router endpoint")
@@ -39,10 +40,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.rate <= 0:
         print(f"clock: error: --rate must be > 0, got {args.rate}", file=sys.stderr)
         return 2
-    scenario = load_run_scenario(args.scenario, args.params, prog="clock")
-    if scenario is None:
+    try:
+        scenario = load_run_scenario(args.scenario, args.params)
+    except (ScenarioError, ParamsError) as exc:
+        print(f"clock: error: {exc}", file=sys.stderr)
         return 2
-    from sim_clock.service import ClockConfig, run_clock
+    from zenswarm.sim_clock.service import ClockConfig, run_clock
 
     p = scenario.params
     cfg = ClockConfig(

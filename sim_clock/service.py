@@ -18,11 +18,10 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from sim_clock.clock import Advance, Finish, Lockstep, Realtime
 from zenswarm import keys
 from zenswarm.bus import Bus, Presence, Sample, Subscription
 from zenswarm.keys import CLOCK_ID
-from zenswarm.launch.lifecycle import ServiceError, run_service
+from zenswarm.lifecycle import ServiceError, run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
     Inbox,
@@ -36,6 +35,7 @@ from zenswarm.messages import (
     UavState,
     encode,
 )
+from zenswarm.sim_clock.clock import Advance, Finish, Lockstep, Realtime
 
 JOIN_TIMEOUT_S = 120.0
 LEFT_GRACE_S = 0.5

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.logic import NeighbourTable, UavLogic
+from zenswarm.agents.logic import NeighbourTable, UavLogic
 from zenswarm.engine import simulate
 from zenswarm.messages import SCHEMA_VERSION, Left, Start, Tick, UavState
 from zenswarm.scenario import Scenario, load_scenario

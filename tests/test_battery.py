@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from zenswarm.analysis.battery_run import scene_metrics
 from zenswarm.battery import (
     EncounterConfig,
     generate_battery,
@@ -17,7 +18,6 @@ from zenswarm.battery import (
     write_battery,
 )
 from zenswarm.cli import main
-from zenswarm.commands.battery_run import scene_metrics
 from zenswarm.params import Params
 from zenswarm.scenario import load_scenario
 from zenswarm.trajectory import Trajectory

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sim_clock.clock import Advance, Finish, Lockstep, Realtime
+from zenswarm.sim_clock.clock import Advance, Finish, Lockstep, Realtime
 
 
 def test_lockstep_waits_for_every_live_uav() -> None:

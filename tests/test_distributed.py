@@ -24,10 +24,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.outputs import read_trajectory
-from analysis.recorder import read_log
 from tests.conftest import ROOT, child_env
 from zenswarm import keys
+from zenswarm.analysis.outputs import read_trajectory
+from zenswarm.analysis.recorder import read_log
 from zenswarm.bus import Bus
 from zenswarm.engine import simulate
 from zenswarm.messages import SCHEMA_VERSION, Inbox, UavState, encode

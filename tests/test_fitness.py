@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from analysis.fitness import (
+from tests.helpers import PAPER
+from zenswarm.analysis.fitness import (
     F1,
     F2,
     S,
@@ -22,7 +23,6 @@ from analysis.fitness import (
     safety,
     safety_term,
 )
-from tests.helpers import PAPER
 from zenswarm.engine import simulate
 from zenswarm.params import Params
 from zenswarm.scenario import load_scenario

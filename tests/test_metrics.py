@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from analysis.fitness import F1, order_parameters
-from analysis.metrics import (
+from tests.helpers import PAPER
+from zenswarm.analysis.fitness import F1, order_parameters
+from zenswarm.analysis.metrics import (
     METRIC_KEYS,
     RunningMetrics,
     pair_distances,
@@ -17,7 +18,6 @@ from analysis.metrics import (
     run_metrics,
     running_metrics_of,
 )
-from tests.helpers import PAPER
 from zenswarm.engine import simulate
 from zenswarm.params import Params
 from zenswarm.scenario import load_scenario

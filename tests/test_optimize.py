@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.fitness import fitness, safety
+from zenswarm.analysis.fitness import fitness, safety
 from zenswarm.cli import main
 from zenswarm.engine import simulate
 from zenswarm.optimize.batch import BatchStats, run_batch, run_blocks

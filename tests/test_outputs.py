@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.outputs import read_trajectory, render_report, write_outputs
 from tests.helpers import REPO
 from tests.test_metrics import hand_trajectory
+from zenswarm.analysis.outputs import read_trajectory, render_report, write_outputs
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -73,8 +73,8 @@ def test_no_plots_never_imports_matplotlib(tmp_path: Path):
 import sys
 from pathlib import Path
 from tests.test_metrics import hand_trajectory
-from analysis.outputs import render_report, write_outputs
-import analysis, analysis.fitness, analysis.metrics
+from zenswarm.analysis.outputs import render_report, write_outputs
+import zenswarm.analysis, zenswarm.analysis.fitness, zenswarm.analysis.metrics
 write_outputs(hand_trajectory(), Path({str(tmp_path)!r}), plots=False)
 render_report(Path({str(tmp_path)!r}), plots=False)
 assert (Path({str(tmp_path)!r}) / "metrics.json").is_file()

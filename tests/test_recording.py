@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from analysis.recorder import LOG_FILE, LogWriter, Recording, read_log, trajectory_from_log
 from tests.helpers import PAPER
 from zenswarm import keys
+from zenswarm.analysis.recorder import LOG_FILE, LogWriter, Recording, read_log, trajectory_from_log
 from zenswarm.messages import SCHEMA_VERSION, Tick, UavState, encode
 from zenswarm.scenario import Scenario, load_scenario
 

@@ -36,19 +36,23 @@ def test_only_the_bus_imports_zenoh():
 def test_only_analysis_plots_import_matplotlib_at_top_level():
     for path in REPO.glob("**/*.py"):
         rel = path.relative_to(REPO)
-        if rel.parts[0] in {".venv", "tests", "docs"}:
+        if rel.parts[0] in {".venv", "tests", "docs", "build"}:
             continue
         for line in path.read_text().splitlines():
             if line.startswith(("import matplotlib", "from matplotlib")):
-                assert rel.as_posix() in {"analysis/plots.py", "analysis/convergence.py"}, rel
+                assert rel.as_posix() in {
+                    "analysis/plots.py",
+                    "zenswarm/analysis/plots.py",
+                    "zenswarm/optimize/convergence.py",
+                }, rel
 
 
 def test_packages_resolve_to_this_repository():
-    import agents
-    import analysis
-    import broker_config
-    import sim_clock
     import zenswarm
+    import zenswarm.agents
+    import zenswarm.analysis
+    import zenswarm.broker_config
+    import zenswarm.sim_clock
 
-    for pkg in (agents, analysis, broker_config, sim_clock, zenswarm):
+    for pkg in (zenswarm.agents, zenswarm.analysis, zenswarm.broker_config, zenswarm.sim_clock, zenswarm):
         assert pkg.__file__ is not None and REPO in Path(pkg.__file__).parents

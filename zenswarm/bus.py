@@ -27,7 +27,7 @@ from typing import Any, Generic, NamedTuple, Self, TypeVar
 
 import zenoh
 
-import broker_config
+from zenswarm import broker_config
 
 T = TypeVar("T")
 OPEN_TIMEOUT_S = 10.0

@@ -32,7 +32,7 @@ import msgspec
 import numpy as np
 
 from zenswarm.model import Fleet, canonical_order
-from zenswarm.params import ParamOverrides, Params, ParamsError, params_from_dict
+from zenswarm.params import ParamOverrides, Params, ParamsError, load_params, params_from_dict
 
 UavType = Literal["fixed_wing", "quadrotor"]
 Vec3 = tuple[float, float, float]
@@ -136,6 +136,15 @@ def load_scenario(path: str | Path, overrides: ParamOverrides | None = None) -> 
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
     return parse_scenario(raw, source=str(path), overrides=overrides)
+
+
+def load_run_scenario(path: str | Path, params_path: str | Path | None = None) -> Scenario:
+    """The validated scenario at `path` with the overrides file `params_path` (`--params`) applied.
+
+    Raises `ScenarioError` or `ParamsError`; reporting them is the caller's job.
+    """
+    overrides = load_params(params_path) if params_path is not None else None
+    return load_scenario(path, overrides)
 
 
 def parse_scenario(

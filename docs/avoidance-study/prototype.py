@@ -181,7 +181,7 @@ def decide_vo(
 
 def _worker(path: str, overrides: Any) -> dict[str, Any]:
     from zenswarm import engine
-    from zenswarm.commands.battery_run import evaluate_scene
+    from zenswarm.analysis.battery_run import evaluate_scene
     from zenswarm.scenario import load_scenario
 
     engine.decide = decide_vo
@@ -189,7 +189,7 @@ def _worker(path: str, overrides: Any) -> dict[str, Any]:
 
 
 def main() -> int:
-    from zenswarm.commands.battery_run import format_summary, format_table, run_battery, summarise
+    from zenswarm.analysis.battery_run import format_summary, format_table, run_battery, summarise
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dir", type=Path)

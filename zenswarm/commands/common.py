@@ -1,22 +1,18 @@
-"""Helpers shared by the subcommands: loading a scenario with `--params`, reporting bad input."""
+"""Helpers shared by the subcommands: reporting bad input the CLI way."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-from zenswarm.params import ParamsError, load_params
-from zenswarm.scenario import Scenario, ScenarioError, load_scenario
+from zenswarm.params import ParamsError
+from zenswarm.scenario import Scenario, ScenarioError, load_run_scenario
 
 
-def load_run_scenario(path: Path, params_path: Path | None, prog: str = "zenswarm") -> Scenario | None:
-    """The validated scenario with `--params` applied, or None after printing the error to stderr.
-
-    `prog` starts the error line (`zenswarm: error: …`, or a service's name such as `recorder`).
-    """
+def load_or_report(path: Path, params_path: Path | None) -> Scenario | None:
+    """`zenswarm.scenario.load_run_scenario`, or None after printing `zenswarm: error: …` to stderr."""
     try:
-        overrides = load_params(params_path) if params_path is not None else None
-        return load_scenario(path, overrides)
+        return load_run_scenario(path, params_path)
     except (ScenarioError, ParamsError) as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
+        print(f"zenswarm: error: {exc}", file=sys.stderr)
         return None

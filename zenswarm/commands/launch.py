@@ -84,9 +84,9 @@ class Progress:
 
 
 def run(args: argparse.Namespace) -> int:
-    from zenswarm.commands.common import load_run_scenario
+    from zenswarm.commands.common import load_or_report
 
-    scenario = load_run_scenario(args.scenario, args.params)
+    scenario = load_or_report(args.scenario, args.params)
     if scenario is None:
         return 2
     if args.rate <= 0:
@@ -159,8 +159,7 @@ async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out
         sup.stop_all()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)
-    from analysis.outputs import METRICS_FILE
-    from zenswarm.commands.simulate import summary_line
+    from zenswarm.analysis.outputs import METRICS_FILE, summary_line
 
     metrics = _read_json(out / METRICS_FILE)
     ticks_s = ""
@@ -189,7 +188,7 @@ def _read_json(path: Path) -> dict[str, object]:
 
 def _salvage(out: Path, args: argparse.Namespace) -> None:
     """Write the outputs of what was recorded (a crashed or interrupted run)."""
-    from analysis.recorder import LOG_FILE, finalize
+    from zenswarm.analysis.recorder import LOG_FILE, finalize
 
     if not (out / LOG_FILE).is_file():
         return
@@ -209,15 +208,16 @@ async def _supervise(
         endpoint = args.connect
     else:
         endpoint = args.listen or free_loopback_endpoint()
-        router = sup.start("router", "router", "broker_config", ["router", "--listen", endpoint])
+        router = sup.start("router", "router", "zenswarm.router", ["--listen", endpoint])
         await _wait_router(endpoint, router)
     joined = [*common, "--connect", endpoint, "--watch-parent"]
     rec_args = [*joined, "--out", str(out), "--mode", args.mode] + (["--no-plots"] if args.no_plots else [])
-    sup.start("recorder", "recorder", "analysis", ["record", *rec_args])
+    sup.start("recorder", "recorder", "zenswarm.analysis", ["record", *rec_args])
     clock_args = [*joined, "--mode", args.mode, "--rate", str(args.rate), "--wait-for", "recorder/recorder"]
-    clock = sup.start("clock", "clock", "sim_clock", clock_args)
+    clock = sup.start("clock", "clock", "zenswarm.sim_clock", clock_args)
     uavs = {
-        u.id: sup.start("uav", f"uav-{u.id}", "agents", [*joined, "--uav-id", u.id]) for u in scenario.uavs
+        u.id: sup.start("uav", f"uav-{u.id}", "zenswarm.agents", [*joined, "--uav-id", u.id])
+        for u in scenario.uavs
     }
     print(f"router {endpoint}; pids in {out / 'pids.json'}", flush=True)
 

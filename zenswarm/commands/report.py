@@ -19,29 +19,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-plots", action="store_true", help="skip the figures")
 
 
-def report_dir(out_dir: Path, *, plots: bool = True) -> int:
-    from analysis.recorder import LOG_FILE, finalize, read_log
+def print_report(out_dir: Path, *, plots: bool = True) -> int:
+    """Rebuild `out_dir` (`zenswarm.analysis.recorder.report_dir`), print the summary; the exit code."""
+    from zenswarm.analysis.outputs import summary_line
+    from zenswarm.analysis.recorder import LOG_FILE, report_dir
 
-    log = out_dir / LOG_FILE
     try:
-        if log.is_file():
-            contents = read_log(log)
-            if contents.torn:
-                print(f"zenswarm: note: {log} ends in a torn record (ignored)", file=sys.stderr)
-            metrics = finalize(out_dir, plots=plots)
-        else:
-            from analysis.outputs import render_report
-
-            metrics = render_report(out_dir, plots=plots)
+        metrics, torn = report_dir(out_dir, plots=plots)
     except (FileNotFoundError, ValueError) as exc:
         print(f"zenswarm: error: {exc}", file=sys.stderr)
         return 2
-    from zenswarm.commands.simulate import summary_line
-
+    if torn:
+        print(f"zenswarm: note: {out_dir / LOG_FILE} ends in a torn record (ignored)", file=sys.stderr)
     print(summary_line(metrics))
     print(f"wrote {out_dir}/")
     return 0
 
 
 def run(args: argparse.Namespace) -> int:
-    return report_dir(args.dir, plots=not args.no_plots)
+    return print_report(args.dir, plots=not args.no_plots)

@@ -36,9 +36,9 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from zenswarm.commands.common import load_run_scenario
+    from zenswarm.commands.common import load_or_report
 
-    scenario = load_run_scenario(args.scenario, args.params)
+    scenario = load_or_report(args.scenario, args.params)
     if scenario is None:
         return 2
     if args.jitter < 0:
@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from analysis.outputs import write_outputs
+    from zenswarm.analysis.outputs import summary_line, write_outputs
     from zenswarm.engine import simulate
 
     n = len(scenario.uavs)
@@ -63,17 +63,3 @@ def run(args: argparse.Namespace) -> int:
     print(summary_line(metrics))
     print(f"wrote {out}/")
     return 0
-
-
-def summary_line(metrics: dict[str, object]) -> str:
-    """One line a user reads first: separation, arrival, run length."""
-    pair = metrics.get("min_inter_swarm_pair") or ["-", "-"]
-    assert isinstance(pair, list)
-    d = metrics.get("min_inter_swarm_distance_m")
-    at = metrics["min_inter_swarm_time_s"]
-    dist = "n/a (one swarm)" if d is None else f"{d:.2f} m ({pair[0]}-{pair[1]} at {at} s)"
-    return (
-        f"min inter-swarm distance {dist}, safe distance {metrics['safe_distance_m']} m, "
-        f"violations {metrics['violations']}, all arrived: {metrics['all_arrived']}, "
-        f"t_end {metrics['t_end_s']} s"
-    )

@@ -1,1 +1,1 @@
-"""Process lifecycle for the distributed runtime: service wrappers and the launcher's supervisor."""
+"""The launcher's process supervision (the services' own lifecycle is `zenswarm.lifecycle`)."""

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from analysis.fitness import F1, fitness, safety
+from zenswarm.analysis.fitness import F1, fitness, safety
 from zenswarm.trajectory import Trajectory
 
 GOAL_ETA = (0.9, 0.3)
@@ -282,7 +282,7 @@ def _score_group(
     trajs: list[Trajectory], codes: np.ndarray
 ) -> list[tuple[float, tuple[int, float, float], tuple[int, float, float]]]:
     """(F_paper, inter (violations, penalty, min), intra (…)) of trajectories with N UAVs and `codes`."""
-    from analysis.fitness import OrderParameters, fitness_from_order, time_chunks
+    from zenswarm.analysis.fitness import OrderParameters, fitness_from_order, time_chunks
 
     n = len(codes)
     lengths = [len(tr.t) for tr in trajs]

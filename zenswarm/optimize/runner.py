@@ -466,7 +466,7 @@ def finish(cfg: RunConfig, st: _State, out: Path) -> dict[str, Any]:
     }
     (out / SUMMARY).write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     if st.history:
-        from analysis.convergence import plot_convergence
+        from zenswarm.optimize.convergence import plot_convergence
 
         space = cfg.space()
         plot_convergence(
