@@ -1,11 +1,14 @@
 """zenswarm: self-organizing UAV swarms with inter-swarm CPA collision avoidance.
 
-Layers (dependency rules, enforced by ruff's banned-api rule and tests/test_structure.py):
+Layers, lowest first (imports point down only; tests/test_structure.py places every module):
 
-* pure core — `model` (the flight model), `params`, `scenario`, `engine`, `trajectory`,
-  `messages`, `keys`: numpy, msgspec and the standard library only (no asyncio, no zenoh);
-* the transport seam — `bus`, the only module that imports zenoh;
-* shells — `commands/` (the CLI), and the service packages `agents`, `sim_clock`, `analysis`.
+* core — `model` (the flight model), `params`, `avoidance`, `scenario`, `engine`, `trajectory`,
+  `messages`, `keys`, `battery`, `lifecycle`: numpy, msgspec and the standard library (no zenoh;
+  the model modules without asyncio);
+* transport — `broker_config` (the zenoh config files) and `bus`, the only module that imports zenoh;
+* analysis — metrics, fitness, figures, run folders, battery tables;
+* services (`agents`, `sim_clock`, `analysis.recorder`, `router`) and, beside them, `optimize`;
+* the CLI and the launcher — `cli`, `commands/`, `launch/`.
 """
 
 __version__ = "0.1.0"
