@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
@@ -145,6 +146,17 @@ def load_run_scenario(path: str | Path, params_path: str | Path | None = None) -
     """
     overrides = load_params(params_path) if params_path is not None else None
     return load_scenario(path, overrides)
+
+
+def packaged_scenario(name: str, overrides: ParamOverrides | None = None) -> Scenario:
+    """The scenario `name` (e.g. "paper-1") shipped in the package (`scenarios/*.toml` of the repository).
+
+    Read through `importlib.resources`, so it works from a wheel as from a checkout.
+    """
+    ref = resources.files("zenswarm").joinpath("scenarios").joinpath(f"{name}.toml")
+    if not ref.is_file():
+        raise ScenarioError(f"no packaged scenario {name!r}")
+    return parse_scenario(ref.read_bytes(), source=str(ref), overrides=overrides)
 
 
 def parse_scenario(

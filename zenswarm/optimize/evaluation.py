@@ -1,8 +1,9 @@
 """Evaluate a parameter set on the fixed validation set and/or the four paper scenarios.
 
 Validation: 50 single-swarm (model.md §4.3) + 50 multi-swarm encounter scenes, seed 900000001,
-which the optimizer never trains on. Paper: scenarios/paper-1..4.toml. The result document gives
-per set the fitness F, the objective J (F·G: F times the goal-progress factor, minus the safety terms; see
+which the optimizer never trains on. Paper: paper-1..4.toml, shipped in the package
+(`zenswarm.scenario.packaged_scenario`). The result document gives per set the fitness F, the
+objective J (F·G: F times the goal-progress factor, minus the safety terms; see
 zenswarm.optimize.objective), the share of scenes without inter-swarm violations, the worst
 inter-swarm distance, and the intra-swarm (A2: same swarm, t ≥ 20 s, < d0) violating scenes and minimum.
 """
@@ -14,7 +15,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-PAPER_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 OPTIMIZED = Path(str(resources.files("zenswarm.optimize").joinpath("optimized.toml")))
 """The optimized parameter file shipped in the package (`--params optimized`)."""
 
@@ -25,7 +25,7 @@ def evaluate(params_arg: str, which: str, workers: int) -> dict[str, Any]:
     from zenswarm.optimize.runner import evaluate_blocks, evaluate_many, worker_pool
     from zenswarm.optimize.scenes import VALIDATION_SEED, VALIDATION_SIZE, Scene, validation_scenes
     from zenswarm.params import PAPER_METHOD, Params, load_params
-    from zenswarm.scenario import load_scenario
+    from zenswarm.scenario import packaged_scenario
 
     if params_arg == "optimized":
         params_arg = str(OPTIMIZED)
@@ -51,7 +51,7 @@ def evaluate(params_arg: str, which: str, workers: int) -> dict[str, Any]:
         if which in ("paper", "all"):
             paper = []
             for n in (1, 2, 3, 4):
-                sc = load_scenario(PAPER_DIR / f"paper-{n}.toml", overrides)
+                sc = packaged_scenario(f"paper-{n}", overrides)
                 paper.append((sc.params, Scene("multi", n, 0, sc)))
             rows = evaluate_blocks(paper, pool, chunks=max(1, workers)).results
             for r in rows:
