@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agents.logic import UavLogic
+from zenswarm.agents.logic import UavLogic
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState
 from zenswarm.scenario import Scenario
 

@@ -22,14 +22,16 @@ from __future__ import annotations
 
 import math
 from types import MappingProxyType
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import msgspec
 import numpy as np
 
-from zenswarm.avoidance import Avoidance, AvoidanceParams, Encounter, no_threats
-from zenswarm.params import Bound, NonNegative, Params
+from zenswarm.avoidance import Avoidance, AvoidanceParams, Bound, Encounter, NonNegative, no_threats
 from zenswarm.vectors import dot, norm, starboard_of
+
+if TYPE_CHECKING:
+    from zenswarm.params import Params
 
 
 class KeepRightParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields=True):

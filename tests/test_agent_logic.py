@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.logic import NeighbourTable, UavLogic
-from agents.memory import fly_in_memory
+from zenswarm.agents.logic import NeighbourTable, UavLogic
+from zenswarm.agents.memory import fly_in_memory
 from zenswarm.engine import simulate
 from zenswarm.messages import SCHEMA_VERSION, Start, Tick, UavState
 from zenswarm.scenario import load_scenario

@@ -24,13 +24,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.outputs import read_trajectory
-from analysis.recorder import read_log
 from tests.conftest import ROOT, child_env
 from zenswarm import keys
+from zenswarm.analysis.outputs import read_trajectory
+from zenswarm.analysis.recorder import read_log
 from zenswarm.bus import Bus, BusError
 from zenswarm.engine import simulate
-from zenswarm.launch.lifecycle import run_service
+from zenswarm.lifecycle import run_service
 from zenswarm.messages import SCHEMA_VERSION, Inbox, UavState, encode
 from zenswarm.scenario import load_scenario
 

@@ -7,7 +7,7 @@ import asyncio
 import pytest
 
 from zenswarm.bus import BusError
-from zenswarm.launch.lifecycle import ServiceError, run_service
+from zenswarm.lifecycle import ServiceError, run_service
 
 
 @pytest.mark.parametrize("error", [ServiceError, BusError])

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from analysis.fitness import fitness, safety
-from analysis.outputs import read_trajectory
 from tests.helpers import SCENARIOS
+from zenswarm.analysis.fitness import fitness, safety
+from zenswarm.analysis.outputs import read_trajectory
 from zenswarm.cli import main
 from zenswarm.engine import simulate
 from zenswarm.optimize.batch import BatchStats, run_batch, run_blocks

@@ -27,7 +27,8 @@ from typing import Any, Generic, NamedTuple, Self, TypeVar
 
 import zenoh
 
-import broker_config
+from zenswarm import broker_config
+from zenswarm.lifecycle import ServiceError
 
 T = TypeVar("T")
 OPEN_TIMEOUT_S = 10.0
@@ -45,9 +46,10 @@ class Presence(NamedTuple):
     alive: bool
 
 
-class BusError(RuntimeError):
+class BusError(ServiceError):
     """The session could not be opened (router unreachable) or was used after close, or a
-    subscription was waited on after it closed (the session was lost or closed)."""
+    subscription was waited on after it closed (the session was lost or closed). A service that
+    meets one stops with it as its one-line error (`zenswarm.lifecycle.run_service`)."""
 
 
 _CLOSED = "the subscription closed (session lost)"

@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.memory import fly_in_memory
-from analysis.outputs import read_trajectory
+from zenswarm.agents.memory import fly_in_memory
+from zenswarm.analysis.outputs import read_trajectory
 from zenswarm.engine import simulate
 from zenswarm.optimize.batch import run_blocks
 from zenswarm.params import ParamOverrides, params_toml

@@ -18,26 +18,11 @@ import msgspec
 
 from zenswarm.avoidance import BUILTIN, DEFAULT_RULE, AvoidanceRule, resolve, rule_params
 from zenswarm.avoidance import params_table as avoidance_table
-
-Positive = Annotated[float, msgspec.Meta(gt=0)]
-NonNegative = Annotated[float, msgspec.Meta(ge=0)]
+from zenswarm.bounds import NonNegative, Positive
 
 AlignmentMode = Literal["friction", "plain"]
 TargetMode = Literal["unit", "raw"]
 Combine = Literal["additive", "exclusive"]
-Scale = Literal["log", "linear"]
-
-
-@dataclass(frozen=True, slots=True)
-class Bound:
-    """Search range of one parameter `optimize` may tune, in natural units; `unit` is for tables."""
-
-    name: str
-    lo: float
-    hi: float
-    scale: Scale
-    unit: str
-    why: str
 
 
 class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):

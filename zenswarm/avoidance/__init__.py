@@ -34,10 +34,11 @@ from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 import msgspec
 import numpy as np
 
+from zenswarm.bounds import Bound, NonNegative, Positive
 from zenswarm.vectors import F64, I64, Bool
 
 if TYPE_CHECKING:
-    from zenswarm.params import Bound, Params
+    from zenswarm.params import Params
 
 BUILTIN: dict[str, str] = {
     "paper": "zenswarm.avoidance.paper:RULE",
@@ -213,7 +214,10 @@ __all__ = [
     "Avoidance",
     "AvoidanceParams",
     "AvoidanceRule",
+    "Bound",
     "Encounter",
+    "NonNegative",
+    "Positive",
     "RuleError",
     "no_threats",
     "params_table",

@@ -12,15 +12,18 @@ ordinary repulsion (the safety net).
 from __future__ import annotations
 
 from types import MappingProxyType
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import msgspec
 import numpy as np
 
 from zenswarm.avoidance import Avoidance, AvoidanceParams, Encounter, no_threats
+from zenswarm.bounds import Bound, NonNegative
 from zenswarm.laws import psi
-from zenswarm.params import Bound, NonNegative, Params
 from zenswarm.vectors import EPS, F64, I64, cross, dot, mean_per_focal, norm, starboard_of, unit
+
+if TYPE_CHECKING:
+    from zenswarm.params import Params
 
 
 class PaperParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields=True):

@@ -36,14 +36,17 @@ import math
 from collections.abc import Mapping
 from functools import lru_cache
 from types import MappingProxyType
-from typing import Annotated, Final, Literal, cast
+from typing import TYPE_CHECKING, Annotated, Final, Literal, cast
 
 import msgspec
 import numpy as np
 
 from zenswarm.avoidance import Avoidance, AvoidanceParams, Encounter, no_threats
-from zenswarm.params import Bound, NonNegative, Params
+from zenswarm.bounds import Bound, NonNegative
 from zenswarm.vectors import EPS, F64, I64, Bool, dot
+
+if TYPE_CHECKING:
+    from zenswarm.params import Params
 
 _N_EXTRA: Final = 2  # candidates 0 (u_pref) and 1 (current direction) precede the grid
 

@@ -496,7 +496,7 @@ def finish(cfg: RunConfig, st: _State, out: Path) -> dict[str, Any]:
     }
     _atomic_write(out / SUMMARY, (json.dumps(summary, indent=2, sort_keys=True) + "\n").encode())
     if st.history:
-        from analysis.convergence import plot_convergence
+        from zenswarm.optimize.convergence import plot_convergence
 
         plot_convergence(
             st.history,

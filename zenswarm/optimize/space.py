@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from zenswarm.params import Bound, Params
+from zenswarm.bounds import Bound
+from zenswarm.params import Params
 
 F64 = NDArray[np.float64]
 

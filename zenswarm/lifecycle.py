@@ -15,8 +15,6 @@ import signal
 import sys
 from collections.abc import Awaitable, Callable
 
-from zenswarm.bus import BusError
-
 PARENT_POLL_S = 0.5
 
 
@@ -25,7 +23,7 @@ class ServiceError(RuntimeError):
 
 
 async def run_service(name: str, body: Callable[[], Awaitable[int]], *, watch_parent: bool = False) -> int:
-    """Run `body()` to completion; returns its exit code, 128+signal, or 1 on `ServiceError`/`BusError`."""
+    """Run `body()` to completion; returns its exit code, 128+signal, or 1 on a `ServiceError`."""
     loop = asyncio.get_running_loop()
     main = asyncio.current_task()
     assert main is not None
@@ -44,7 +42,7 @@ async def run_service(name: str, body: Callable[[], Awaitable[int]], *, watch_pa
     async def work() -> int:
         try:
             return await body()
-        except (ServiceError, BusError) as exc:  # (outside the task group they would come wrapped)
+        except ServiceError as exc:  # a BusError too (outside the task group it would come wrapped)
             failures.append(str(exc))
             return 1
 
