@@ -34,7 +34,8 @@ from zenswarm.optimize.runner import (
 from zenswarm.optimize.runner import run as run_cma
 from zenswarm.optimize.scenes import VALIDATION_SEED, make_scene, make_scenes, split_mix
 from zenswarm.optimize.space import DEFAULT_NAMES, Space, parse_names
-from zenswarm.params import PAPER_METHOD, Params, load_params
+from zenswarm.params import PAPER_METHOD, PARAM_NAMES, RUN_KEYS, Params, load_params
+from zenswarm.scenario import load_scenario
 
 # --- search space ---------------------------------------------------------------------------------
 
@@ -367,4 +368,6 @@ def test_optimize_command_end_to_end(tmp_path, capsys, monkeypatch):
     tuned = load_params(out / "params.toml").table
     assert set(parse_names("weights")) <= set(tuned)  # (so the comparison below is not vacuous)
     flown = read_trajectory(sim / "trajectory.npz").params
-    assert {name: getattr(flown, name) for name in tuned} == tuned
+    scenario = load_scenario(SCENARIOS / "t1.toml")
+    assert flown == scenario.params.with_overrides(tuned)  # every parameter, the rule included
+    assert set(tuned) >= set(PARAM_NAMES) - set(RUN_KEYS)  # but the scenario's run length and dt

@@ -121,10 +121,16 @@ def params_table(p: Params) -> dict[str, Any]:
     return table
 
 
+RUN_KEYS: tuple[str, ...] = ("dt", "t_max", "d0")
+"""Run-level values: a scenario sets them at its top level (`dt`, `t_max`, `safe_distance`)."""
+
+
 def params_toml(p: Params, comments: list[str] = []) -> str:  # noqa: B006 (never mutated)
-    """A `--params` file that reproduces `p` exactly: every key, floats as their shortest repr."""
+    """A `--params` file that reproduces `p` on any scenario: every key but the scenario's own
+    run-level values (`RUN_KEYS`), floats as their shortest repr."""
     head = "".join(f"# {line}\n" for line in comments)
-    return head + msgspec.toml.encode(params_table(p)).decode()
+    table = {k: v for k, v in params_table(p).items() if k not in RUN_KEYS}
+    return head + msgspec.toml.encode(table).decode()
 
 
 def merge_tables(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
