@@ -42,7 +42,7 @@ def fly_in_memory(
         period=0.01,
     )
     current = {i: lg.start(start) for i, lg in logics.items()}
-    total = round(p.t_max / p.dt)
+    total = p.max_steps
     pos = np.full((total + 1, len(ids), 3), np.nan)
     pos[0] = [u.position for u in scenario.uavs]
     k = 0

@@ -236,7 +236,7 @@ def run_raw(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[str,
     ep = free_loopback_endpoint()
     run_id = f"raw-{len(ids)}"
     params = load_scenario(scn).params
-    ticks = round(params.t_max / params.dt)
+    ticks = params.max_steps
     bind = binder(binding, len(ids))
     router = bind(subprocess.Popen([sys.executable, "-m", "zenswarm.router", "--listen", ep], env=env()))
     time.sleep(1.0)

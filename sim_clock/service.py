@@ -35,6 +35,7 @@ from zenswarm.messages import (
     UavState,
     encode,
 )
+from zenswarm.params import steps_of
 from zenswarm.sim_clock.clock import Advance, Finish, Lockstep, Realtime
 
 JOIN_TIMEOUT_S = 120.0
@@ -61,7 +62,8 @@ class ClockConfig:
 
     @property
     def total(self) -> int:
-        return round(self.t_max / self.dt)
+        """The last tick of a run that reaches t_max (`zenswarm.params.steps_of`)."""
+        return steps_of(self.t_max, self.dt)
 
     @property
     def period(self) -> float:

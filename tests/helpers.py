@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,15 @@ REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
 PAPER = [SCENARIOS / f"paper-{n}.toml" for n in (1, 2, 3, 4)]
 SYNTHETIC = [SCENARIOS / f"t{n}.toml" for n in range(1, 7)]
+
+
+def with_t_max(source: Path, t_max: float, folder: Path) -> Path:
+    """A copy of the scenario file `source` in `folder` whose run lasts `t_max` [s]."""
+    text, n = re.subn(r"(?m)^t_max = .*$", f"t_max = {t_max!r}", source.read_text())
+    assert n == 1, f"{source}: no top-level t_max"
+    path = folder / source.name
+    path.write_text(text)
+    return path
 
 
 def pair_distances(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:

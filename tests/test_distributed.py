@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import ROOT, child_env
+from tests.helpers import with_t_max
 from zenswarm import keys
 from zenswarm.analysis.outputs import read_trajectory
 from zenswarm.analysis.recorder import read_log
@@ -37,13 +38,15 @@ from zenswarm.scenario import load_scenario
 pytestmark = pytest.mark.zenoh
 
 
-def launch_cmd(scenario: str, out: Path, *extra: str) -> list[str]:
+def launch_cmd(scenario: str | Path, out: Path, *extra: str) -> list[str]:
+    """`zenswarm launch` of a shipped scenario (by name) or of a scenario file (a Path)."""
+    path = scenario if isinstance(scenario, Path) else ROOT / "scenarios" / f"{scenario}.toml"
     return [
         sys.executable,
         "-m",
         "zenswarm.cli",
         "launch",
-        str(ROOT / "scenarios" / f"{scenario}.toml"),
+        str(path),
         "--out",
         str(out),
         "--no-plots",
@@ -52,7 +55,7 @@ def launch_cmd(scenario: str, out: Path, *extra: str) -> list[str]:
 
 
 def run_launch(
-    scenario: str, out: Path, *extra: str, timeout: float = 150
+    scenario: str | Path, out: Path, *extra: str, timeout: float = 150
 ) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         launch_cmd(scenario, out, *extra), env=child_env(), capture_output=True, text=True, timeout=timeout
@@ -138,6 +141,21 @@ def test_lockstep_launch_equals_the_engine(name: str, tmp_path: Path) -> None:
     assert live, result.stdout
     assert float(live.group(1)) == round(metrics["min_inter_swarm_distance_m"], 3)
     print(result.stdout.strip().splitlines()[-2])  # ticks/s, visible with -s
+
+
+def test_a_lockstep_launch_off_the_step_grid_flies_the_engines_steps(tmp_path: Path) -> None:
+    """t_max = 0.25 s, dt = 0.1 s: the clock stopped after round(2.5) = 2 ticks, the engine after 3."""
+    path = with_t_max(ROOT / "scenarios" / "t1.toml", 0.25, tmp_path)
+    out = tmp_path / "run"
+    result = run_launch(path, out)
+    assert result.returncode == 0, result.stderr
+    assert_nothing_left(pids_of(out))
+    got = read_trajectory(out / "trajectory.npz")
+    assert got.steps == 3  # the first k with k·dt ≥ t_max
+    engine = simulate(load_scenario(path))
+    assert got.steps == engine.steps
+    assert np.array_equal(got.t, engine.t)
+    assert np.array_equal(got.position, engine.position, equal_nan=True)
 
 
 @pytest.mark.slow

@@ -88,6 +88,7 @@ class Engine:
         self.active = np.ones(n, dtype=np.bool_)
         self.latch_keys: I64 = np.empty(0, dtype=np.int64)
         self.step_count = 0
+        self.max_steps = self.params.max_steps  # the run reaches t_max after this many steps
         # Arrival is checked only when it is possible: a centroid moves at most v_max·dt per step, and
         # no UAV ever flies faster than max(v0, its initial speed) (the constraints are convex).
         self._v_bound = speed_bound(self.vel, self.params)
@@ -113,8 +114,7 @@ class Engine:
 
     @property
     def done(self) -> bool:
-        over = self.step_count * self.params.dt >= self.params.t_max - 1e-9
-        return over or len(self._g) == 0
+        return self.step_count >= self.max_steps or len(self._g) == 0
 
     def latched(self) -> Bool:
         """The CPA latches as a dense (N, N) matrix [i, j] (for inspection; O(N²) memory)."""
@@ -194,7 +194,7 @@ def simulate(
     """Run `scenario` to arrival of every swarm or `t_max`; `on_step(step, total)` reports progress."""
     engine = Engine(scenario, neighbours)
     p = scenario.params
-    total = round(p.t_max / p.dt)
+    total = engine.max_steps
     n = len(engine.pos)
     positions = np.full((total + 1, n, 3), np.nan)
     velocities = np.full((total + 1, n, 3), np.nan)

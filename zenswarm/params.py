@@ -24,6 +24,25 @@ AlignmentMode = Literal["friction", "plain"]
 TargetMode = Literal["unit", "raw"]
 Combine = Literal["additive", "exclusive"]
 
+T_MAX_TOLERANCE_S = 1e-9
+"""A step k reaches t_max when k·dt ≥ t_max − this (so 2500 · 0.1 s = 250.00000000000003 s ends a
+run of 250 s, and so would 249.99999999999997 s)."""
+
+
+def steps_of(t_max: float, dt: float) -> int:
+    """The number of steps of a run of `t_max` in steps of `dt` when it does not end early (every
+    swarm arrived): its last step is the first k with k·dt ≥ t_max (to within `T_MAX_TOLERANCE_S`).
+
+    So a run of 0.25 s in steps of 0.1 s takes 3 steps (its last sample is at 0.3 s). This is the
+    one definition that the engines, the clock, the in-memory agents and the progress bars share.
+    """
+    k = max(0, math.ceil(t_max / dt))  # a first guess, exact up to the rounding of k·dt
+    while k > 0 and (k - 1) * dt >= t_max - T_MAX_TOLERANCE_S:
+        k -= 1
+    while k * dt < t_max - T_MAX_TOLERANCE_S:
+        k += 1
+    return k
+
 
 class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """All tunables of the flight model (model.md §7). Immutable; use `with_overrides` to vary."""
@@ -32,7 +51,8 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     dt: Positive = 0.1
     """Time step [s]."""
     t_max: Positive = 250.0
-    """Hard cap on the run length [s]; reaching it counts as a failure."""
+    """Hard cap on the run length [s]; reaching it counts as a failure. A run that reaches it ends
+    after `max_steps` steps: the first k with k·dt ≥ t_max."""
     d0: Positive = 15.0
     """Safe separation distance between UAVs of different swarms [m]."""
     goal_radius: Positive = 30.0
@@ -94,6 +114,11 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
 
     def __post_init__(self) -> None:
         msgspec.structs.force_setattr(self, "avoidance", rule_params(self.avoidance))
+
+    @property
+    def max_steps(self) -> int:
+        """The number of steps of a run that reaches `t_max` (`steps_of(t_max, dt)`)."""
+        return steps_of(self.t_max, self.dt)
 
     @property
     def rule(self) -> AvoidanceRule:

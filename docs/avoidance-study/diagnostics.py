@@ -99,7 +99,7 @@ def run_instrumented(
     fleet = scenario.fleet()
     n = len(fleet.pos)
     p = scenario.params
-    total = round(p.t_max / p.dt)
+    total = p.max_steps
     shape = (total + 1, n)
     threats = np.zeros(shape, dtype=np.int64)
     push = np.zeros((*shape, 3))

@@ -234,7 +234,7 @@ async def _supervise(
     from zenswarm.messages import Inbox, Metrics, Start, Stop
 
     inbox = Inbox(run_id)
-    total = round(scenario.params.t_max / scenario.params.dt)
+    total = scenario.params.max_steps
     try:
         async with Bus(endpoint) as bus:
             # no per-tick traffic: control (start, stop, losses) and the recorder's 4 Hz metrics

@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     n = len(scenario.uavs)
     print(f"simulate {scenario.name}: {n} UAVs, seed {seed}, jitter ±{args.jitter} m", flush=True)
-    total = round(scenario.params.t_max / scenario.params.dt)
+    total = scenario.params.max_steps
     with tqdm(total=total, unit="step", disable=None, leave=False) as bar:
         trajectory = simulate(scenario, neighbours=args.neighbours, on_step=lambda k, _n: bar.update(1))
     metrics = write_outputs(trajectory, out, plots=not args.no_plots)

@@ -24,7 +24,6 @@ its own t_max; CPA latches are kept per pair, so per block. Physics comes only f
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,7 +33,7 @@ import numpy as np
 
 from zenswarm.arrival import swarm_goal_distance
 from zenswarm.model import F64, I64, Fleet, Gains, decide, dense_pairs
-from zenswarm.params import Params
+from zenswarm.params import Params, steps_of
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
 
@@ -67,14 +66,6 @@ def structure_key(p: Params) -> Params:
     """`p` with the per-row gains and t_max neutralised: blocks with equal keys can share a stack."""
     rule_key = msgspec.structs.replace(p.avoidance, **dict.fromkeys(p.rule.row_gains, 0.0))
     return msgspec.structs.replace(p, **dict.fromkeys(ROW_GAINS, 0.0), t_max=1.0, avoidance=rule_key)
-
-
-def end_step(t_max: float, dt: float) -> int:
-    """The step count at which the engine stops a run of `t_max` (`Engine.done`)."""
-    k = max(0, math.floor(t_max / dt) - 2)
-    while k * dt < t_max - 1e-9:
-        k += 1
-    return k
 
 
 def run_batch(
@@ -148,7 +139,7 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
         pj_parts.append(j + offsets[b])
     pair_i = np.concatenate(pi_parts).astype(np.int64)
     pair_j = np.concatenate(pj_parts).astype(np.int64)
-    ends = np.array([end_step(sc.params.t_max, dt) for sc in scenarios], dtype=np.int64)
+    ends = np.array([steps_of(sc.params.t_max, dt) for sc in scenarios], dtype=np.int64)
     total = int(ends.max()) if n_blocks else 0
 
     pos_all = np.concatenate([f.pos for f in fleets])
@@ -257,4 +248,4 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
 
 def block_sizes(blocks: Sequence[tuple[Scenario, Params]]) -> F64:
     """Work estimate per block: UAVs × steps (for balancing blocks over processes)."""
-    return np.array([len(sc.uavs) * end_step(sc.params.t_max, sc.params.dt) for sc, _ in blocks], dtype=float)
+    return np.array([len(sc.uavs) * sc.params.max_steps for sc, _ in blocks], dtype=float)
