@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.helpers import PAPER
@@ -16,6 +17,7 @@ from zenswarm import keys
 from zenswarm.analysis.recorder import LOG_FILE, LogWriter, Recording, read_log, trajectory_from_log
 from zenswarm.messages import SCHEMA_VERSION, Tick, UavState, encode
 from zenswarm.scenario import Scenario, load_scenario
+from zenswarm.trajectory import Trajectory
 
 RUN = "r1"
 
@@ -74,6 +76,23 @@ def test_a_recording_reads_back_whole(tmp_path: Path) -> None:
     traj = trajectory_from_log(path)
     assert traj.position.shape == (5, len(sc.uavs), 3)
     assert traj.position[4, 2].tolist() == [4.0, 2.0, 0.0]
+
+
+def test_a_recording_reads_back_the_facts_of_its_scenario(tmp_path: Path) -> None:
+    """The header carries the scenario's facts: the rebuilt run has what `Trajectory.of` derives."""
+    path, _rec, sc = record(tmp_path, 3)
+    traj = trajectory_from_log(path)
+    built = Trajectory.of(
+        sc,
+        engine="zenoh-lockstep",
+        params=sc.params,
+        position=traj.position,
+        velocity=traj.velocity,
+        arrival_time=traj.arrival_time,
+    )
+    assert (traj.scenario, traj.engine, traj.params) == (built.scenario, built.engine, built.params)
+    assert (traj.ids, traj.swarm, traj.uav_type) == (built.ids, built.swarm, built.uav_type)
+    assert np.array_equal(traj.target, built.target) and np.array_equal(traj.t, built.t)
 
 
 @pytest.mark.parametrize("where", ["length", "crc", "payload"])

@@ -212,15 +212,10 @@ def simulate(
         if on_step is not None:
             on_step(k, total)
     steps = engine.step_count
-    return Trajectory(
-        scenario=scenario.name,
+    return Trajectory.of(
+        scenario,
         engine="numpy",
         params=p,
-        t=np.arange(steps + 1, dtype=np.float64) * p.dt,
-        ids=scenario.ids,
-        swarm=[u.swarm for u in scenario.uavs],
-        uav_type=[u.uav_type for u in scenario.uavs],
-        target=np.array([u.target for u in scenario.uavs], dtype=np.float64).reshape(-1, 3),
         position=positions[: steps + 1],
         velocity=velocities[: steps + 1],
         arrival_time=engine.arrival_time,

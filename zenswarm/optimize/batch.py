@@ -226,15 +226,10 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
     for b, (sc, q) in enumerate(blocks):
         a, e, n_s = int(offsets[b]), int(offsets[b + 1]), int(steps_done[b])
         out.append(
-            Trajectory(
-                scenario=sc.name,
+            Trajectory.of(
+                sc,
                 engine="numpy-batch",
                 params=msgspec.structs.replace(q, t_max=sc.params.t_max),
-                t=np.arange(n_s + 1, dtype=np.float64) * dt,
-                ids=sc.ids,
-                swarm=[u.swarm for u in sc.uavs],
-                uav_type=[u.uav_type for u in sc.uavs],
-                target=np.array([u.target for u in sc.uavs], dtype=np.float64).reshape(-1, 3),
                 position=positions[: n_s + 1, a:e],  # views of the stack's arrays (disjoint per block)
                 velocity=velocities[: n_s + 1, a:e],
                 arrival_time=arrival[b],
