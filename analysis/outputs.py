@@ -10,15 +10,13 @@ Layout of `out_dir` (created if missing)::
     distances.png     pairwise distances (only with plots=True)
 
 matplotlib is imported only inside the functions that draw, so `plots=False` never imports it.
-Every file is written to a temporary file in `out_dir` and moved into place with `os.replace`.
+Every file is written atomically (`zenswarm.files.atomic_write`).
 """
 
 from __future__ import annotations
 
 import io
 import json
-import os
-import secrets
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +24,7 @@ import msgspec
 import numpy as np
 
 from zenswarm.analysis.metrics import run_metrics
+from zenswarm.files import atomic_write
 from zenswarm.params import Params
 from zenswarm.trajectory import Trajectory
 
@@ -34,21 +33,6 @@ TRAJECTORY_FILE = "trajectory.npz"
 FIGURE_FILES = ("trajectories.png", "distances.png")
 NPZ_FORMAT = 1
 """Version of the trajectory.npz layout (stored as `format`)."""
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write `data` to `path` via a temporary file in the same folder and `os.replace` (umask applies)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def metrics_json(metrics: dict[str, Any]) -> bytes:

@@ -49,6 +49,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.keys",
             "zenswarm.battery",
             "zenswarm.lifecycle",
+            "zenswarm.files",
         ],
     ),
     ("transport", 1, ["zenswarm.broker_config", "zenswarm.bus"]),

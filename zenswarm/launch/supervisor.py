@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Literal
 
+from zenswarm.files import atomic_write
+
 Role = Literal["router", "recorder", "clock", "uav"]
 STOP_ORDER: tuple[Role, ...] = ("uav", "clock", "recorder", "router")
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -138,9 +140,7 @@ class Supervisor:
 
     def write_pids(self) -> None:
         pids = {"launcher": os.getpid(), **{c.name: c.pid for c in self.children}}
-        tmp = self.out_dir / ".pids.json.tmp"
-        tmp.write_text(json.dumps(pids, indent=1) + "\n")
-        os.replace(tmp, self.out_dir / "pids.json")
+        atomic_write(self.out_dir / "pids.json", (json.dumps(pids, indent=1) + "\n").encode())
 
     def poll(self) -> list[Child]:
         """Children that exited since the last call."""

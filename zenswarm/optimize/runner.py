@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from zenswarm.files import atomic_write
 from zenswarm.optimize.batch import BatchStats, block_sizes, run_blocks, structure_key
 from zenswarm.optimize.objective import SceneResult, score_trajectories, summarize
 from zenswarm.optimize.scenes import VALIDATION_SEED, Scene, make_scenes, split_mix
@@ -280,12 +281,6 @@ class _State:
     stop: str | None = None
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def _save(out: Path, cfg: RunConfig, st: _State) -> None:
     blob = {
         "version": 1,
@@ -296,9 +291,9 @@ def _save(out: Path, cfg: RunConfig, st: _State) -> None:
             k: getattr(st, k) for k in ("generation", "history", "best_J", "best_gen", "best_x", "stop")
         },
     }
-    _atomic_write(out / CHECKPOINT, pickle.dumps(blob, protocol=pickle.HIGHEST_PROTOCOL))
+    atomic_write(out / CHECKPOINT, pickle.dumps(blob, protocol=pickle.HIGHEST_PROTOCOL))
     text = "".join(json.dumps(h, sort_keys=True) + "\n" for h in st.history)
-    _atomic_write(out / HISTORY, text.encode())
+    atomic_write(out / HISTORY, text.encode())
 
 
 def load_checkpoint(out: Path) -> tuple[RunConfig, _State]:
@@ -450,7 +445,7 @@ def finish(cfg: RunConfig, st: _State, out: Path) -> dict[str, Any]:
     mean = space.params(st.es.result.xfavorite)
     run = f"seed {cfg.seed}, {cfg.scenes} {cfg.mix} scenes/generation, popsize {cfg.popsize}"
     what = f"# optimised: {', '.join(cfg.names)}; start {cfg.start_source}"
-    _atomic_write(
+    atomic_write(
         out / PARAMS_FILE,
         params_toml(
             mean,
@@ -464,7 +459,7 @@ def finish(cfg: RunConfig, st: _State, out: Path) -> dict[str, Any]:
     best: dict[str, Any] | None = None
     if st.best_x:
         best_params = space.params(st.best_x)
-        _atomic_write(
+        atomic_write(
             out / BEST_FILE,
             params_toml(
                 best_params,
@@ -494,7 +489,7 @@ def finish(cfg: RunConfig, st: _State, out: Path) -> dict[str, Any]:
         "wall_s": total,
         "optimizer_share": sum(w["optimizer_s"] for w in wall) / total if total else None,
     }
-    _atomic_write(out / SUMMARY, (json.dumps(summary, indent=2, sort_keys=True) + "\n").encode())
+    atomic_write(out / SUMMARY, (json.dumps(summary, indent=2, sort_keys=True) + "\n").encode())
     if st.history:
         from zenswarm.optimize.convergence import plot_convergence
 
