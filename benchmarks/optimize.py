@@ -34,7 +34,9 @@ RESULTS = Path(__file__).resolve().parent / "results" / "optimize.json"
 def _run(
     generations: int, workers: int, scenes: int, n_uavs: int | None, label: str, patience: int = 0
 ) -> dict[str, Any]:
-    from zenswarm.optimize.runner import RunConfig, read_history, run
+    from zenswarm.optimize.checkpoint import read_history
+    from zenswarm.optimize.config import RunConfig
+    from zenswarm.optimize.runner import run
     from zenswarm.optimize.space import WEIGHTS
 
     cfg = RunConfig(

@@ -15,6 +15,8 @@ from zenswarm.analysis.outputs import read_trajectory
 from zenswarm.cli import main
 from zenswarm.engine import simulate
 from zenswarm.optimize.batch import BatchStats, run_batch, run_blocks
+from zenswarm.optimize.checkpoint import history_without_timing, load_checkpoint, read_history
+from zenswarm.optimize.config import RunConfig
 from zenswarm.optimize.objective import (
     VIOLATION_COST,
     SceneResult,
@@ -23,16 +25,9 @@ from zenswarm.optimize.objective import (
     score_trajectory,
     summarize,
 )
-from zenswarm.optimize.runner import (
-    RunConfig,
-    capped,
-    history_without_timing,
-    load_checkpoint,
-    read_history,
-    split_blocks,
-)
+from zenswarm.optimize.parallel import split_blocks
 from zenswarm.optimize.runner import run as run_cma
-from zenswarm.optimize.scenes import VALIDATION_SEED, make_scene, make_scenes, split_mix
+from zenswarm.optimize.scenes import VALIDATION_SEED, capped, make_scene, make_scenes, split_mix
 from zenswarm.optimize.space import DEFAULT_NAMES, Space, parse_names
 from zenswarm.params import PAPER_METHOD, PARAM_NAMES, RUN_KEYS, Params, load_params
 from zenswarm.scenario import load_scenario

@@ -19,7 +19,8 @@ import pytest
 from tests.conftest import ROOT, child_env
 from zenswarm.avoidance import Avoidance, AvoidanceParams, Encounter, RuleError, no_threats, resolve
 from zenswarm.conformance import ConformanceError, check_rule
-from zenswarm.optimize.runner import RunConfig, load_checkpoint
+from zenswarm.optimize.checkpoint import load_checkpoint
+from zenswarm.optimize.config import RunConfig
 from zenswarm.optimize.runner import run as run_cma
 from zenswarm.optimize.space import Space
 from zenswarm.params import Params, ParamsError, load_params, params_table, params_toml

@@ -65,7 +65,8 @@ def _fail(msg: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from zenswarm.optimize.runner import ResumeError, RunConfig, default_x0, fixed_params
+    from zenswarm.optimize.checkpoint import ResumeError
+    from zenswarm.optimize.config import RunConfig, default_x0, fixed_params
     from zenswarm.optimize.runner import run as run_cma
     from zenswarm.optimize.space import Space, parse_names
     from zenswarm.params import ParamsError, load_params

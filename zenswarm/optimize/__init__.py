@@ -5,5 +5,10 @@
 * `batch`     — the batched evaluator (all candidates × scenes of a generation stacked into one fleet
                 per `decide` call, per-row weights and gains);
 * `objective` — the fitness of model.md §4.2 plus dominating inter- and intra-swarm safety terms;
-* `runner`    — pycma's ask/tell loop, process pool, checkpoint/resume, history.
+* `config`    — what defines a run (`RunConfig`), its starting parameters and x0;
+* `parallel`  — evaluation of (candidate, scene) blocks over a process pool, split by work;
+* `checkpoint` — checkpoint/resume and history.jsonl;
+* `results`   — the run's outputs: params.toml (CMA-ES mean), best.toml, summary.json, convergence;
+* `runner`    — pycma's ask/tell loop;
+* `evaluation` — a parameter set on the validation set and paper scenarios.
 """

@@ -22,7 +22,7 @@ OPTIMIZED = Path(str(resources.files("zenswarm.optimize").joinpath("optimized.to
 def evaluate(params_arg: str, which: str, workers: int) -> dict[str, Any]:
     """The result document of `zenswarm evaluate` (see `run`); raises ParamsError/ScenarioError."""
     from zenswarm.optimize.objective import summarize
-    from zenswarm.optimize.runner import evaluate_blocks, evaluate_many, worker_pool
+    from zenswarm.optimize.parallel import evaluate_blocks, evaluate_many, worker_pool
     from zenswarm.optimize.scenes import VALIDATION_SEED, VALIDATION_SIZE, Scene, validation_scenes
     from zenswarm.params import PAPER_METHOD, Params, load_params
     from zenswarm.scenario import packaged_scenario

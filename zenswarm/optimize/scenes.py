@@ -130,3 +130,12 @@ def split_mix(m: int, mix: str) -> tuple[int, int]:
 def validation_scenes(n_single: int = VALIDATION_SIZE[0], n_multi: int = VALIDATION_SIZE[1]) -> list[Scene]:
     """The fixed validation set (seed `VALIDATION_SEED`), never used for training."""
     return make_scenes(VALIDATION_SEED, n_single, n_multi)
+
+
+def capped(scene: Scene, max_s: float) -> Scene:
+    """`scene` with its run length cut to at most `max_s` seconds."""
+    sc = scene.scenario
+    if sc.params.t_max <= max_s:
+        return scene
+    p = sc.params.with_overrides({"t_max": max_s}, source=sc.name)
+    return Scene(scene.kind, scene.index, scene.seed, sc.with_params(p))
