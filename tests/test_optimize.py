@@ -14,9 +14,11 @@ from zenswarm.analysis.fitness import fitness, safety
 from zenswarm.analysis.outputs import read_trajectory
 from zenswarm.cli import main
 from zenswarm.engine import simulate
+from zenswarm.optimize import scenes as scenes_module
 from zenswarm.optimize.batch import BatchStats, run_batch, run_blocks
 from zenswarm.optimize.checkpoint import history_without_timing, load_checkpoint, read_history
 from zenswarm.optimize.config import RunConfig
+from zenswarm.optimize.evaluation import evaluate
 from zenswarm.optimize.objective import (
     VIOLATION_COST,
     SceneResult,
@@ -323,6 +325,38 @@ def test_optimize_command_rejects_bad_input(tmp_path, capsys):
 def test_evaluate_command_rejects_a_missing_params_file(tmp_path, capsys):
     assert main(["evaluate", "--params", str(tmp_path / "missing.toml"), "--scenes", "paper"]) == 2
     assert "no such file" in capsys.readouterr().err
+    assert main(["evaluate", "--params", str(tmp_path), "--scenes", "paper"]) == 2  # a folder, no run in it
+    assert "not an optimize output folder" in capsys.readouterr().err
+
+
+def test_evaluate_on_an_optimize_folder_reports_its_mean_and_best_candidate(tmp_path, capsys, monkeypatch):
+    small = [capped(s, 10.0) for s in scenes_module.validation_scenes(1, 1)]  # (not 50 + 50 of 100 s)
+    monkeypatch.setattr(scenes_module, "validation_scenes", lambda: small)
+    out = tmp_path / "run"
+    optimize = ["optimize", "--optimize", "weights", "--generations", "1", "--popsize", "4", "--scenes", "2"]
+    assert main([*optimize, "--max-scene-s", "10", "--workers", "1", "--no-progress", "--out", str(out)]) == 0
+    assert load_params(out / "params.toml").table != load_params(out / "best.toml").table  # (μ = 2)
+    capsys.readouterr()
+    report = tmp_path / "evaluate.json"
+    assert main(["evaluate", "--params", str(out), "--workers", "2", "--json", str(report)]) == 0
+    text = capsys.readouterr().out
+    rows = text[text.index("-" * 40) :].splitlines()[1:-1]  # the table (between the rule and "wrote …")
+    doc = json.loads(report.read_text())
+    sets = list(doc["parameters"]["published"]["sets"])
+    assert len(sets) == 8  # validation all/single/multi, paper-1..4, paper 1-4
+    for key, label, file in (
+        ("published", "published", "published"),
+        ("mean", "CMA-ES mean (params.toml)", str(out / "params.toml")),
+        ("best_candidate", "best candidate (best.toml)", str(out / "best.toml")),
+    ):
+        assert f"  {label:<28} {file}" in text
+        assert sum(f" {label} " in row for row in rows) == len(sets)
+        entry = doc["parameters"][key]
+        assert (entry["label"], entry["params"]) == (label, file)
+        # evaluated together (one stacked pass) as each alone
+        alone = json.loads(json.dumps(evaluate(file, "all", 1)))
+        assert entry["sets"] == alone["sets"]
+        assert entry["scenes"] == alone["scenes"]
 
 
 def test_optimize_command_end_to_end(tmp_path, capsys, monkeypatch):

@@ -10,5 +10,5 @@
 * `checkpoint` — checkpoint/resume and history.jsonl;
 * `results`   — the run's outputs: params.toml (CMA-ES mean), best.toml, summary.json, convergence;
 * `runner`    — pycma's ask/tell loop;
-* `evaluation` — a parameter set on the validation set and paper scenarios.
+* `evaluation` — a parameter set (or a run's mean and best candidate) on validation and paper scenes.
 """

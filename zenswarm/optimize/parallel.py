@@ -146,12 +146,6 @@ def evaluate_grid(
     return [[by[(c, s)] for s in range(len(scenes))] for c in range(len(cands))], stats, score_s
 
 
-def evaluate_many(params: Params, scenes: list[Scene], pool: Executor | None, chunks: int = 1) -> TaskResult:
-    """`scenes` with `params` in `chunks` stacked batches (balanced by UAV·steps); results in scene order."""
-    res, stats, score_s = evaluate_grid([params], scenes, pool, chunks)
-    return TaskResult(res[0], stats, score_s)
-
-
 def evaluate_blocks(blocks: list[tuple[Params, Scene]], pool: Executor | None, chunks: int = 1) -> TaskResult:
     """(params, scene) blocks with their own params, stacked where possible; results in block order."""
     cands: list[Params] = []

@@ -17,9 +17,15 @@ from zenswarm.params import params_toml
 PARAMS_FILE = "params.toml"
 BEST_FILE = "best.toml"
 SUMMARY = "summary.json"
+RUN_PARAMS: dict[str, tuple[str, str]] = {
+    "mean": (PARAMS_FILE, f"CMA-ES mean ({PARAMS_FILE})"),
+    "best_candidate": (BEST_FILE, f"best candidate ({BEST_FILE})"),
+}
+"""A run's two parameter files by their summary.json key: (file name, label in `zenswarm evaluate`)."""
 
 
 def named_values(space: Space, x: Any) -> dict[str, float]:
+    """The decoded values of point `x`, as plain floats (JSON)."""
     return {k: float(v) for k, v in space.decode(x).items()}
 
 
