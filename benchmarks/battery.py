@@ -197,7 +197,7 @@ def _write(
 def main(argv: list[str] | None = None) -> int:
     from zenswarm.analysis.battery_run import run_battery
     from zenswarm.battery import generate_battery, write_battery
-    from zenswarm.params import load_params
+    from zenswarm.params import Params, load_params, params_toml
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--count", type=int, default=250, help="scenes (default 250)")
@@ -222,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         results: dict[str, Any] = {r: v for r, v in previous.items() if r not in a.rules}
         for rule in a.rules:
             params = tmp_dir / f"{rule}.toml"
-            params.write_text(f'avoidance = "{rule}"\n', encoding="utf-8")
+            params.write_text(params_toml(Params(avoidance=rule), [f"rule {rule}"]), encoding="utf-8")
             started = time.monotonic()
             done = [0]
 
