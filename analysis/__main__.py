@@ -34,7 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "report":
-        return _report(args.dir, plots=not args.no_plots)
+        from zenswarm.analysis.recorder import print_report
+
+        return print_report(args.dir, plots=not args.no_plots, prog="report")
     from zenswarm.params import ParamsError
     from zenswarm.scenario import ScenarioError, load_run_scenario
 
@@ -50,22 +52,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return asyncio.run(run_recorder(cfg, watch_parent=args.watch_parent))
     except KeyboardInterrupt:
         return 130
-
-
-def _report(out_dir: Path, *, plots: bool) -> int:
-    from zenswarm.analysis.outputs import summary_line
-    from zenswarm.analysis.recorder import LOG_FILE, report_dir
-
-    try:
-        metrics, torn = report_dir(out_dir, plots=plots)
-    except (FileNotFoundError, ValueError) as exc:
-        print(f"report: error: {exc}", file=sys.stderr)
-        return 2
-    if torn:
-        print(f"report: note: {out_dir / LOG_FILE} ends in a torn record (ignored)", file=sys.stderr)
-    print(summary_line(metrics))
-    print(f"wrote {out_dir}/")
-    return 0
 
 
 if __name__ == "__main__":

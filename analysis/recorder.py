@@ -407,3 +407,20 @@ def metrics_message(rec: Recording, inbox: Inbox, seq: int) -> Metrics:
 
 async def run_recorder(cfg: RecorderConfig, *, watch_parent: bool = False) -> int:
     return await run_service("recorder", lambda: record_run(cfg), watch_parent=watch_parent)
+
+
+def print_report(out_dir: Path, *, plots: bool, prog: str) -> int:
+    """Rebuild `out_dir` from its recording (`report_dir`) and print the summary; the exit code
+    (2 with a one-line error starting with `prog` if the folder has nothing to rebuild from)."""
+    from zenswarm.analysis.outputs import summary_line
+
+    try:
+        metrics, torn = report_dir(out_dir, plots=plots)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    if torn:
+        print(f"{prog}: note: {out_dir / LOG_FILE} ends in a torn record (ignored)", file=sys.stderr)
+    print(summary_line(metrics))
+    print(f"wrote {out_dir}/")
+    return 0

@@ -27,8 +27,16 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import msgspec
 import numpy as np
 
-from zenswarm.avoidance import Avoidance, AvoidanceParams, Bound, Encounter, NonNegative, no_threats
-from zenswarm.vectors import dot, norm, starboard_of
+from zenswarm.avoidance import (
+    Avoidance,
+    AvoidanceParams,
+    Bound,
+    Encounter,
+    NonNegative,
+    closest_approach,
+    no_threats,
+)
+from zenswarm.vectors import norm, starboard_of
 
 if TYPE_CHECKING:
     from zenswarm.params import Params
@@ -73,15 +81,11 @@ class KeepRight:
         other = enc.other
         if not len(other):
             return Avoidance(latched=latched, threats=threats)
-        # the closest point of approach of each other-swarm pair in range (elementwise: bit-exact)
-        d = enc.diff.take(other, axis=1)
-        v_rel, rel = d[:3], d[3:]
-        vv = enc.vv[other]
-        moving = vv >= 1e-12
-        tau = np.where(moving, -dot(rel, v_rel) / np.where(moving, vv, 1.0), np.inf)
-        miss = rel + v_rel * np.where(moving, tau, 0.0)
+        # the straight-line closest approach of each other-swarm pair in range (bit-exact)
+        cpa = closest_approach(enc)
         limit = p.d0 + np.where(enc.latched[other], q.margin_off, q.margin)
-        threat = other[moving & (tau > 0.0) & (tau <= p.tau_h) & (norm(miss) < limit)]
+        ahead = cpa.moving & (cpa.tau > 0.0) & (cpa.tau <= p.tau_h)
+        threat = other[ahead & (norm(cpa.miss) < limit)]
         latched[threat] = True
         # threats per focal UAV: counts are exact, so any order of the pairs gives the same answer
         slot = np.full(enc.n, -1, dtype=np.int64)

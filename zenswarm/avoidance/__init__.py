@@ -35,7 +35,7 @@ import msgspec
 import numpy as np
 
 from zenswarm.bounds import Bound, NonNegative, Positive
-from zenswarm.vectors import F64, I64, Bool
+from zenswarm.vectors import F64, I64, Bool, dot
 
 if TYPE_CHECKING:
     from zenswarm.params import Params
@@ -204,6 +204,29 @@ def params_table(q: AvoidanceParams) -> dict[str, Any]:
     return {k: v for k, v in msgspec.structs.asdict(q).items() if v is not None}
 
 
+@dataclass(frozen=True, slots=True)
+class Approach:
+    """The straight-line closest approach of the other-swarm pairs `Encounter.other` (Q of them)."""
+
+    rel: F64  # (3, Q) p_j − p_i [m]
+    v_rel: F64  # (3, Q) v_j − v_i [m/s]
+    moving: Bool  # (Q,) |v_ij|² ≥ 1e-12: the pair has a closest approach
+    tau: F64  # (Q,) time to it, −p·v/|v|² [s]; inf where not moving
+    miss: F64  # (3, Q) the miss vector p + v·τ [m] (p where not moving)
+
+
+def closest_approach(enc: Encounter) -> Approach:
+    """`Approach` of `enc.other`, elementwise (bit-exact in every runtime)."""
+    other = enc.other
+    d = enc.diff.take(other, axis=1)
+    v_rel, rel = d[:3], d[3:]
+    vv = enc.vv[other]
+    moving = vv >= 1e-12
+    tau = np.where(moving, -dot(rel, v_rel) / np.where(moving, vv, 1.0), np.inf)
+    miss = rel + v_rel * np.where(moving, tau, 0.0)
+    return Approach(rel=rel, v_rel=v_rel, moving=moving, tau=tau, miss=miss)
+
+
 def no_threats(enc: Encounter) -> tuple[Bool, I64]:
     """Empty latches (P,) and zero threat counts (M,): the answer when no other-swarm pair is in range."""
     return np.zeros(len(enc.latched), dtype=np.bool_), np.zeros(len(enc.focal), dtype=np.int64)
@@ -211,6 +234,7 @@ def no_threats(enc: Encounter) -> tuple[Bool, I64]:
 
 __all__ = [
     "BUILTIN",
+    "Approach",
     "Avoidance",
     "AvoidanceParams",
     "AvoidanceRule",
@@ -219,6 +243,7 @@ __all__ = [
     "NonNegative",
     "Positive",
     "RuleError",
+    "closest_approach",
     "no_threats",
     "params_table",
     "resolve",

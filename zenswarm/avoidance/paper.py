@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import msgspec
 import numpy as np
 
-from zenswarm.avoidance import Avoidance, AvoidanceParams, Encounter, no_threats
+from zenswarm.avoidance import Avoidance, AvoidanceParams, Encounter, closest_approach, no_threats
 from zenswarm.bounds import Bound, NonNegative
 from zenswarm.laws import psi
 from zenswarm.vectors import EPS, F64, I64, cross, dot, mean_per_focal, norm, starboard_of, unit
@@ -93,14 +93,10 @@ class PaperRule:
         other = enc.other
         if not len(other):
             return Avoidance(latched=in_o, threats=threats)
-        d_o = enc.diff.take(other, axis=1)
-        v_rel, rel_o = d_o[:3], d_o[3:]
-        vv_o = enc.vv[other]
-        moving = vv_o >= 1e-12
-        tau = np.where(moving, -dot(rel_o, v_rel) / np.where(moving, vv_o, 1.0), np.inf)
-        miss = rel_o + v_rel * np.where(moving, tau, 0.0)
+        cpa = closest_approach(enc)
+        rel_o, miss = cpa.rel, cpa.miss
         thr = p.d0 + np.where(enc.latched[other], q.m_off, q.m_on)
-        threat = moving & (tau > 0.0) & (tau <= p.tau_h) & (norm(miss) < thr)
+        threat = cpa.moving & (cpa.tau > 0.0) & (cpa.tau <= p.tau_h) & (norm(miss) < thr)
         t = threat.nonzero()[0]
         in_o[other[t]] = True
         net = other[~threat & (enc.r[other] < p.d0)]
