@@ -1,7 +1,9 @@
 """Analysis of recorded runs: order parameters and fitness, run metrics, figures, run folders.
 
-* `analysis.fitness` – model.md §4 order parameters, transfer functions, fitness, safety terms (numpy).
+* `analysis.fitness` – model.md §4 order parameters, transfer functions, fitness (numpy).
+* `analysis.separation` – inter-/intra-swarm minima, violations and safety penalties (numpy).
 * `analysis.metrics` – `run_metrics(traj)`, `RunningMetrics`, pairwise distances (numpy).
+* `analysis.battery_run` – a battery of scenarios in parallel, its table and summary.
 * `analysis.outputs` – `write_outputs`, `read_trajectory`, `render_report` (imports matplotlib lazily).
 * `analysis.plots` – the two figures; imports matplotlib at module level.
 * `analysis.convergence` – the optimiser's convergence plot; imports matplotlib on call.

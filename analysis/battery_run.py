@@ -3,9 +3,9 @@
 A scene passes when its minimum inter-swarm distance is at least the safe distance d0 and every
 swarm arrives before `t_max` (`zenswarm battery-run` prints the table and the pass rate).
 
-The per-scene numbers are computed here (`scene_metrics`), independently of analysis/metrics.py:
-* `min_inter_swarm_distance_m`: min over time and over UAV pairs of different swarms (arrived,
-  removed UAVs excluded);
+The per-scene numbers (`scene_metrics`):
+* `min_inter_swarm_distance_m` (pair, time): min over time and over UAV pairs of different swarms
+  (arrived, removed UAVs excluded), as in metrics.json (`analysis.separation`);
 * `violations`: number of distinct inter-swarm UAV pairs that came closer than d0;
 * `max_path_overhead`: max over UAVs of model.md A4, `(L_i + |p_i(T_i) − g_i|)/|p_i(0) − g_i| − 1`.
 """
@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from pathlib import Path
 
+    from zenswarm.analysis.separation import Separation
     from zenswarm.params import ParamOverrides
     from zenswarm.scenario import Scenario
     from zenswarm.trajectory import Trajectory
@@ -29,30 +30,16 @@ if TYPE_CHECKING:
 Row = dict[str, Any]
 
 
-def scene_metrics(traj: Trajectory, d0: float) -> Row:
-    """The battery numbers of one run (see the module docstring)."""
+def scene_metrics(traj: Trajectory, d0: float, separation: Separation | None = None) -> Row:
+    """The battery numbers of one run (see the module docstring); `separation`: the run's at d0, if
+    the caller has it already."""
     import numpy as np
 
+    from zenswarm.analysis.separation import trajectory_separation
+
+    sep = trajectory_separation(traj, d0) if separation is None else separation
     pos = traj.position
-    swarm = np.array(traj.swarm)
-    n = len(swarm)
-    iu, ju = np.triu_indices(n, 1)
-    inter = swarm[iu] != swarm[ju]
-    iu, ju = iu[inter], ju[inter]
-    best = np.inf
-    best_k, best_pair = -1, -1
-    below = np.zeros(len(iu), dtype=np.bool_)
-    chunk = max(1, 2_000_000 // max(len(iu), 1))
-    for start in range(0, len(pos), chunk):
-        block = pos[start : start + chunk]
-        d = np.linalg.norm(block[:, iu] - block[:, ju], axis=2)  # (T', pairs), NaN once arrived
-        d = np.where(np.isnan(d), np.inf, d)
-        below |= (d < d0).any(axis=0)
-        if d.size:
-            flat = int(np.argmin(d))
-            k, q = divmod(flat, d.shape[1])
-            if d[k, q] < best:
-                best, best_k, best_pair = float(d[k, q]), start + k, q
+    n = len(traj.ids)
     overheads = []
     for u in range(n):
         track = pos[:, u]
@@ -61,13 +48,13 @@ def scene_metrics(traj: Trajectory, d0: float) -> Row:
         direct = float(np.linalg.norm(track[0] - traj.target[u]))
         rest = float(np.linalg.norm(track[-1] - traj.target[u]))
         overheads.append((length + rest) / direct - 1.0 if direct > 0 else 0.0)
-    has_pairs = bool(np.isfinite(best))
+    closest = sep.inter
     arrived = all(t is not None for t in traj.arrival_time.values())
     return {
-        "min_inter_swarm_distance_m": round(best, 4) if has_pairs else None,
-        "min_inter_swarm_pair": [traj.ids[iu[best_pair]], traj.ids[ju[best_pair]]] if has_pairs else None,
-        "min_inter_swarm_time_s": round(float(traj.t[best_k]), 2) if has_pairs else None,
-        "violations": int(below.sum()),
+        "min_inter_swarm_distance_m": round(closest.distance, 4) if closest.pair else None,
+        "min_inter_swarm_pair": list(closest.pair) if closest.pair else None,
+        "min_inter_swarm_time_s": round(closest.time, 2) if closest.pair else None,
+        "violations": len(sep.violating_pairs),
         "all_arrived": arrived,
         "max_path_overhead": round(max(overheads), 5),
         "t_end_s": round(float(traj.t[-1]), 2),

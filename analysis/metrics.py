@@ -8,15 +8,15 @@ present at a sample when its position and velocity are finite (NaN rows once its
   a dict with the same keys, equal to `run_metrics` on the same data once the run is complete.
 * `pair_distances(traj)` / `pair_minima(traj)` – pairwise distances over time for the figures.
 
-Times in the dict are rounded to 1e−6 s (they are multiples of dt); NaN/inf become None.
+The separation figures (minima, violations) are those of `analysis.separation`. Times in the dict
+are rounded to 1e−6 s (they are multiples of dt); NaN/inf become None.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -36,15 +36,13 @@ from zenswarm.analysis.fitness import (
     per_sample_coded,
     time_chunks,
 )
+from zenswarm.analysis.separation import Closest, Separation, trajectory_separation
 from zenswarm.model import canonical_order
 from zenswarm.params import Params
 from zenswarm.trajectory import Trajectory
 
-INTRA_FROM_S = 20.0
-"""Acceptance A2 counts intra-swarm distances from this time on [s] (after self-organisation)."""
 REVERSAL_FRACTION = 0.2
 """A turn counts for the chatter index (§5.4 e) when it exceeds this fraction of θ_max."""
-_T_TOL = 1e-9
 
 METRIC_KEYS: tuple[str, ...] = (
     "scenario",
@@ -124,65 +122,6 @@ def to_jsonable(x: Any) -> Any:
 
 
 # ---------------------------------------------------------------------------------------------------
-# separation: minima and violations, accumulated over chunks of samples (shared by batch and running)
-
-
-@dataclass(slots=True)
-class _Closest:
-    distance: float = math.inf
-    time: float = math.nan
-    pair: tuple[str, str] | None = None
-
-    def offer(self, dist: F64, t: F64, ia: I64, ja: I64, ids: Sequence[str]) -> None:
-        """dist (Tc, P) with NaN for absent pairs; keeps the first strict minimum in (t, pair) order."""
-        if dist.size == 0:
-            return
-        masked = np.where(np.isfinite(dist), dist, np.inf)
-        k = int(np.argmin(masked))
-        d = float(masked.flat[k])
-        if d < self.distance:
-            row, col = divmod(k, dist.shape[1])
-            self.distance, self.time = d, float(t[row])
-            self.pair = (ids[int(ia[col])], ids[int(ja[col])])
-
-
-@dataclass(slots=True)
-class _Separation:
-    d0: float
-    inter: _Closest = field(default_factory=_Closest)
-    intra: _Closest = field(default_factory=_Closest)  # t ≥ INTRA_FROM_S
-    intra_all: _Closest = field(default_factory=_Closest)  # every t
-    violations: int = 0
-
-    def add(self, t: F64, position: F64, codes: I64, ids: Sequence[str]) -> None:
-        """Samples t (Tc,), positions (Tc, M, 3) of UAVs `ids` (canonical order) with label codes (M,)."""
-        m = position.shape[1]
-        ia, ja = _upper_pairs(m)
-        if ia.size == 0:
-            return
-        dist = pair_distance_matrix(position)[:, ia, ja]  # (Tc, P)
-        inter = codes[ia] != codes[ja]
-        d_inter, d_intra = dist[:, inter], dist[:, ~inter]
-        self.inter.offer(d_inter, t, ia[inter], ja[inter], ids)
-        self.intra_all.offer(d_intra, t, ia[~inter], ja[~inter], ids)
-        late = t >= INTRA_FROM_S - _T_TOL
-        if late.any():
-            self.intra.offer(d_intra[late], t[late], ia[~inter], ja[~inter], ids)
-        self.violations += int((np.where(np.isfinite(d_inter), d_inter, np.inf) < self.d0).sum())
-
-
-_Members = tuple[list[int], list[str], I64, I64]
-
-
-@functools.lru_cache(maxsize=64)
-def _upper_pairs(m: int) -> tuple[I64, I64]:
-    """`np.triu_indices(m, 1)`, cached (a live recorder asks for the same m every tick); read-only."""
-    ia, ja = np.triu_indices(m, 1)
-    ia.flags.writeable = ja.flags.writeable = False
-    return ia, ja
-
-
-# ---------------------------------------------------------------------------------------------------
 # the metrics dict
 
 
@@ -207,7 +146,7 @@ def _assemble(
     n_samples: int,
     t_end: float,
     arrival_time: Mapping[str, float | None],
-    sep: _Separation,
+    sep: Separation,
     kin: _PerUav,
     order: OrderParameters,
 ) -> dict[str, Any]:
@@ -217,7 +156,7 @@ def _assemble(
         finite = x[np.isfinite(x)]
         return float(finite.max()) if finite.size else None
 
-    def closest_time(c: _Closest) -> float | None:
+    def closest_time(c: Closest) -> float | None:
         return _round_t(c.time) if c.pair is not None else None
 
     per_uav = {
@@ -246,7 +185,7 @@ def _assemble(
         "min_intra_swarm_distance_m": sep.intra.distance,
         "min_intra_swarm_pair": list(sep.intra.pair) if sep.intra.pair else None,
         "min_intra_swarm_time_s": closest_time(sep.intra),
-        "min_intra_swarm_distance_all_t_m": sep.intra_all.distance,
+        "min_intra_swarm_distance_all_t_m": sep.intra_all_t.distance,
         "violations": sep.violations,
         "max_turn_rad_per_step": nanmax(kin.max_turn),
         "max_abs_pitch_rad": nanmax(kin.max_abs_pitch),
@@ -309,17 +248,14 @@ def run_metrics(traj: Trajectory) -> dict[str, Any]:
     """Metrics of a recorded run (model.md §5.3–5.4, §4), JSON-ready.
 
     Keys: see `METRIC_KEYS`; extras: `arrival_time_s` (per swarm label), `min_intra_swarm_pair`,
-    `min_intra_swarm_time_s`, `min_intra_swarm_distance_all_t_m` (including t < 20 s),
+    `min_intra_swarm_time_s`, `min_intra_swarm_distance_all_t_m` (including t < INTRA_SETTLE_S),
     `mean_turn_reversals`, `fitness_factors`, `per_uav` (per-UAV turn, pitch, speed, path figures).
     Inter-swarm quantities use unordered pairs of different labels over every sample; `violations`
-    counts pair-samples with d_ij < d0; `min_intra_swarm_distance_m` covers t ≥ 20 s only.
+    counts pair-samples with d_ij < d0; `min_intra_swarm_distance_m` covers t ≥ INTRA_SETTLE_S = 20 s
+    only (`analysis.separation`).
     """
     p = traj.params
-    codes = label_codes(traj.swarm)
-    sep = _Separation(p.d0)
-    n_t, n = traj.position.shape[:2]
-    for sl in time_chunks(n_t, n):
-        sep.add(traj.t[sl], traj.position[sl], codes, traj.ids)
+    n_t = traj.position.shape[0]
     order = order_parameters(traj.position, traj.velocity, traj.swarm, d_col=p.d_col)
     return _assemble(
         scenario=traj.scenario,
@@ -328,7 +264,7 @@ def run_metrics(traj: Trajectory) -> dict[str, Any]:
         n_samples=n_t,
         t_end=float(traj.t[-1]) if n_t else math.nan,
         arrival_time=traj.arrival_time,
-        sep=sep,
+        sep=trajectory_separation(traj),
         kin=_kinematics(traj),
         order=order,
     )
@@ -336,6 +272,8 @@ def run_metrics(traj: Trajectory) -> dict[str, Any]:
 
 # ---------------------------------------------------------------------------------------------------
 # incremental variant
+
+_Members = tuple[list[int], list[str], I64, I64]
 
 
 class RunningMetrics:
@@ -361,7 +299,7 @@ class RunningMetrics:
         self.engine = engine
         self._targets = {k: np.asarray(v, dtype=np.float64).reshape(3) for k, v in (targets or {}).items()}
         self._arrival: dict[str, float | None] = dict.fromkeys(labels)
-        self._sep = _Separation(params.d0)
+        self._sep = Separation(params.d0)
         self._tick = -1
         self._t_last = math.nan
         self._slot: dict[str, int] = {}

@@ -38,6 +38,7 @@ def _worker(path: str, overrides: Any) -> Row:
     import numpy as np
 
     from zenswarm.analysis.battery_run import scene_metrics
+    from zenswarm.analysis.separation import trajectory_separation
     from zenswarm.engine import simulate
     from zenswarm.scenario import load_scenario
 
@@ -46,16 +47,12 @@ def _worker(path: str, overrides: Any) -> Row:
     started = time.process_time()
     traj = simulate(scenario)
     cpu = time.process_time() - started
-    row = scene_metrics(traj, p.d0)
+    sep = trajectory_separation(traj, p.d0)
+    row = scene_metrics(traj, p.d0, sep)
     labels = scenario.labels
     kinds = {u.swarm: u.uav_type for u in scenario.uavs}
     dist = row["min_inter_swarm_distance_m"]
-    # A2: intra-swarm spacing after 20 s of self-organisation
-    swarm = np.array(traj.swarm)
-    iu, ju = np.triu_indices(len(swarm), 1)
-    same = swarm[iu] == swarm[ju]
-    late = traj.position[traj.t >= 20.0 - 1e-9]
-    d = np.linalg.norm(late[:, iu[same]] - late[:, ju[same]], axis=2)
+    min_intra = sep.intra.distance  # A2: same-swarm spacing after self-organisation (t ≥ 20 s)
     # A3: the hard constraints, checked on the flown velocities (after the initial sample)
     v = traj.velocity
     a, b = v[:-1], v[1:]
@@ -71,7 +68,7 @@ def _worker(path: str, overrides: Any) -> Row:
         passed=(dist is None or dist >= p.d0) and row["all_arrived"],
         steps=traj.steps,
         cpu_s=round(cpu, 3),
-        min_intra_after_20s_m=round(float(np.nanmin(d)), 4) if same.any() and np.isfinite(d).any() else None,
+        min_intra_after_20s_m=round(min_intra, 4) if sep.intra.pair else None,
         max_turn_rad=round(float(np.nanmax(turn)), 6),
         max_abs_pitch_rad=round(float(np.nanmax(np.abs(pitch[1:]))), 6),
         max_fw_speed_error=float(np.nanmax(np.abs(speed[1:, fixed] - p.v0))) if fixed.any() else 0.0,

@@ -17,12 +17,10 @@ from zenswarm.analysis.fitness import (
     batch_order_parameters,
     fitness,
     fitness_value,
-    inter_swarm_violations,
     order_parameters,
     per_sample_order_parameters,
-    safety,
-    safety_term,
 )
+from zenswarm.analysis.separation import safety
 from zenswarm.engine import simulate
 from zenswarm.params import Params
 from zenswarm.scenario import load_scenario
@@ -171,8 +169,6 @@ def test_safety_counts_inter_swarm_pair_steps_below_d0():
     assert s.violations == 2
     assert s.min_distance == pytest.approx(10.0)
     assert s.penalty == pytest.approx((15 - 10) / 15 + (15 - math.hypot(5, 10)) / 15)
-    assert inter_swarm_violations(pos, labels, 15.0) == 2
-    assert safety_term(pos, labels, 15.0) == pytest.approx(s.penalty)
     assert safety(pos, ["A", "A", "A"], 15.0).violations == 0
 
 

@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from tests.helpers import PAPER
+from tests.helpers import PAPER, min_inter_swarm, min_intra_swarm
+from tests.helpers import pair_distances as oracle_distances
 from zenswarm.analysis.fitness import F1, order_parameters
 from zenswarm.analysis.metrics import (
     METRIC_KEYS,
@@ -18,6 +19,7 @@ from zenswarm.analysis.metrics import (
     run_metrics,
     running_metrics_of,
 )
+from zenswarm.analysis.separation import INTRA_SETTLE_S, Separation, trajectory_separation
 from zenswarm.engine import simulate
 from zenswarm.params import Params
 from zenswarm.scenario import load_scenario
@@ -200,3 +202,53 @@ def test_batched_running_metrics_equal_tick_by_tick(paper1: Trajectory, batch: i
     """What a recorder that feeds the ticks between two publications at once reports is exactly
     what tick-by-tick feeding reports (swarms leave mid-batch, so batches split there)."""
     assert running_metrics_of(paper1, batch=batch).snapshot() == run_metrics(paper1)
+
+
+def random_encounter(seed: int = 3) -> Trajectory:
+    """Eight UAVs of three swarms on random walks in a 60 m box for 40 s; two leave (NaN) mid-run."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(81) * 0.5
+    pos = np.cumsum(rng.normal(0.0, 2.0, (81, 8, 3)), axis=0) + rng.uniform(-30, 30, (1, 8, 3))
+    pos[50:, 2] = np.nan
+    pos[30:, 6] = np.nan
+    return Trajectory(
+        scenario="random",
+        engine="test",
+        params=Params(),
+        t=t,
+        ids=[f"uav{k + 1}" for k in range(8)],
+        swarm=["A", "B", "A", "C", "B", "A", "C", "B"],
+        uav_type=["quadrotor"] * 8,
+        target=np.zeros((8, 3)),
+        position=pos,
+        velocity=np.ones_like(pos),
+        arrival_time={"A": None, "B": None, "C": None},
+    )
+
+
+def test_separation_equals_an_independent_oracle_in_any_blocking():
+    """analysis.separation against straightforward numpy (tests.helpers), fed whole or in blocks."""
+    tr = random_encounter()
+    d0 = 25.0
+    d, inter = oracle_distances(tr)  # (T, N, N), (N, N)
+    upper = np.triu(np.ones(inter.shape, dtype=bool), 1)
+    late = tr.t >= INTRA_SETTLE_S
+    d_inter = np.where((inter & upper)[None], d, np.nan)
+    d_intra = np.where((~inter & upper)[None], d, np.nan)[late]
+    below, below_intra = d_inter < d0, d_intra < d0
+    pairs = {(tr.ids[i], tr.ids[j]) for i, j in zip(*np.nonzero(below.any(axis=0)), strict=True)}
+    whole = trajectory_separation(tr, d0)
+    codes = np.unique(tr.swarm, return_inverse=True)[1]
+    blocked = Separation(d0)
+    for a, b in ((0, 1), (1, 17), (17, 40), (40, 41), (41, 81)):
+        blocked.add(tr.t[a:b], tr.position[a:b], codes, tr.ids)
+    assert below.sum() > 0 and below_intra.sum() > 0 and 1 < len(pairs) < inter.sum() // 2
+    for sep in (whole, blocked):
+        assert sep.inter.distance == pytest.approx(min_inter_swarm(tr), abs=1e-12)
+        k = np.unravel_index(np.nanargmin(d_inter), d_inter.shape)
+        assert (sep.inter.time, sep.inter.pair) == (tr.t[k[0]], (tr.ids[k[1]], tr.ids[k[2]]))
+        assert sep.intra.distance == pytest.approx(min_intra_swarm(tr, INTRA_SETTLE_S), abs=1e-12)
+        assert sep.violations == below.sum() and sep.violating_pairs == pairs
+        assert sep.penalty == pytest.approx(((d0 - d_inter[below]) / d0).sum(), rel=1e-12)
+        assert sep.intra_violations == below_intra.sum()
+        assert sep.intra_penalty == pytest.approx(((d0 - d_intra[below_intra]) / d0).sum(), rel=1e-12)

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from tests.helpers import SCENARIOS
-from zenswarm.analysis.fitness import fitness, safety
+from zenswarm.analysis.fitness import fitness
 from zenswarm.analysis.outputs import read_trajectory
+from zenswarm.analysis.separation import Safety, safety, trajectory_separation
 from zenswarm.cli import main
 from zenswarm.engine import simulate
 from zenswarm.optimize import scenes as scenes_module
@@ -22,7 +23,6 @@ from zenswarm.optimize.evaluation import evaluate
 from zenswarm.optimize.objective import (
     VIOLATION_COST,
     SceneResult,
-    intra_safety,
     score_trajectories,
     score_trajectory,
     summarize,
@@ -129,7 +129,12 @@ def test_a_generation_stacked_across_candidates_is_bit_equal_to_simulating_each_
         assert res.F_paper == fitness(ref.position, ref.velocity, ref.swarm, ref.params).F
         s = safety(ref.position, ref.swarm, c.d0)
         assert (res.violations, res.penalty, res.min_inter_m) == (s.violations, s.penalty, s.min_distance)
-        assert (res.intra_violations, res.intra_penalty, res.min_intra_m) == intra_safety(ref, c.d0)
+        u = trajectory_separation(ref, c.d0).intra_safety()
+        assert (res.intra_violations, res.intra_penalty, res.min_intra_m) == (
+            u.violations,
+            u.penalty,
+            u.min_distance,
+        )
     multi = {
         id(c): tr for (sc, c), tr in zip(blocks, batch, strict=True) if sc.name == scenes[1].scenario.name
     }
@@ -157,11 +162,13 @@ def test_blocks_are_split_over_processes_by_work_keeping_stacks_large():
 def test_intra_swarm_safety_counts_same_swarm_pairs_after_settling():
     scene = capped(make_scene(11, "multi", 1), 30.0).scenario
     tr = run_batch([scene], Params())[0]
-    n, pen, dmin = intra_safety(tr, 15.0)
-    assert (n, pen) == (0, 0.0) and dmin > 15.0
-    n2, pen2, dmin2 = intra_safety(tr, dmin + 1.0)  # a threshold above the closest approach counts it
-    assert n2 >= 1 and pen2 > 0 and dmin2 == dmin
-    assert intra_safety(tr, 15.0, settle_s=1e9) == (0, 0.0, math.inf)
+    s = trajectory_separation(tr, 15.0).intra_safety()
+    assert (s.violations, s.penalty) == (0, 0.0) and s.min_distance > 15.0
+    s2 = trajectory_separation(
+        tr, s.min_distance + 1.0
+    ).intra_safety()  # a threshold above the closest counts
+    assert s2.violations >= 1 and s2.penalty > 0 and s2.min_distance == s.min_distance
+    assert trajectory_separation(tr, 15.0, settle_s=1e9).intra_safety() == Safety(0, 0.0, math.inf)
 
 
 def test_numpy_pairwise_summation_is_reproduced():

@@ -59,6 +59,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
         [
             "zenswarm.analysis",
             "zenswarm.analysis.fitness",
+            "zenswarm.analysis.separation",
             "zenswarm.analysis.metrics",
             "zenswarm.analysis.plots",
             "zenswarm.analysis.outputs",

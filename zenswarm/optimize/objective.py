@@ -1,10 +1,10 @@
 """The optimisation objective: model.md §4.2 fitness plus dominating inter- and intra-swarm safety terms.
 
-Per scene s: F_s (analysis.fitness.fitness, eq 23–24); the inter-swarm safety of
-analysis.fitness.safety (V_s pair-steps of different swarms with d_ij < d0, penalty
-P_s = Σ (d0 − d_ij)/d0 over them); and the intra-swarm safety of `intra_safety` (U_s pair-steps of
-the *same* swarm with d_ij < d0 at t ≥ INTRA_SETTLE_S, acceptance A2 of model.md §5.3, penalty Q_s
-likewise). Over the M scenes of an evaluation (maximised):
+Per scene s (`run_score`): F_s (analysis.fitness.fitness, eq 23–24); the inter-swarm
+safety of analysis.separation (V_s pair-steps of different swarms with d_ij < d0, penalty
+P_s = Σ (d0 − d_ij)/d0 over them); and its intra-swarm safety (U_s pair-steps of the *same* swarm
+with d_ij < d0 at t ≥ INTRA_SETTLE_S = 20 s, acceptance A2 of model.md §5.3, penalty Q_s likewise).
+Over the M scenes of an evaluation (maximised):
 
     J = mean_s F_s − 2·(n_v + n_u) − mean_s σ(P_s + Q_s),    σ(P) = P/(1 + P) ∈ [0, 1)
 
@@ -35,15 +35,14 @@ from typing import Any
 
 import numpy as np
 
-from zenswarm.analysis.fitness import F1, fitness, safety
+from zenswarm.analysis.fitness import F1, OrderParameters, fitness, fitness_from_order, time_chunks
+from zenswarm.analysis.separation import Safety, intrusion_penalty, settled, trajectory_separation
 from zenswarm.trajectory import Trajectory
 
 GOAL_ETA = (0.9, 0.3)
 """G = F1(η, 0.9, 0.3): 1 at η ≥ 0.9, 0 at η ≤ 0.6 (η = goal progress per distance flown at v0)."""
 VIOLATION_COST = 2.0
 """Cost of one violating scene in J (> the range of F̄ − σ̄, i.e. dominating)."""
-INTRA_SETTLE_S = 20.0
-"""Intra-swarm pairs count from this time on [s] (A2: after self-organisation; paper-2 starts at 10 m)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,7 +62,7 @@ class SceneResult:
     eta: float = math.nan
     """Goal progress η (see module docstring)."""
     intra_violations: int = 0
-    """Same-swarm pair-steps with d_ij < d0 at t ≥ INTRA_SETTLE_S."""
+    """Same-swarm pair-steps with d_ij < d0 at t ≥ analysis.separation.INTRA_SETTLE_S."""
     intra_penalty: float = 0.0
     min_intra_m: float = math.inf
     """Smallest same-swarm distance at t ≥ INTRA_SETTLE_S [m] (inf if no such pair)."""
@@ -73,29 +72,6 @@ class SceneResult:
         d["min_inter_m"] = None if math.isinf(self.min_inter_m) else self.min_inter_m
         d["min_intra_m"] = None if math.isinf(self.min_intra_m) else self.min_intra_m
         return d
-
-
-def intra_safety(traj: Trajectory, d0: float, settle_s: float = INTRA_SETTLE_S) -> tuple[int, float, float]:
-    """Same-swarm (violations, penalty Σ (d0 − d)/d0, min distance [m]) over samples t ≥ settle_s.
-
-    Unordered pairs; NaN rows (arrived UAVs) do not count.
-    """
-    codes = np.unique(np.asarray(traj.swarm), return_inverse=True)[1]
-    n = len(codes)
-    iu, ju = np.triu_indices(n, 1)
-    keep = codes[iu] == codes[ju]
-    iu, ju = iu[keep], ju[keep]
-    pos = traj.position[traj.t >= settle_s - 1e-9]
-    if len(iu) == 0 or len(pos) == 0:
-        return 0, 0.0, math.inf
-    diff = pos[:, ju] - pos[:, iu]  # (T, P, 3)
-    dist = np.sqrt((diff * diff).sum(axis=-1))
-    ok = np.isfinite(dist)
-    if not ok.any():
-        return 0, 0.0, math.inf
-    d = dist[ok]
-    close = d[d < d0]
-    return len(close), float(((d0 - close) / d0).sum()), float(d.min())
 
 
 def goal_progress(traj: Trajectory) -> float:
@@ -112,30 +88,37 @@ def goal_progress(traj: Trajectory) -> float:
     return math.fsum(etas) / len(etas) if etas else math.nan
 
 
-def score_trajectory(traj: Trajectory, kind: str) -> SceneResult:
-    """F and inter-swarm safety of one recorded run (its params give d0, d_col, a_up, v_flock, v_up)."""
-    p = traj.params
-    f = fitness(traj.position, traj.velocity, traj.swarm, p).F
-    f = 0.0 if math.isnan(f) else float(f)
+def scene_result(traj: Trajectory, kind: str, score: RunScore) -> SceneResult:
+    """The `SceneResult` of a run from its scores: F = F_paper · G(η) (NaN counts as 0)."""
+    f = 0.0 if math.isnan(score.F_paper) else float(score.F_paper)
     eta = goal_progress(traj)
     g = 0.0 if math.isnan(eta) else float(F1(eta, *GOAL_ETA))
-    s = safety(traj.position, traj.swarm, p.d0)
-    u_n, u_pen, u_min = intra_safety(traj, p.d0)
     return SceneResult(
         name=traj.scenario,
         kind=kind,
         n_uavs=len(traj.ids),
         steps=traj.steps,
         F=f * g,
-        violations=s.violations,
-        penalty=s.penalty,
-        min_inter_m=s.min_distance,
+        violations=score.inter.violations,
+        penalty=score.inter.penalty,
+        min_inter_m=score.inter.min_distance,
         F_paper=f,
         eta=eta,
-        intra_violations=u_n,
-        intra_penalty=u_pen,
-        min_intra_m=u_min,
+        intra_violations=score.intra.violations,
+        intra_penalty=score.intra.penalty,
+        min_intra_m=score.intra.min_distance,
     )
+
+
+def score_trajectory(traj: Trajectory, kind: str) -> SceneResult:
+    """F and inter-/intra-swarm safety of one recorded run (its params give d0, d_col, a_up, v_flock,
+    v_up)."""
+    return scene_result(traj, kind, run_score(traj))
+
+
+def score_trajectories(trajs: list[Trajectory], kinds: list[str]) -> list[SceneResult]:
+    """`score_trajectory` of each trajectory (bit-equal), the pair work batched (`run_scores`)."""
+    return [scene_result(tr, k, s) for tr, k, s in zip(trajs, kinds, run_scores(trajs), strict=True)]
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,10 +172,29 @@ def summarize(results: list[SceneResult]) -> Summary:
     )
 
 
-# --- batched scoring: one distance computation per pair and sample for all scores ------------------
+@dataclass(frozen=True, slots=True)
+class RunScore:
+    """F_paper: the eq 23 fitness of a run (NaN where undefined); inter: inter-swarm `Safety` over
+    every sample; intra: same-swarm `Safety` at t ≥ INTRA_SETTLE_S (A2). Distances in m."""
+
+    F_paper: float
+    inter: Safety
+    intra: Safety
+
+
+def run_score(traj: Trajectory) -> RunScore:
+    """The scores of one recorded run (its params give d0, d_col, a_up, v_flock, v_up)."""
+    p = traj.params
+    sep = trajectory_separation(traj)
+    return RunScore(
+        fitness(traj.position, traj.velocity, traj.swarm, p).F, sep.inter_safety(), sep.intra_safety()
+    )
+
+
+# --- scores of runs, one at a time or batched ------------------------------------------------------
 #
-# `score_trajectories` gives exactly the `SceneResult`s of `score_trajectory` (tested bit for bit), for
-# many trajectories at once. Trajectories of equal N and swarm partition are concatenated along the
+# `run_scores(trajs)` gives exactly `run_score` of each trajectory (tested bit for bit), for many
+# trajectories at once. Trajectories of equal N and swarm partition are concatenated along the
 # sample axis; per unordered pair (i < j) and sample, d_ij = sqrt(((0 + dx²) + dy²) + dz²) with
 # dx = x_j − x_i is computed once (the rounding of `analysis.fitness.pair_distance_matrix`, which is
 # symmetric in i, j) and serves ξ_col, the inter- and the intra-swarm safety. Each reduction is
@@ -207,8 +209,9 @@ def summarize(results: list[SceneResult]) -> Summary:
 #   skipped — adding +0 changes no partial sum, and no cosine is −0.
 # * ξ_vel(t), n_act, the pair counts: the same numpy calls on the same per-sample layout.
 # * Means over samples: `math.fsum` (correctly rounded) of the counted samples, as `_mean_counted`.
-# * Violation counts and minima are order-free; a penalty sum is re-done with the analysis' own
-#   array layout and chunking, only for the scenes that have a violation.
+# * Violation counts and minima are order-free; a penalty sum is re-done with the layout and the
+#   `time_chunks` blocks of `analysis.separation` (and its `intrusion_penalty`), only for the scenes
+#   that have a violation; the settle time of the intra-swarm terms is `analysis.separation.settled`.
 
 _PW_BLOCK = 128  # numpy's PW_BLOCKSIZE
 _CHUNK_PAIR_SAMPLES = 1 << 17
@@ -252,18 +255,12 @@ def _fsum_mean(x: np.ndarray, empty: float) -> float:
     return math.fsum(ok.tolist()) / ok.size if ok.size else empty
 
 
-def _penalty_exact(dist_pt: np.ndarray, d0: float, chunks: list[slice] | None) -> float:
-    """Σ (d0 − d)/d0 over finite d < d0 of `dist_pt` (T, P), summed as `safety`/`intra_safety` do."""
-    if chunks is None:  # intra_safety: one array
-        d = dist_pt[np.isfinite(dist_pt)]
-        close = d[d < d0]
-        return float(((d0 - close) / d0).sum())
+def _penalty_exact(dist_pt: np.ndarray, d0: float, chunks: list[slice]) -> float:
+    """Σ (d0 − d)/d0 over d < d0 of `dist_pt` (T, P), per block `chunks` as `analysis.separation`."""
     penalty = 0.0
     for sl in chunks:
         dist = dist_pt[sl]
-        ok = np.isfinite(dist)
-        close = ok & (np.where(ok, dist, np.inf) < d0)
-        penalty += float(((d0 - dist[close]) / d0).sum())
+        penalty += intrusion_penalty(dist[dist < d0], d0)  # NaN (absent) compares False
     return penalty
 
 
@@ -279,12 +276,8 @@ def _pair_op(x: np.ndarray, op: Any, rows: list[int], out: np.ndarray) -> np.nda
     return out
 
 
-def _score_group(
-    trajs: list[Trajectory], codes: np.ndarray
-) -> list[tuple[float, tuple[int, float, float], tuple[int, float, float]]]:
-    """(F_paper, inter (violations, penalty, min), intra (…)) of trajectories with N UAVs and `codes`."""
-    from zenswarm.analysis.fitness import OrderParameters, fitness_from_order, time_chunks
-
+def _score_group(trajs: list[Trajectory], codes: np.ndarray) -> list[RunScore]:
+    """`run_score` of trajectories with N UAVs and swarm label codes `codes` (N,)."""
     n = len(codes)
     lengths = [len(tr.t) for tr in trajs]
     starts = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
@@ -376,7 +369,7 @@ def _score_group(
             cnt[sl] = np.count_nonzero(d < d0, axis=0)
             lo = np.fmin.reduce(d, axis=0)
             mn[sl] = np.where(np.isnan(lo), np.inf, lo)
-    settled = t_all >= INTRA_SETTLE_S - 1e-9
+    late = settled(t_all)
     d_inter = dist[inter]
     d_same = dist if all_same else dist[s_idx]
     out = []
@@ -387,28 +380,28 @@ def _score_group(
             _fsum_mean(col[a:e], 0.0), _fsum_mean(cor[a:e], math.nan), _fsum_mean(vel[a:e], math.nan)
         )
         f = fitness_from_order(order, p).F
-        # inter-swarm (analysis.fitness.safety)
-        s_inter: tuple[int, float, float] = (0, 0.0, math.inf)
+        chunks = time_chunks(e - a, n)  # the blocks of analysis.separation.trajectory_separation
+        # inter-swarm, every sample
+        s_inter = Safety(0, 0.0, math.inf)
         if len(inter):
             nv = int(cnt_i[a:e].sum())
-            pen = _penalty_exact(d_inter[:, a:e].T, d0, time_chunks(e - a, n)) if nv else 0.0
-            s_inter = (nv, pen, float(min_i[a:e].min()))
-        # intra-swarm (intra_safety) from the settle time on (a suffix of the samples: t increases)
-        s_intra: tuple[int, float, float] = (0, 0.0, math.inf)
-        keep = np.flatnonzero(settled[a:e])
+            pen = _penalty_exact(d_inter[:, a:e].T, d0, chunks) if nv else 0.0
+            s_inter = Safety(nv, pen, float(min_i[a:e].min()))
+        # intra-swarm from the settle time on (a suffix of the samples: t increases)
+        s_intra = Safety(0, 0.0, math.inf)
+        keep = np.flatnonzero(late[a:e])
         if len(s_idx) and len(keep):
-            c0 = a + int(keep[0])
-            dmin = float(min_s[c0:e].min())
-            if math.isfinite(dmin):
-                nu = int(cnt_s[c0:e].sum())
-                pen = _penalty_exact(np.ascontiguousarray(d_same[:, c0:e].T), d0, None) if nu else 0.0
-                s_intra = (nu, pen, dmin)
-        out.append((f, s_inter, s_intra))
+            k0 = int(keep[0])
+            nu = int(cnt_s[a + k0 : e].sum())
+            late_chunks = [slice(max(sl.start, k0), sl.stop) for sl in chunks if sl.stop > k0]
+            pen = _penalty_exact(d_same[:, a:e].T, d0, late_chunks) if nu else 0.0
+            s_intra = Safety(nu, pen, float(min_s[a + k0 : e].min()))
+        out.append(RunScore(f, s_inter, s_intra))
     return out
 
 
-def score_trajectories(trajs: list[Trajectory], kinds: list[str]) -> list[SceneResult]:
-    """`score_trajectory` of each trajectory (bit-equal), with the pair work batched (see above)."""
+def run_scores(trajs: list[Trajectory]) -> list[RunScore]:
+    """`run_score` of each trajectory (bit-equal), with the pair work batched (see the module doc)."""
     groups: dict[tuple[float, ...], list[int]] = {}
     codes_of: dict[tuple[float, ...], np.ndarray] = {}
     for b, tr in enumerate(trajs):
@@ -416,27 +409,8 @@ def score_trajectories(trajs: list[Trajectory], kinds: list[str]) -> list[SceneR
         key = (tr.params.d0, tr.params.d_col, *codes.tolist())
         groups.setdefault(key, []).append(b)
         codes_of[key] = codes
-    out: list[SceneResult | None] = [None] * len(trajs)
+    out: list[RunScore | None] = [None] * len(trajs)
     for key, members in groups.items():
-        scores = _score_group([trajs[b] for b in members], codes_of[key])
-        for b, (f_raw, s_inter, s_intra) in zip(members, scores, strict=True):
-            tr = trajs[b]
-            f = 0.0 if math.isnan(f_raw) else float(f_raw)
-            eta = goal_progress(tr)
-            g = 0.0 if math.isnan(eta) else float(F1(eta, *GOAL_ETA))
-            out[b] = SceneResult(
-                name=tr.scenario,
-                kind=kinds[b],
-                n_uavs=len(tr.ids),
-                steps=tr.steps,
-                F=f * g,
-                violations=s_inter[0],
-                penalty=s_inter[1],
-                min_inter_m=s_inter[2],
-                F_paper=f,
-                eta=eta,
-                intra_violations=s_intra[0],
-                intra_penalty=s_intra[1],
-                min_intra_m=s_intra[2],
-            )
+        for b, score in zip(members, _score_group([trajs[b] for b in members], codes_of[key]), strict=True):
+            out[b] = score
     return [r for r in out if r is not None]
