@@ -6,7 +6,8 @@ swarm arrives before `t_max` (`zenswarm battery-run` prints the table and the pa
 The per-scene numbers (`scene_metrics`):
 * `min_inter_swarm_distance_m` (pair, time): min over time and over UAV pairs of different swarms
   (arrived, removed UAVs excluded), as in metrics.json (`analysis.separation`);
-* `violations`: number of distinct inter-swarm UAV pairs that came closer than d0;
+* `violating_pairs`: number of distinct inter-swarm UAV pairs that came closer than d0 (metrics.json's
+  `violations` counts pair-steps instead);
 * `max_path_overhead`: max over UAVs of model.md A4, `(L_i + |p_i(T_i) − g_i|)/|p_i(0) − g_i| − 1`.
 """
 
@@ -54,7 +55,7 @@ def scene_metrics(traj: Trajectory, d0: float, separation: Separation | None = N
         "min_inter_swarm_distance_m": round(closest.distance, 4) if closest.pair else None,
         "min_inter_swarm_pair": list(closest.pair) if closest.pair else None,
         "min_inter_swarm_time_s": round(closest.time, 2) if closest.pair else None,
-        "violations": len(sep.violating_pairs),
+        "violating_pairs": len(sep.violating_pairs),
         "all_arrived": arrived,
         "max_path_overhead": round(max(overheads), 5),
         "t_end_s": round(float(traj.t[-1]), 2),
@@ -155,7 +156,7 @@ def summarise(rows: list[Row]) -> Row:
 def format_table(rows: list[Row]) -> str:
     head = (
         f"{'scene':<16} {'swarms':>6} {'uavs':>4} {'types':<17} {'min dist [m]':>12} {'pair':<12} "
-        f"{'t [s]':>6} {'viol.':>5} {'arrived':>7} {'overhead':>8}  result"
+        f"{'t [s]':>6} {'pairs<d0':>8} {'arrived':>7} {'overhead':>8}  result"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -168,7 +169,7 @@ def format_table(rows: list[Row]) -> str:
         lines.append(
             f"{r['scene']:<16} {r['swarms']:>6} {r['uavs']:>4} {r['types']:<17} "
             f"{'-' if d is None else f'{d:.2f}':>12} {pair:<12} {'-' if t is None else f'{t:.1f}':>6} "
-            f"{r['violations']:>5} {'yes' if r['all_arrived'] else 'NO':>7} "
+            f"{r['violating_pairs']:>8} {'yes' if r['all_arrived'] else 'NO':>7} "
             f"{100 * r['max_path_overhead']:>7.1f}%  {'pass' if r['passed'] else 'FAIL'}"
         )
     return "\n".join(lines)

@@ -6,7 +6,7 @@ Usage: ``nice -n 10 .venv/bin/python -m benchmarks.battery [--count 250] [--seed
 Generates `count` encounters with `zenswarm.battery.generate_battery(count, seed)` (the scenes of
 `zenswarm battery --count N --seed S`), flies each with `avoidance = "paper"` and `"vo"` (every other
 parameter at its default) through `analysis.battery_run.run_battery`, and reports per rule: pass rate (min
-inter-swarm distance ≥ d0 and every swarm arrived), inter-swarm violations (UAV pairs closer than
+inter-swarm distance ≥ d0 and every swarm arrived), inter-swarm violating pairs (UAV pairs closer than
 d0), worst and median minimum distance, median and max path overhead (A4 per UAV, max per scene),
 arrivals, the battery-wide A2/A3 numbers (min intra-swarm distance for t ≥ 20 s, max turn per step,
 max |pitch|, fixed-wing speed error) and the CPU time; failures by swarm count. The worst encounter
@@ -85,7 +85,7 @@ def summarise_rule(rows: list[Row]) -> Row:
     overheads = [r["max_path_overhead"] for r in ok]
     intra = [r["min_intra_after_20s_m"] for r in ok if r["min_intra_after_20s_m"] is not None]
     s.update(
-        violations=sum(r["violations"] for r in ok),
+        violating_pairs=sum(r["violating_pairs"] for r in ok),
         max_max_path_overhead=max(overheads) if overheads else None,
         min_intra_after_20s_m=min(intra) if intra else None,
         scenes_intra_below_d0=sum(1 for x in intra if x < ok[0]["d0"]) if intra else 0,
@@ -114,7 +114,7 @@ def format_side_by_side(summaries: dict[str, Row]) -> str:
         ("scenes", lambda s: str(s["scenes"])),
         ("**pass rate**", lambda s: f"**{s['passed']}/{s['scenes']} = {100 * s['pass_rate']:.1f} %**"),
         ("scenes with min inter-swarm distance < d0", lambda s: str(s["scenes_below_d0"])),
-        ("inter-swarm violations (UAV pairs < d0)", lambda s: str(s["violations"])),
+        ("violating inter-swarm UAV pairs (< d0)", lambda s: str(s["violating_pairs"])),
         (
             "**worst min inter-swarm distance**",
             lambda s: f"**{m(s['worst_min_distance_m'])}** ({s['worst_scene']})",

@@ -145,7 +145,7 @@ def test_scene_metrics_on_a_known_trajectory() -> None:
     assert m["min_inter_swarm_distance_m"] == pytest.approx(10.0)
     assert m["min_inter_swarm_pair"] == ["uav1", "uav2"]
     assert m["min_inter_swarm_time_s"] == 2.0
-    assert m["violations"] == 1  # only (uav1, uav2) came within 15 m; (uav2, uav3) stayed >= 40 m
+    assert m["violating_pairs"] == 1  # only (uav1, uav2) came within 15 m; (uav2, uav3) stayed >= 40 m
     assert m["all_arrived"] is False
     # uav2 flew 2·√125 toward a target √(100+900) away and stopped 10 m short of it (A4)
     assert m["max_path_overhead"] == pytest.approx((2 * math.sqrt(125) + 10) / math.sqrt(1000) - 1, abs=1e-4)

@@ -407,7 +407,7 @@ def main() -> int:
         rec = run_instrumented(sc, pairs=[(i, j), (j, i)])
         title = (
             f"{row['swarms']} swarms, {row['uavs']} UAVs ({row['types']}); paper rule: min inter-swarm "
-            f"distance {row['min_inter_swarm_distance_m']:.2f} m, {row['violations']} violating pairs"
+            f"distance {row['min_inter_swarm_distance_m']:.2f} m, {row['violating_pairs']} violating pairs"
         )
         tracks_figure(rec, row["scene"], title, HERE / f"worst{n}-tracks.png")
         why_figure(rec, row["scene"], i, j, HERE / f"worst{n}-why.png", sc.params.theta_max)
