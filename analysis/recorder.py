@@ -30,7 +30,7 @@ import msgspec
 import numpy as np
 
 from zenswarm import keys
-from zenswarm.analysis.metrics import RunningMetrics
+from zenswarm.analysis.running_metrics import RunningMetrics
 from zenswarm.bus import Bus
 from zenswarm.lifecycle import run_service
 from zenswarm.messages import (

@@ -11,14 +11,8 @@ import pytest
 from tests.helpers import PAPER, min_inter_swarm, min_intra_swarm
 from tests.helpers import pair_distances as oracle_distances
 from zenswarm.analysis.fitness import F1, order_parameters
-from zenswarm.analysis.metrics import (
-    METRIC_KEYS,
-    RunningMetrics,
-    pair_distances,
-    pair_minima,
-    run_metrics,
-    running_metrics_of,
-)
+from zenswarm.analysis.metrics import METRIC_KEYS, pair_distances, pair_minima, run_metrics
+from zenswarm.analysis.running_metrics import RunningMetrics, running_metrics_of
 from zenswarm.analysis.separation import INTRA_SETTLE_S, Separation, trajectory_separation
 from zenswarm.engine import simulate
 from zenswarm.params import Params

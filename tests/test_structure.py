@@ -61,6 +61,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.analysis.fitness",
             "zenswarm.analysis.separation",
             "zenswarm.analysis.metrics",
+            "zenswarm.analysis.running_metrics",
             "zenswarm.analysis.plots",
             "zenswarm.analysis.outputs",
             "zenswarm.analysis.battery_run",
