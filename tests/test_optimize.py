@@ -172,7 +172,7 @@ def test_intra_swarm_safety_counts_same_swarm_pairs_after_settling():
 
 
 def test_numpy_pairwise_summation_is_reproduced():
-    from zenswarm.optimize.objective import _pairwise
+    from zenswarm.optimize.batched_scoring import _pairwise
 
     rng = np.random.default_rng(5)
     for n in (1, 2, 3, 5, 9, 11, 12, 15, 23):

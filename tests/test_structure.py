@@ -93,6 +93,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.optimize.space",
             "zenswarm.optimize.scenes",
             "zenswarm.optimize.batch",
+            "zenswarm.optimize.batched_scoring",
             "zenswarm.optimize.objective",
             "zenswarm.optimize.config",
             "zenswarm.optimize.parallel",

@@ -5,6 +5,7 @@
 * `batch`     — the batched evaluator (all candidates × scenes of a generation stacked into one fleet
                 per `decide` call, per-row weights and gains);
 * `objective` — the fitness of model.md §4.2 plus dominating inter- and intra-swarm safety terms;
+* `batched_scoring` — F and the safety terms of many runs in one pass, bit-equal to one run's;
 * `config`    — what defines a run (`RunConfig`), its starting parameters and x0;
 * `parallel`  — evaluation of (candidate, scene) blocks over a process pool, split by work;
 * `checkpoint` — checkpoint/resume and history.jsonl;
