@@ -7,7 +7,6 @@
 * `analysis.battery_run` – a battery of scenarios in parallel, its table and summary.
 * `analysis.outputs` – `write_outputs`, `read_trajectory`, `render_report` (imports matplotlib lazily).
 * `analysis.plots` – the two figures; imports matplotlib at module level.
-* `analysis.convergence` – the optimiser's convergence plot; imports matplotlib on call.
 
 Importing this package does not import matplotlib.
 """
