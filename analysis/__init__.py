@@ -1,6 +1,6 @@
 """Analysis of recorded runs: order parameters and fitness, run metrics, figures, run folders.
 
-* `analysis.fitness` – model.md §4 order parameters, transfer functions, fitness (numpy).
+* `analysis.fitness` – docs/spec/model.md §4 order parameters, transfer functions, fitness (numpy).
 * `analysis.separation` – inter-/intra-swarm minima, violations and safety penalties (numpy).
 * `analysis.metrics` – `run_metrics(traj)` of a whole run, pairwise distances for figures (numpy).
 * `analysis.running_metrics` – `RunningMetrics`, the same metrics one tick at a time (numpy).

@@ -8,7 +8,7 @@ The per-scene numbers (`scene_metrics`):
   (arrived, removed UAVs excluded), as in metrics.json (`analysis.separation`);
 * `violating_pairs`: number of distinct inter-swarm UAV pairs that came closer than d0 (metrics.json's
   `violations` counts pair-steps instead);
-* `max_path_overhead`: max over UAVs of model.md A4, `(L_i + |p_i(T_i) − g_i|)/|p_i(0) − g_i| − 1`.
+* `max_path_overhead`: max over UAVs of docs/spec/model.md A4, `(L_i + |p_i(T_i) − g_i|)/|p_i(0) − g_i| − 1`.
 """
 
 from __future__ import annotations

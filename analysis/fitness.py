@@ -1,4 +1,4 @@
-"""Order parameters, transfer functions and fitness of model.md §4.1–4.2 (eq 16–24, corrected).
+"""Order parameters, transfer functions and fitness of docs/spec/model.md §4.1–4.2 (eq 16–24, corrected).
 
 Pure NumPy. Positions in m and velocities in m/s, world frame of `zenswarm.model` (z up). Arrays are
 shaped (T, N, 3) for one run or (B, T, N, 3) for a batch of runs; labels are (N,) or (B, N) of any

@@ -1,4 +1,4 @@
-"""Run metrics of model.md §5.3–5.4 from a whole recorded `Trajectory` (metrics.json).
+"""Run metrics of docs/spec/model.md §5.3–5.4 from a whole recorded `Trajectory` (metrics.json).
 
 Pure NumPy; no I/O. Units SI (m, s, m/s, rad), world frame of `zenswarm.model` (z up). A UAV is
 present at a sample when its position and velocity are finite (NaN rows once its swarm has left).
@@ -243,7 +243,7 @@ def _colmax(x: F64) -> F64:
 
 
 def run_metrics(traj: Trajectory) -> dict[str, Any]:
-    """Metrics of a recorded run (model.md §5.3–5.4, §4), JSON-ready.
+    """Metrics of a recorded run (docs/spec/model.md §5.3–5.4, §4), JSON-ready.
 
     Keys: see `METRIC_KEYS`; extras: `arrival_time_s` (per swarm label), `min_intra_swarm_pair`,
     `min_intra_swarm_time_s`, `min_intra_swarm_distance_all_t_m` (including t < INTRA_SETTLE_S),

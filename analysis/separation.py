@@ -5,7 +5,7 @@ d_ij = |p_j − p_i| as `analysis.fitness.pair_distance_matrix` (elementwise, so
 whatever else is in the batch). A pair counts at a sample when both positions are finite (a UAV's
 rows are NaN once its swarm has left).
 
-* **inter-swarm** (acceptance A1, model.md §5.3): pairs of different labels, every sample. Minimum
+* **inter-swarm** (acceptance A1, docs/spec/model.md §5.3): pairs of different labels, every sample. Minimum
   distance (with its pair and time); `violations`: pair-samples with d_ij < d0; `violating_pairs`:
   the distinct pairs that ever came closer than d0; `penalty`: Σ (d0 − d_ij)/d0 over the violations.
 * **intra-swarm** (acceptance A2): pairs of the same label at samples t ≥ INTRA_SETTLE_S (after

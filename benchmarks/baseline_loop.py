@@ -1,4 +1,4 @@
-"""The benchmark's baseline: one model step (model.md §3.7) as a plain per-UAV Python loop.
+"""The benchmark's baseline: one model step (docs/spec/model.md §3.7) as a plain per-UAV Python loop.
 
 For every active UAV it loops over every other active UAV (O(N²), no neighbour structure) and
 evaluates the same forces as `zenswarm.model.decide`, CPA rule included, then the flight

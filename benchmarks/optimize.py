@@ -2,11 +2,11 @@
 
     python -m benchmarks.optimize [--generations 10] [--full] [--workers 2]
 
-1. A real optimisation on 9-UAV scenes: model.md §4.3 set-up (w1..w4, λ = 8, M = 5 single-swarm
+1. A real optimisation on 9-UAV scenes: docs/spec/model.md §4.3 set-up (w1..w4, λ = 8, M = 5 single-swarm
    scenes of 100 s) with N fixed at 9, 10 generations through `zenswarm.optimize.runner.run`
    (360 UAVs per generation, stacked across candidates and split over the workers); and the same
    with M = 40 scenes (2880 UAVs per generation), to show how throughput grows with the stack.
-2. The model.md §4.3 run itself (N ~ U{3..9}, seed 1) for `--generations` generations (`--full`: 100,
+2. The §4.3 run itself (docs/spec/model.md; N ~ U{3..9}, seed 1) for `--generations` generations (`--full`:
    the spec's budget; the wall time is then measured, not projected), with the time split of its
    history: optimizer (ask/tell/bookkeeping), evaluation (pool), checkpoint. Early stopping is off
    (`patience = 0`) so that the budget is really flown; with the spec's rule (20 generations without a
@@ -120,7 +120,11 @@ def main() -> int:
     nine40 = _run(5, args.workers, 40, 9, "N = 9, λ = 8, M = 40 scenes of 100 s (2880 UAVs per generation)")
     gens = 100 if args.full else args.generations
     run43 = _run(
-        gens, args.workers, 5, None, "model.md §4.3: w1..w4, single-swarm scenes, M=5, popsize 8, seed 1"
+        gens,
+        args.workers,
+        5,
+        None,
+        "docs/spec/model.md §4.3: w1..w4, single-swarm scenes, M=5, popsize 8, seed 1",
     )
     doc = {
         "machine": {

@@ -52,10 +52,11 @@ def markdown(pub: dict[str, Any], opt: dict[str, Any], opt_name: str) -> str:
     lines.append("")
     lines.append(
         f"Validation: 50 single-swarm (§4.3) + 50 multi-swarm encounter scenes, seed {VALIDATION_SEED} "
-        f"(never trained on); optimized = `{opt_name}`. F = model.md eq 23 × goal-progress factor (mean over "
+        f"(never trained on); optimized = `{opt_name}`. F = docs/spec/model.md eq 23 × goal-progress "
+        "factor (mean over "
         "scenes; see zenswarm/optimize/objective.py); an inter-swarm violation is a pair of different swarms "
         "closer than d0 = 15 m at a sample; an A2 violation a pair of the same swarm closer than 15 m at "
-        "t ≥ 20 s (model.md §5.3 A2; paper-2 starts at 10 m, so its t < 20 s is excluded). "
+        "t ≥ 20 s (docs/spec/model.md §5.3 A2; paper-2 starts at 10 m, so its t < 20 s is excluded). "
         "Produced by `python -m benchmarks.optimize_table`."
     )
     return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""Acceptance targets A1-A7 of model.md §5.3 on the paper's scenarios and the synthetic tests."""
+"""Acceptance targets A1-A7 of docs/spec/model.md §5.3 on the paper's scenarios and the synthetic tests."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 * unit tests of its pieces (acos proxy, candidate grid, closed-form turn-aware miss, latching,
   right-of-way);
-* acceptance A1-A5/A7 of model.md §5.3 on the paper scenarios and T1-T6 flown with the rule;
+* acceptance A1-A5/A7 of docs/spec/model.md §5.3 on the paper scenarios and T1-T6 flown with the rule;
 * the battery regression in small form: fixed-seed encounters of `zenswarm battery --seed 0` that
   the paper rule fails and the new rule must pass (benchmarks/battery.py runs the full battery).
 """

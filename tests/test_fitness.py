@@ -1,4 +1,4 @@
-"""Transfer functions, order parameters and fitness (model.md §4) against hand-computed values."""
+"""Transfer functions, order parameters and fitness (docs/spec/model.md §4) against hand-computed values."""
 
 from __future__ import annotations
 
@@ -173,7 +173,7 @@ def test_safety_counts_inter_swarm_pair_steps_below_d0():
 
 
 def test_fitness_is_invariant_to_scaling_the_published_weights():
-    """F(0.01·w_pub) = F(w_pub) on paper-1 (model.md §2.6, §4.4)."""
+    """F(0.01·w_pub) = F(w_pub) on paper-1 (docs/spec/model.md §2.6, §4.4)."""
     scenario = load_scenario(PAPER[0])
     p = scenario.params
     scaled = p.with_overrides({k: 0.01 * getattr(p, k) for k in ("w1", "w2", "w3", "w4")}, source="test")

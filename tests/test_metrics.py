@@ -1,4 +1,4 @@
-"""Run metrics on a hand-built Trajectory, the running variant, and paper-1 against model.md §8."""
+"""Run metrics on a hand-built Trajectory, the running variant, and paper-1 against docs/spec/model.md §8."""
 
 from __future__ import annotations
 

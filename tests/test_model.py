@@ -1,4 +1,4 @@
-"""Formula-level tests of the pure model: the traps model.md names, on hand-built fleets."""
+"""Formula-level tests of the pure model: the traps docs/spec/model.md names, on hand-built fleets."""
 
 from __future__ import annotations
 
@@ -201,7 +201,7 @@ def test_cpa_pushes_separate_a_nearly_parallel_pair(rel, vi, vj):
 
 
 def test_starboard_of_a_vertical_flight_flips_with_its_direction():
-    # Spec fix: model.md §0 gives every vertical velocity the same starboard (0, −1, 0), so two
+    # Spec fix: docs/spec/model.md §0 gives every vertical velocity the same starboard (0, −1, 0), so two
     # quadrotors meeting head-on on a vertical line were both pushed to −y and never separated
     # (found by the property test above). Descending now gives (0, 1, 0): starboard(−v) = −starboard(v).
     up, down = starboard(np.array([[0.0, 0.0, 3.0], [0.0, 0.0, -3.0]]))

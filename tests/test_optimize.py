@@ -1,4 +1,4 @@
-"""CMA-ES optimisation (model.md §4.3): encoding, scenes, the batched evaluator, objective, runner."""
+"""CMA-ES optimisation (docs/spec/model.md §4.3): encoding, scenes, batched evaluator, objective, runner."""
 
 from __future__ import annotations
 
@@ -214,7 +214,7 @@ def test_batched_scoring_equals_the_reference_on_violations_ties_and_missing_row
 
 
 def test_published_fitness_is_invariant_to_scaling_on_single_swarm_scenes():
-    """F(0.01·w_pub) = F(w_pub) on two §4.3 scenes (model.md §2.6, §4.4)."""
+    """F(0.01·w_pub) = F(w_pub) on two §4.3 scenes (docs/spec/model.md §2.6, §4.4)."""
     scenes = [capped(make_scene(3, "single", i), 50.0).scenario for i in range(2)]
     p = Params()
     scaled = p.with_overrides({k: 0.01 * getattr(p, k) for k in ("w1", "w2", "w3", "w4")}, source="test")

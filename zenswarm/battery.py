@@ -71,7 +71,7 @@ class EncounterConfig:
     t_margin_s: float = 60.0
     min_initial_distance_m: float = 100.0
     params: dict[str, Any] = field(default_factory=dict)
-    """Extra `[params]` overrides written into every scene (model.md §7 keys)."""
+    """Extra `[params]` overrides written into every scene (docs/spec/model.md §7 keys)."""
 
     def __post_init__(self) -> None:
         lo, hi = self.n_swarms

@@ -1,4 +1,4 @@
-"""The flight constraints of model.md §1.4 (eq 2-4 and the pitch band), per UAV type.
+"""The flight constraints of docs/spec/model.md §1.4 (eq 2-4 and the pitch band), per UAV type.
 
 Velocities in m/s, frame as in `zenswarm.model`; internal helpers take component-major (3, M)
 arrays. On the default path (`tau_c = 0`) only IEEE-exact operations run, so both runtimes agree
@@ -85,7 +85,7 @@ def _pitch_clamped(u: F64, u_old: F64, p: Params) -> F64:
 
 
 def _constrain_fixed_wing(v_old: F64, v_des: F64, kappa: float, p: Params) -> F64:
-    """Constant cruise speed v0; turn- and pitch-limited (model.md §1.4)."""
+    """Constant cruise speed v0; turn- and pitch-limited (docs/spec/model.md §1.4)."""
     m = v_old.shape[1]
     both = np.concatenate((v_old, v_des), axis=1)  # one pass for the norms and units of both
     both_n = norm(both)
@@ -97,7 +97,7 @@ def _constrain_fixed_wing(v_old: F64, v_des: F64, kappa: float, p: Params) -> F6
 
 
 def _constrain_quadrotor(v_old: F64, v_des: F64, kappa: float, p: Params) -> F64:
-    """Variable speed up to v0, acceleration-, turn- and pitch-limited (model.md §1.4)."""
+    """Variable speed up to v0, acceleration-, turn- and pitch-limited (docs/spec/model.md §1.4)."""
     speed_des = norm(v_des)
     vd = v_des * np.minimum(1.0, p.v0 / np.maximum(speed_des, EPS))
     delta = kappa * (vd - v_old)

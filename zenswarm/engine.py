@@ -147,7 +147,7 @@ class Engine:
         return out
 
     def step(self) -> None:
-        """Advance all active UAVs by one `dt` (model.md §3.7), then remove arrived swarms."""
+        """Advance all active UAVs by one `dt` (docs/spec/model.md §3.7), then remove arrived swarms."""
         p = self.params
         g = self._g
         pos, vel = (self.pos, self.vel) if self._all_active else (self.pos[g], self.vel[g])

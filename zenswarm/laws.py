@@ -1,4 +1,4 @@
-"""The distance laws of the flight model: repulsion ψ (model.md eq 6) and the braking curve (eq 8).
+"""The distance laws of the flight model: repulsion ψ (docs/spec/model.md eq 6) and the braking curve (eq 8).
 
 Distances in m, speeds in m/s; elementwise over arrays.
 """

@@ -86,7 +86,7 @@ class Gains:
 
 @dataclass(frozen=True, slots=True)
 class Forces:
-    """The force terms of the focal UAVs (model.md §2-3) before combination.
+    """The force terms of the focal UAVs (docs/spec/model.md §2-3) before combination.
 
     Vectors are (M, 3) rows from `forces`, component-major (3, M) inside this module.
     """
@@ -132,7 +132,7 @@ def decide(
     p: Params,
     gains: Gains | None = None,
 ) -> Decision:
-    """One synchronous decision step (model.md §3.7) for the `focal` UAVs of `fleet`.
+    """One synchronous decision step (docs/spec/model.md §3.7) for the `focal` UAVs of `fleet`.
 
     `pair_i`/`pair_j` index `fleet`; they must cover every pair within range of each focal UAV
     (a superset is fine: out-of-range pairs are filtered here) and be sorted by (i, j).

@@ -1,4 +1,4 @@
-"""Model parameters: every key of model.md §7, with the spec's defaults.
+"""Model parameters: every key of docs/spec/model.md §7, with the spec's defaults.
 
 Units are SI (m, s, m/s, rad); `theta_max` is per step of `dt`. The same names are used in TOML
 (`[params]` tables and `--params FILE.toml`), in code and in the CMA-ES vector order. Run-level
@@ -45,7 +45,7 @@ def steps_of(t_max: float, dt: float) -> int:
 
 
 class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    """All tunables of the flight model (model.md §7). Immutable; use `with_overrides` to vary."""
+    """All tunables of the flight model (docs/spec/model.md §7). Immutable; use `with_overrides` to vary."""
 
     # run
     dt: Positive = 0.1

@@ -8,7 +8,7 @@ Schema (units SI, frame as in `zenswarm.model`)::
     t_max = 250.0                   # s
     safe_distance = 15.0            # m (d0)
     seed = 0                        # optional
-    [params]                        # optional overrides, keys of model.md §7
+    [params]                        # optional overrides, keys of docs/spec/model.md §7
     [[swarm]]
     label = "A"                     # required, unique
     uav_type = "fixed_wing"         # fixed_wing | quadrotor

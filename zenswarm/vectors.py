@@ -20,7 +20,7 @@ I64 = NDArray[np.int64]
 Bool = NDArray[np.bool_]
 
 EPS: Final = 1e-9
-"""Below this norm a vector counts as zero (model.md §0)."""
+"""Below this norm a vector counts as zero (docs/spec/model.md §0)."""
 
 _NEXT: Final = np.array([1, 2, 0])
 _PREV: Final = np.array([2, 0, 1])
@@ -45,7 +45,7 @@ def cross(a: F64, b: F64) -> F64:
 
 
 def unit(x: F64, n: F64 | None = None) -> F64:
-    """Columns x/|x|, the zero vector where |x| < 1e-9 (model.md §0); `n` is |x| if known."""
+    """Columns x/|x|, the zero vector where |x| < 1e-9 (docs/spec/model.md §0); `n` is |x| if known."""
     if n is None:
         n = norm(x)
     small = n < EPS
@@ -57,7 +57,7 @@ def unit(x: F64, n: F64 | None = None) -> F64:
 def starboard_of(v: F64, v_n: F64 | None = None) -> F64:
     """Horizontal right-hand side unit(v × e_z) of (3, K) velocities; `v_n` is |v| if known.
 
-    For (near-)vertical flight model.md §0 fixes (0, −1, 0); the code flips it for descents,
+    For (near-)vertical flight docs/spec/model.md §0 fixes (0, −1, 0); the code flips it for descents,
     (0, 1, 0), so that starboard(−v) = −starboard(v) holds there too and a vertical head-on pair
     still separates (docs/spec/model.md §0, note).
     """

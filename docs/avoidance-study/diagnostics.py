@@ -26,7 +26,7 @@ CLASS_NAMES = ("crossing", "head-on", "overtake")
 
 
 def psi(r: np.ndarray, reach: float, r_min: float) -> np.ndarray:
-    """ψ(r; R) of eq 6 (model.md §2.2)."""
+    """ψ(r; R) of eq 6 (docs/spec/model.md §2.2)."""
     return np.where(r <= reach, 1.0 / np.sqrt(np.maximum(r, r_min)) - 1.0 / np.sqrt(reach), 0.0)
 
 
@@ -40,7 +40,7 @@ def starboard(v: np.ndarray) -> np.ndarray:
 def cpa_direction(
     rel: np.ndarray, vi: np.ndarray, vj: np.ndarray, miss: np.ndarray, si: np.ndarray, sj: np.ndarray, p: Any
 ) -> np.ndarray:
-    """ê_ij of model.md §3.3 (rows = pairs): a copy of the spec, independent of the model's layout."""
+    """ê_ij of docs/spec/model.md §3.3 (rows = pairs): a copy of the spec, apart from the model's layout."""
     h = np.cross(vi, vj)
     hn = np.linalg.norm(h, axis=1)
     side = np.where(np.einsum("ij,ij->i", h, rel) >= 0.0, -1.0, 1.0)[:, None]

@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--workers", type=int, default=2, metavar="N", help="worker processes (default 2)")
     parser.add_argument(
-        "--params", type=Path, metavar="P", help="TOML file of model.md §7 parameter overrides"
+        "--params", type=Path, metavar="P", help="TOML file of docs/spec/model.md §7 parameter overrides"
     )
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the per-scene results as JSON")
 

@@ -1,4 +1,4 @@
-"""Optimise model parameters with CMA-ES on seeded training scenes (model.md §4.3, plus avoidance).
+"""Optimise model parameters with CMA-ES on seeded training scenes (docs/spec/model.md §4.3, plus avoidance).
 
 Writes DIR/params.toml (usable as `zenswarm simulate --params`), history.jsonl (one JSON record per
 generation), convergence.png, summary.json and checkpoint.pkl (for `--resume`).
@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--optimize",
         default="default",
         metavar="NAMES",
-        help="comma-separated names, or groups weights (w1..w4, model.md §4.3), relative (w1..w3, w4 fixed: "
+        help="comma-separated names, or groups weights (w1..w4, docs/spec/model.md §4.3), "
+        "relative (w1..w3, w4 fixed: "
         "the weights are scale-invariant), avoidance, default "
         "(default: w1,w2,w3,k_cpa,d_sep,D_safe2,tau_h,m_on,m_off,sin_min)",
     )
@@ -51,7 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=20,
         metavar="P",
-        help="stop after P generations without a better best J (20, model.md §4.3); 0 = run the whole budget",
+        help="stop after P generations without a better best J (20, docs/spec/model.md §4.3); "
+        "0 = run the whole budget",
     )
     parser.add_argument("--seed", type=int, default=1, metavar="S", help="base seed (generation g uses S+g)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")

@@ -1,6 +1,6 @@
 """Evaluate parameter sets on the fixed validation set and/or the four paper scenarios.
 
-Validation: 50 single-swarm (model.md §4.3) + 50 multi-swarm encounter scenes, seed 900000001,
+Validation: 50 single-swarm (docs/spec/model.md §4.3) + 50 multi-swarm encounter scenes, seed 900000001,
 which the optimizer never trains on. Paper: paper-1..4.toml, shipped in the package
 (`zenswarm.scenario.packaged_scenario`). The result document gives per set the fitness F, the
 objective J (F·G: F times the goal-progress factor, minus the safety terms; see

@@ -1,9 +1,9 @@
-"""The optimisation objective: model.md §4.2 fitness plus dominating inter- and intra-swarm safety terms.
+"""The optimisation objective: docs/spec/model.md §4.2 fitness plus dominating safety terms.
 
 Per scene s (`batched_scoring.run_score`): F_s (analysis.fitness.fitness, eq 23–24); the inter-swarm
 safety of analysis.separation (V_s pair-steps of different swarms with d_ij < d0, penalty
 P_s = Σ (d0 − d_ij)/d0 over them); and its intra-swarm safety (U_s pair-steps of the *same* swarm
-with d_ij < d0 at t ≥ INTRA_SETTLE_S = 20 s, acceptance A2 of model.md §5.3, penalty Q_s likewise).
+with d_ij < d0 at t ≥ INTRA_SETTLE_S = 20 s, acceptance A2 of docs/spec/model.md §5.3, penalty Q_s likewise).
 Over the M scenes of an evaluation (maximised):
 
     J = mean_s F_s − 2·(n_v + n_u) − mean_s σ(P_s + Q_s),    σ(P) = P/(1 + P) ∈ [0, 1)

@@ -1,4 +1,4 @@
-"""Seeded scenes for training and validation: single-swarm (model.md §4.3) and multi-swarm encounters.
+"""Seeded scenes for training and validation: single-swarm (docs/spec/model.md §4.3), multi-swarm encounters.
 
 One function, `make_scenes(seed, n_single, n_multi)`, serves both: a generation's training scenes use
 seed `base_seed + generation`; the validation set uses the fixed `VALIDATION_SEED`, which the

@@ -1,4 +1,4 @@
-"""The search space: optimised parameter names, bounds and the [0, 1] encoding (model.md §4.3).
+"""The search space: optimised parameter names, bounds and the [0, 1] encoding (docs/spec/model.md §4.3).
 
 Weights are log-encoded, x = (log10 w + 3)/6, so x ∈ [0, 1] ⇔ w ∈ [1e-3, 1e3]. Every other parameter
 is linear in its documented bounds, x = (v − lo)/(hi − lo). CMA-ES works in x; a point outside
@@ -55,7 +55,7 @@ BOUNDS: dict[str, Bound] = {
 WEIGHTS: tuple[str, ...] = ("w1", "w2", "w3", "w4")
 RELATIVE: tuple[str, ...] = ("w1", "w2", "w3")
 """w1..w3 with w4 held at its base value: v_des = Σ w f is scale-invariant for fixed-wing UAVs
-(model.md §2.6, §4.4), so optimising all four leaves a flat ray along which CMA-ES drifts to the
+(docs/spec/model.md §2.6, §4.4), so optimising all four leaves a flat ray along which CMA-ES drifts to the
 bounds (a run ended with w1 = w4 = 1000, both on the upper bound)."""
 AVOIDANCE: tuple[str, ...] = ("k_cpa", "d_sep", "D_safe2", "tau_h", "m_on", "m_off", "sin_min")
 DEFAULT_NAMES: tuple[str, ...] = RELATIVE + AVOIDANCE
