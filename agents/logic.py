@@ -14,6 +14,13 @@ engine's row for this UAV (`zenswarm.engine.Engine.step`), bit for bit, in locks
 
 Realtime mode decides from the newest state of each peer not after tick k; a stale one (the peer
 is late) is dead-reckoned to tick k at its last velocity and counted in `stale_total`.
+
+With imperfect links (`zenswarm.comm.CommParams`) every received peer state goes through
+`CommReceiver` first: its fate (range, loss, delay, noise) is drawn by `zenswarm.comm.transmit`, it
+waits until its arrival tick, and the decision of tick k+1 uses each peer's freshest delivered state
+(predicted to tick k, left out after `timeout`) instead of its tick-k state; the arrival test then
+runs on that view every tick. The clock and the recorder still see every true state: the model
+sits on the receive path of the deciding UAV only.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
+from zenswarm.comm import CommParams, predicted_position, timed_out, transmit
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState, vec3
 from zenswarm.model import Fleet, canonical_order, decide, dense_pairs
 from zenswarm.params import Params
@@ -85,6 +93,99 @@ class NeighbourTable:
         return len(self._states)
 
 
+class CommReceiver:
+    """One UAV's receive path under the communication model (`zenswarm.comm`).
+
+    Raw peer states wait in `received` until their fate is drawn (at the next decision, when our own
+    position at their sending tick is known), then in `in_flight` until their arrival tick; `held`
+    keeps per peer the freshest state delivered (its `tick` the sending tick, its pos/vel noisy).
+    """
+
+    def __init__(self, comm: CommParams, seed: int, ids: list[str], me: str, dt: float) -> None:
+        self.comm = comm
+        self.seed = seed
+        self.dt = dt
+        self.index = {uav_id: n for n, uav_id in enumerate(ids)}
+        self.me = self.index[me]
+        self.received: list[UavState] = []
+        self.in_flight: list[tuple[int, UavState]] = []  # (arrival tick, delivered state)
+        self.held: dict[str, UavState] = {}
+        self.forgotten: set[str] = set()
+        self.own_pos: dict[int, tuple[float, float, float]] = {}  # our true position by tick
+
+    def receive(self, state: UavState) -> None:
+        """A peer's broadcast state came in (states of ticks that are not broadcast ticks are not sent)."""
+        if self.comm.broadcasts(state.tick):
+            self.received.append(state)
+
+    def own(self, state: UavState) -> None:
+        """Our own state of `state.tick` (the receiver's position at sending decides range and loss)."""
+        self.own_pos[state.tick] = state.pos
+
+    def deliver_upto(self, k: int) -> None:
+        """Draw the fate of every received state sent by tick k, then deliver what arrived by k."""
+        todo = [s for s in self.received if s.tick <= k]
+        if todo:
+            self.received = [s for s in self.received if s.tick > k]
+            latest = self.own_pos[max(self.own_pos)]
+            sent = transmit(
+                self.comm,
+                self.seed,
+                self.dt,
+                np.array([self.index[s.sender] for s in todo], dtype=np.int64),
+                np.full(len(todo), self.me, dtype=np.int64),
+                np.array([s.tick for s in todo], dtype=np.int64),
+                np.array([s.pos for s in todo], dtype=np.float64).reshape(-1, 3),
+                np.array([s.vel for s in todo], dtype=np.float64).reshape(-1, 3),
+                # realtime: our state of a coasted-over or pruned tick is unknown; the newest stands in
+                np.array([self.own_pos.get(s.tick, latest) for s in todo], dtype=np.float64).reshape(-1, 3),
+            )
+            for n in np.flatnonzero(sent.received).tolist():
+                noisy = msgspec.structs.replace(todo[n], pos=vec3(sent.pos[n]), vel=vec3(sent.vel[n]))
+                self.in_flight.append((int(sent.arrival_tick[n]), noisy))
+        if self.in_flight:
+            still = []
+            for arrival, state in self.in_flight:
+                if arrival > k:
+                    still.append((arrival, state))
+                    continue
+                held = self.held.get(state.sender)
+                if held is None or state.tick > held.tick:
+                    self.held[state.sender] = state
+            self.in_flight = still
+
+    def forget(self, uav_id: str) -> None:
+        """We saw `uav_id`'s swarm arrive: leave it out of every later view (it may fly on a
+        little in its own view; its true states still count for lockstep readiness)."""
+        self.forgotten.add(uav_id)
+
+    def view(self, k: int, table: NeighbourTable) -> list[UavState]:
+        """The peers' states the decision of tick k+1 uses: per peer live at tick k (`table`) and
+        not forgotten, its freshest delivered state unless timed out, its position predicted to
+        tick k (`tick` stays the sending tick)."""
+        held = [
+            s for uav_id, s in self.held.items() if table.is_live(uav_id, k) and uav_id not in self.forgotten
+        ]
+        if not held:
+            return []
+        age = np.array([k - s.tick for s in held], dtype=np.int64)
+        keep = ~timed_out(self.comm, self.dt, age)
+        pos = predicted_position(
+            self.comm,
+            self.dt,
+            age,
+            np.array([s.pos for s in held], dtype=np.float64).reshape(-1, 3),
+            np.array([s.vel for s in held], dtype=np.float64).reshape(-1, 3),
+        )
+        return [msgspec.structs.replace(s, pos=vec3(pos[n])) for n, s in enumerate(held) if keep[n]]
+
+    def prune(self, before: int) -> None:
+        """Forget our own positions older than tick `before` (keeping the newest)."""
+        newest = max(self.own_pos)
+        for tick in [t for t in self.own_pos if t < before and t != newest]:
+            del self.own_pos[tick]
+
+
 @dataclass(frozen=True, slots=True)
 class Snapshot:
     """A decision's inputs: states in canonical order and the row of this UAV."""
@@ -95,9 +196,20 @@ class Snapshot:
 
 
 class UavLogic:
-    """One UAV's lockstep/realtime decision state machine."""
+    """One UAV's lockstep/realtime decision state machine.
 
-    def __init__(self, me: Uav, params: Params, run_id: str) -> None:
+    `comm` (with the run's `seed` and every UAV id of the scenario in canonical order, `ids`)
+    sets the link conditions; None or perfect links keep the direct path."""
+
+    def __init__(
+        self,
+        me: Uav,
+        params: Params,
+        run_id: str,
+        comm: CommParams | None = None,
+        seed: int = 0,
+        ids: list[str] | None = None,
+    ) -> None:
         self.me = me
         self.params = params
         self.run_id = run_id
@@ -110,6 +222,11 @@ class UavLogic:
         self._order: dict[tuple[str, ...], tuple[list[int], int]] = {}  # senders -> (order, our row)
         self._pair_cache: dict[tuple[int, int], tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
         self._arrival_check: tuple[int, tuple[str, ...]] = (1, ())  # (next tick to test, of fleet)
+        self.receiver: CommReceiver | None = None
+        if comm is not None and not comm.perfect:
+            if ids is None:
+                raise ValueError("imperfect links need every UAV id of the scenario (`ids`)")
+            self.receiver = CommReceiver(comm, seed, ids, me.id, params.dt)
         self.state = self._make_state(0, me.position, me.velocity)
 
     # -- inputs ---------------------------------------------------------------------------------
@@ -121,7 +238,9 @@ class UavLogic:
 
     def peer_state(self, msg: UavState) -> None:
         if msg.sender != self.me.id:
-            self.peers.add(msg)
+            self.peers.add(msg)  # the true states: lockstep readiness counts them
+            if self.receiver is not None:
+                self.receiver.receive(msg)
 
     def peer_gone(self, uav_id: str, tick: int) -> None:
         """`uav_id` left or was lost at `tick`: it has no state from `tick` on."""
@@ -142,7 +261,10 @@ class UavLogic:
     # -- the decision ---------------------------------------------------------------------------
     def snapshot(self, tick: Tick) -> Snapshot:
         k = tick.tick - 1
-        if tick.mode == "lockstep":
+        if self.receiver is not None:
+            self.receiver.deliver_upto(k)
+            others = self.receiver.view(k, self.peers)
+        elif tick.mode == "lockstep":
             others = self.peers.at(k)
         else:
             others = [self._extrapolated(s, k) for s in self.peers.latest_upto(k)]
@@ -169,6 +291,8 @@ class UavLogic:
             self.state = msgspec.structs.replace(
                 self.state, tick=tick, t=tick * self.params.dt, pos=vec3(pos)
             )
+            if self.receiver is not None:
+                self.receiver.own(self.state)
         return skipped
 
     def _extrapolated(self, s: UavState, k: int) -> UavState:
@@ -195,7 +319,10 @@ class UavLogic:
             if np.count_nonzero(arrived):
                 keep = np.flatnonzero(~arrived)
                 for n in np.flatnonzero(arrived):
-                    self.peer_gone(states[int(n)].sender, tick.tick)
+                    if self.receiver is not None:
+                        self.receiver.forget(states[int(n)].sender)
+                    else:
+                        self.peer_gone(states[int(n)].sender, tick.tick)
                 states = [states[int(n)] for n in keep]
                 row = int(np.flatnonzero(keep == row)[0])
                 fleet = fleet_of(states)
@@ -217,6 +344,8 @@ class UavLogic:
         self.state = self._make_state(tick.tick, vec3(pos[0]), vec3(vel[0]))
         if tick.tick % PRUNE_EVERY == 0:  # pruning only frees memory: it never changes a snapshot
             self.peers.prune(tick.tick - 1)
+            if self.receiver is not None:
+                self.receiver.prune(tick.tick - 1)
         return self.state
 
     def _arrival_possible(self, tick: Tick, senders: tuple[str, ...]) -> bool:
@@ -224,7 +353,8 @@ class UavLogic:
         is skipped (its answer is known: no)."""
         if tick.tick - 1 <= 0:
             return False
-        if tick.mode != "lockstep":  # dead-reckoned peers jump when their fresh state comes in
+        if tick.mode != "lockstep" or self.receiver is not None:
+            # dead-reckoned, delayed or noisy peers jump when a fresh state comes in
             return True
         at, of = self._arrival_check
         return tick.tick - 1 >= at or senders != of
@@ -264,7 +394,7 @@ class UavLogic:
         self, tick: int, pos: tuple[float, float, float], vel: tuple[float, float, float]
     ) -> UavState:
         seq, self._seq = self._seq, self._seq + 1
-        return UavState(
+        state = UavState(
             v=SCHEMA_VERSION,
             run_id=self.run_id,
             sender=self.me.id,
@@ -277,6 +407,9 @@ class UavLogic:
             vel=vel,
             goal=self.me.target,
         )
+        if self.receiver is not None:
+            self.receiver.own(state)
+        return state
 
 
 def fleet_of(states: list[UavState]) -> Fleet:

@@ -21,13 +21,15 @@ def fly_in_memory(
 ) -> np.ndarray:
     """Every UAV's logic, messages delivered in memory; returns positions (T, N, 3) [m].
 
-    In `mode` "lockstep" the result equals the engine's bit for bit. `lose` maps UAV ids to the
+    In `mode` "lockstep" the result equals the engine's bit for bit, also under the scenario's
+    link conditions (`scenario.comm`, seeded by `scenario.comm_seed`). `lose` maps UAV ids to the
     tick L at which they vanish (as the clock's `Lost`): no state from L on.
     """
     lose = lose or {}
     p = scenario.params
     ids = scenario.ids
-    logics = {u.id: UavLogic(u, p, RUN) for u in scenario.uavs}
+    comm, seed = scenario.comm, scenario.comm_seed
+    logics = {u.id: UavLogic(u, p, RUN, comm, seed, ids) for u in scenario.uavs}
     start = Start(
         v=SCHEMA_VERSION,
         run_id=RUN,

@@ -39,6 +39,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.constraints",
             "zenswarm.arrival",
             "zenswarm.model",
+            "zenswarm.comm",
             "zenswarm.avoidance",
             "zenswarm.avoidance.paper",
             "zenswarm.avoidance.vo",

@@ -7,8 +7,11 @@ Schema (units SI, frame as in `zenswarm.model`)::
     dt = 0.1                        # s
     t_max = 250.0                   # s
     safe_distance = 15.0            # m (d0)
-    seed = 0                        # optional
+    seed = 0                        # optional; seeds the communication model (default 0)
     [params]                        # optional overrides, keys of model.md §7
+    [comm]                          # optional link conditions (`zenswarm.comm.CommParams`)
+    delay = 1.0                     # s; also delay_jitter, loss, loss_ratio, loss_distance,
+                                    # range, noise, velocity_noise, period, prediction, timeout
     [[swarm]]
     label = "A"                     # required, unique
     uav_type = "fixed_wing"         # fixed_wing | quadrotor
@@ -24,7 +27,7 @@ Every error is a `ScenarioError` whose message names the file, the field and the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -32,6 +35,7 @@ from typing import Any, Literal
 import msgspec
 import numpy as np
 
+from zenswarm.comm import CommParams
 from zenswarm.model import Fleet, canonical_order
 from zenswarm.params import ParamOverrides, Params, ParamsError, load_params, params_from_dict
 
@@ -68,6 +72,7 @@ class ScenarioFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     safe_distance: float = 15.0
     seed: int | None = None
     params: dict[str, Any] = msgspec.field(default_factory=dict)
+    comm: CommParams = CommParams()
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +97,17 @@ class Scenario:
     uavs: tuple[Uav, ...]
     seed: int | None = None
     source: str = "<memory>"
+    comm: CommParams = field(default_factory=CommParams)
+    """Link conditions of the distributed decisions (perfect by default)."""
+
+    @property
+    def comm_seed(self) -> int:
+        """The seed of the communication model: the scenario's `seed`, else 0."""
+        return 0 if self.seed is None else self.seed
+
+    def with_comm(self, comm: CommParams, seed: int | None) -> Scenario:
+        """A copy with these link conditions and seed."""
+        return replace(self, comm=comm, seed=seed)
 
     @property
     def ids(self) -> list[str]:
@@ -114,7 +130,7 @@ class Scenario:
         )
 
     def with_params(self, params: Params) -> Scenario:
-        return Scenario(self.name, self.description, params, self.uavs, self.seed, self.source)
+        return replace(self, params=params)
 
     def jittered(self, amplitude: float, seed: int) -> Scenario:
         """A copy with initial positions jittered uniformly by ±`amplitude` m per axis (A6)."""
@@ -124,7 +140,7 @@ class Scenario:
             dx = rng.uniform(-amplitude, amplitude, 3)
             pos = (u.position[0] + dx[0], u.position[1] + dx[1], u.position[2] + dx[2])
             moved.append(Uav(u.id, u.swarm, u.uav_type, u.target, pos, u.velocity))
-        return Scenario(self.name, self.description, self.params, tuple(moved), seed, self.source)
+        return replace(self, uavs=tuple(moved), seed=seed)
 
 
 def load_scenario(path: str | Path, overrides: ParamOverrides | None = None) -> Scenario:
@@ -236,6 +252,7 @@ def _validate(doc: ScenarioFile, source: str, overrides: ParamOverrides | None) 
         uavs=tuple(uavs[n] for n in order),
         seed=doc.seed,
         source=source,
+        comm=doc.comm,
     )
 
 
