@@ -44,6 +44,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.avoidance.paper",
             "zenswarm.avoidance.vo",
             "zenswarm.scenario",
+            "zenswarm.views",
             "zenswarm.engine",
             "zenswarm.trajectory",
             "zenswarm.messages",

@@ -5,6 +5,10 @@ as in its own process. Candidate pairs come from a dense enumeration (small N) o
 (large N); the KD-tree pairs are the in-range subset of the dense pairs in the same order, and
 `decide` drops out-of-range pairs before any sum, so the results are bit-equal.
 
+With imperfect links (`scenario.comm`, `zenswarm.comm`) every UAV decides from its own view of the
+others, as in its own process: `zenswarm.views` computes all views, stacked one block per UAV, and
+`decide` runs once per step on them; each UAV tests arrival on its view.
+
 Run it with OPENBLAS_NUM_THREADS=1: nothing here uses BLAS, and idle BLAS threads only cost.
 """
 
@@ -22,6 +26,7 @@ from zenswarm.model import F64, I64, Bool, Fleet, decide, dense_pairs
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
+from zenswarm.views import Blocks, CommViews
 
 Neighbours = Literal["auto", "dense", "kdtree"]
 DENSE_MAX_N = 64
@@ -95,6 +100,12 @@ class Engine:
         labels = scenario.labels
         self.arrival_time: dict[str, float | None] = dict.fromkeys(labels)
         self._on_active_changed()
+        self._views: CommViews | None = None
+        self._blocks: Blocks | None = None
+        if not scenario.comm.perfect:
+            self._views = CommViews(scenario.comm, scenario.comm_seed, self.params.dt, n)
+            self._views.exchange(0, self.pos, self.vel, self.active)
+            self._blocks = self._views.blocks(0, self.pos, self.vel, self.active)
 
     def _on_active_changed(self) -> None:
         """Cache what depends only on the set of active UAVs."""
@@ -148,6 +159,9 @@ class Engine:
 
     def step(self) -> None:
         """Advance all active UAVs by one `dt` (model.md §3.7), then remove arrived swarms."""
+        if self._views is not None:
+            self._step_with_views()
+            return
         p = self.params
         g = self._g
         pos, vel = (self.pos, self.vel) if self._all_active else (self.pos[g], self.vel[g])
@@ -165,6 +179,54 @@ class Engine:
         self.step_count += 1
         if self.step_count >= self._next_arrival_check:
             self._remove_arrived(Fleet(new_pos, decision.vel, *self._static))
+
+    def _step_with_views(self) -> None:
+        """`step` under imperfect links: each UAV decides from its own view (`zenswarm.views`),
+        then the new states are broadcast and each UAV tests arrival on its new view."""
+        p, f, views, blocks = self.params, self.fleet, self._views, self._blocks
+        assert views is not None
+        assert blocks is not None
+        n = len(self.active)
+        uav = blocks.uav
+        fleet = Fleet(blocks.pos, blocks.vel, f.swarm[uav], f.goal[uav], f.fixed_wing[uav])
+        pi, pj = blocks.pairs()
+        keys = uav[pi] * n + uav[pj]
+        decision = decide(fleet, blocks.own_row, pi, pj, self._latched_of(keys), p)
+        self.latch_keys = keys[decision.latched]
+        g = blocks.receiver
+        self.vel[g] = decision.vel
+        self.pos[g] = blocks.pos[blocks.own_row] + decision.vel * p.dt
+        self.step_count += 1
+        k = self.step_count
+        views.exchange(k, self.pos, self.vel, self.active)
+        self._blocks = self._arrive_in_views(views.blocks(k, self.pos, self.vel, self.active))
+
+    def _arrive_in_views(self, blocks: Blocks) -> Blocks:
+        """Each UAV's arrival test on its own view (as `zenswarm.agents.logic.UavLogic.step`): a
+        UAV whose swarm arrived in its view leaves; arrived peers leave its view for good. Returns
+        the views the next decisions use."""
+        assert self._views is not None
+        f, p = self.fleet, self.params
+        uav = blocks.uav
+        fleet = Fleet(blocks.pos, blocks.vel, f.swarm[uav], f.goal[uav], f.fixed_wing[uav])
+        # one swarm group per (block, swarm): the centroid sums run in row order, as in a UAV's fleet
+        group = np.unique(blocks.block * (int(f.swarm.max()) + 1) + f.swarm[uav], return_inverse=True)[1]
+        arrived = swarm_goal_distance(fleet, group) < p.goal_radius
+        if not arrived.any():
+            return blocks
+        leaving = arrived[blocks.own_row]
+        peer = arrived & ~leaving[blocks.block]
+        peer[blocks.own_row] = False
+        self._views.forgotten[blocks.receiver[blocks.block[peer]], uav[peer]] = True
+        if leaving.any():
+            labels = self.scenario.labels
+            gone = blocks.receiver[leaving]
+            for code in np.unique(f.swarm[gone]).tolist():
+                if self.arrival_time[labels[code]] is None:
+                    self.arrival_time[labels[code]] = self.step_count * p.dt
+            self.active[gone] = False
+            self._on_active_changed()
+        return blocks.subset(~peer, ~leaving)
 
     def _remove_arrived(self, sub: Fleet) -> None:
         """Deactivate the swarms whose centroid is within `goal_radius` (`swarm_goal_distance`)."""
