@@ -12,6 +12,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from zenswarm.comm import comm_from_json
 from zenswarm.keys import KeyChunkError
 from zenswarm.params import ParamsError
 from zenswarm.scenario import ScenarioError, load_run_scenario
@@ -26,6 +27,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--connect", required=True, metavar="ENDPOINT", help="router endpoint, e.g. tcp/127.0.0.1:7447"
     )
     parser.add_argument("--params", type=Path, help="TOML file of parameter overrides")
+    parser.add_argument(
+        "--comm", type=comm_from_json, metavar="JSON", help="link conditions (default: the scenario's [comm])"
+    )
+    parser.add_argument("--seed", type=int, help="seed of the communication model (default: the scenario's)")
     parser.add_argument("--watch-parent", action="store_true", help="exit when the parent process dies")
     return parser
 
@@ -33,7 +38,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        scenario = load_run_scenario(args.scenario, args.params)
+        loaded = load_run_scenario(args.scenario, args.params)
+        scenario = loaded.with_comm(args.comm or loaded.comm, loaded.seed if args.seed is None else args.seed)
     except (ScenarioError, ParamsError) as exc:
         print(f"uav {args.uav_id}: error: {exc}", file=sys.stderr)
         return 2
@@ -44,9 +50,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from zenswarm.agents.uav import run_uav
 
     try:
-        return asyncio.run(
-            run_uav(me, scenario.params, args.run_id, args.connect, watch_parent=args.watch_parent)
-        )
+        return asyncio.run(run_uav(scenario, me, args.run_id, args.connect, watch_parent=args.watch_parent))
     except KeyChunkError as exc:
         print(f"uav {args.uav_id}: error: {exc}", file=sys.stderr)
         return 1

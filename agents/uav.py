@@ -36,8 +36,7 @@ from zenswarm.messages import (
     UavState,
     encode,
 )
-from zenswarm.params import Params
-from zenswarm.scenario import Uav
+from zenswarm.scenario import Scenario, Uav
 
 SILENCE_TIMEOUT_S = 60.0
 """No message at all for this long means the clock (or the router) is gone."""
@@ -60,11 +59,11 @@ class Outcome:
 
 
 class UavProcess:
-    def __init__(self, me: Uav, params: Params, run_id: str, connect: str) -> None:
+    def __init__(self, scenario: Scenario, me: Uav, run_id: str, connect: str) -> None:
         self.me = me
         self.run_id = run_id
         self.connect = connect
-        self.logic = UavLogic(me, params, run_id)
+        self.logic = UavLogic(me, scenario.params, run_id, scenario.comm, scenario.comm_seed, scenario.ids)
         self.inbox = Inbox(run_id)
         self.state_key = keys.state(run_id, me.swarm, me.id)
         self.control_key = keys.control(run_id, "uav", me.id)
@@ -166,9 +165,12 @@ class UavProcess:
         return None
 
 
-async def run_uav(me: Uav, params: Params, run_id: str, connect: str, *, watch_parent: bool = False) -> int:
-    """Fly one UAV until its swarm arrives or the run stops; returns the process exit code."""
-    proc = UavProcess(me, params, run_id, connect)
+async def run_uav(
+    scenario: Scenario, me: Uav, run_id: str, connect: str, *, watch_parent: bool = False
+) -> int:
+    """Fly UAV `me` of `scenario` (its parameters and link conditions) until its swarm arrives or
+    the run stops; returns the process exit code."""
+    proc = UavProcess(scenario, me, run_id, connect)
     started = time.monotonic()
 
     async def body() -> int:

@@ -12,6 +12,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from zenswarm.comm import comm_from_json
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m zenswarm.analysis", description=__doc__)
@@ -19,6 +21,10 @@ def build_parser() -> argparse.ArgumentParser:
     rec = sub.add_parser("record", help="record a run (service)")
     rec.add_argument("--scenario", type=Path, required=True, help="scenario TOML file")
     rec.add_argument("--params", type=Path, help="TOML file of parameter overrides")
+    rec.add_argument(
+        "--comm", type=comm_from_json, metavar="JSON", help="link conditions (default: the scenario's [comm])"
+    )
+    rec.add_argument("--seed", type=int, help="seed of the communication model (default: the scenario's)")
     rec.add_argument("--run-id", required=True, help="run id (key namespace)")
     rec.add_argument("--connect", required=True, metavar="ENDPOINT", help="router endpoint")
     rec.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
@@ -39,7 +45,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from zenswarm.scenario import ScenarioError, load_run_scenario
 
     try:
-        scenario = load_run_scenario(args.scenario, args.params)
+        loaded = load_run_scenario(args.scenario, args.params)
+        scenario = loaded.with_comm(args.comm or loaded.comm, loaded.seed if args.seed is None else args.seed)
     except (ScenarioError, ParamsError) as exc:
         print(f"recorder: error: {exc}", file=sys.stderr)
         return 2

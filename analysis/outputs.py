@@ -2,7 +2,8 @@
 
 Layout of `out_dir` (created if missing)::
 
-    metrics.json      run_metrics(traj), pretty-printed, sorted keys
+    metrics.json      run_metrics(traj) and the run's link conditions ("comm", "seed"),
+                      pretty-printed, sorted keys
     trajectory.npz    t (T,) s; ids, swarm, uav_type (N,) str; target (N, 3) m;
                       position (T, N, 3) m; velocity (T, N, 3) m/s (NaN once a swarm has left);
                       scenario, engine (0-d str); params_json, arrival_time_json (0-d str, JSON)
@@ -109,11 +110,19 @@ def write_figures(traj: Trajectory, out_dir: Path) -> list[Path]:
     return written
 
 
-def write_outputs(traj: Trajectory, out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
-    """Write metrics.json, trajectory.npz and (if `plots`) the figures; returns the metrics dict."""
+RUN_INFO_KEYS = ("comm", "seed")
+"""Keys of metrics.json that describe how the run was made, not what it did (kept by `render_report`)."""
+
+
+def write_outputs(
+    traj: Trajectory, out_dir: Path, *, plots: bool = True, run_info: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """Write metrics.json, trajectory.npz and (if `plots`) the figures; returns the metrics dict.
+
+    `run_info` (the link conditions and seed, `RUN_INFO_KEYS`) joins the metrics."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    metrics = run_metrics(traj)
+    metrics = {**run_metrics(traj), **(run_info or {})}
     atomic_write(out_dir / TRAJECTORY_FILE, trajectory_npz(traj))
     atomic_write(out_dir / METRICS_FILE, metrics_json(metrics))
     if plots:
@@ -131,6 +140,10 @@ def render_report(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
         raise FileNotFoundError(f"{npz}: no such file (not a zenswarm run folder?)")
     traj = read_trajectory(npz)
     metrics = run_metrics(traj)
+    old = out_dir / METRICS_FILE
+    if old.is_file():  # how the run was made is not in the trajectory: keep it
+        previous = json.loads(old.read_text())
+        metrics.update({k: previous[k] for k in RUN_INFO_KEYS if k in previous})
     atomic_write(out_dir / METRICS_FILE, metrics_json(metrics))
     if plots:
         write_figures(traj, out_dir)

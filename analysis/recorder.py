@@ -73,6 +73,8 @@ class LogHeader(msgspec.Struct, frozen=True, array_like=True, tag="log_header"):
     swarm: list[str]
     uav_type: list[str]
     target: list[tuple[float, float, float]]
+    comm_json: str = ""  # the run's link conditions (`zenswarm.comm.CommParams`, JSON); "" before them
+    seed: int = 0  # the seed of the communication model
 
 
 _LOG_DECODER: Final = msgspec.msgpack.Decoder(LogHeader | Message)
@@ -89,7 +91,36 @@ def header_of(scenario: Scenario, run_id: str, mode: str) -> LogHeader:
         swarm=[u.swarm for u in scenario.uavs],
         uav_type=[u.uav_type for u in scenario.uavs],
         target=[u.target for u in scenario.uavs],
+        comm_json=msgspec.json.encode(scenario.comm).decode(),
+        seed=scenario.comm_seed,
     )
+
+
+def run_info(header: LogHeader | None) -> dict[str, Any]:
+    """What metrics.json says about the run's link conditions: {"comm": {...}, "seed": S}
+    (empty for a recording made before they existed)."""
+    if header is None or not header.comm_json:
+        return {}
+    return {"comm": msgspec.json.decode(header.comm_json), "seed": header.seed}
+
+
+def read_header(path: Path) -> LogHeader | None:
+    """The header record of a `states.log` (the first record), without reading the rest."""
+    with open(path, "rb") as fh:
+        if fh.read(len(MAGIC)) != MAGIC:
+            raise ValueError(f"{path}: not a zenswarm recording (bad magic)")
+        frame = fh.read(_FRAME.size)
+        if len(frame) < _FRAME.size:
+            return None
+        length, crc = _FRAME.unpack(frame)
+        payload = fh.read(length)
+    if len(payload) < length or zlib.crc32(payload) != crc:
+        return None
+    try:
+        rec = _LOG_DECODER.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return None
+    return rec if isinstance(rec, LogHeader) else None
 
 
 class LogWriter:
@@ -192,7 +223,9 @@ def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     """Write metrics.json, trajectory.npz (and figures) from `out_dir/states.log`."""
     from zenswarm.analysis.outputs import write_outputs
 
-    return write_outputs(trajectory_from_log(Path(out_dir) / LOG_FILE), Path(out_dir), plots=plots)
+    log = Path(out_dir) / LOG_FILE
+    info = run_info(read_header(log))
+    return write_outputs(trajectory_from_log(log), Path(out_dir), plots=plots, run_info=info)
 
 
 def report_dir(out_dir: Path, *, plots: bool = True) -> tuple[dict[str, Any], bool]:

@@ -130,6 +130,15 @@ def comm_with(base: CommParams, changes: dict[str, object], source: str = "") ->
         raise CommError(f"{source}{where}{text}") from None
 
 
+def comm_from_json(text: str) -> CommParams:
+    """`CommParams` from its JSON (how the launcher hands the conditions to every process);
+    raises ValueError naming the problem."""
+    try:
+        return msgspec.json.decode(text, type=CommParams)
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise ValueError(f"link conditions {text!r}: {exc}") from None
+
+
 # -- counter-based randomness --------------------------------------------------------------------
 
 STREAM_LOSS = 0

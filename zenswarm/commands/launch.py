@@ -54,6 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "of those the launcher may use (like `mpirun --bind-to core`; Linux); auto (default): round-robin "
         "when the processes outnumber those CPUs, else none",
     )
+    from zenswarm.commands.common import add_comm_arguments
+
+    add_comm_arguments(parser)
 
 
 def free_loopback_endpoint() -> str:
@@ -85,9 +88,10 @@ class Progress:
 
 
 def run(args: argparse.Namespace) -> int:
-    from zenswarm.commands.common import load_or_report
+    from zenswarm.commands.common import apply_comm_arguments, load_or_report
 
-    scenario = load_or_report(args.scenario, args.params)
+    loaded = load_or_report(args.scenario, args.params)
+    scenario = None if loaded is None else apply_comm_arguments(loaded, args)
     if scenario is None:
         return 2
     if args.rate is not None and args.mode != "realtime":
@@ -137,8 +141,11 @@ async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out
     progress = Progress()
     started = time.monotonic()
     n = len(scenario.uavs)
+    from zenswarm.commands.common import comm_summary
+
     print(
-        f"launch {scenario.name}: {n} UAV processes, {args.mode}, run id {run_id}, output {out}/"
+        f"launch {scenario.name}: {n} UAV processes, {args.mode}, run id {run_id}, output {out}/; "
+        f"{comm_summary(scenario)}, seed {scenario.comm_seed}"
         + (f"; processes bound to CPUs {','.join(map(str, sup.cpus))} round-robin" if sup.cpus else ""),
         flush=True,
     )
@@ -205,9 +212,13 @@ def _salvage(out: Path, args: argparse.Namespace) -> None:
 async def _supervise(
     args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path, sup: Supervisor, progress: Progress
 ) -> None:
+    import msgspec
+
     common = ["--scenario", str(args.scenario), "--run-id", run_id]
     if args.params is not None:
         common += ["--params", str(args.params)]
+    # every UAV (and the recorder, for metrics.json) gets the effective link conditions and seed
+    comm = ["--comm", msgspec.json.encode(scenario.comm).decode(), "--seed", str(scenario.comm_seed)]
     if args.connect:
         endpoint = args.connect
     else:
@@ -215,13 +226,15 @@ async def _supervise(
         router = sup.start("router", "router", "zenswarm.router", ["--listen", endpoint])
         await _wait_router(endpoint, router)
     joined = [*common, "--connect", endpoint, "--watch-parent"]
-    rec_args = [*joined, "--out", str(out), "--mode", args.mode] + (["--no-plots"] if args.no_plots else [])
+    rec_args = [*joined, *comm, "--out", str(out), "--mode", args.mode] + (
+        ["--no-plots"] if args.no_plots else []
+    )
     sup.start("recorder", "recorder", "zenswarm.analysis", ["record", *rec_args])
     rate = [] if args.rate is None else ["--rate", str(args.rate)]
     clock_args = [*joined, "--mode", args.mode, *rate, "--wait-for", "recorder/recorder"]
     clock = sup.start("clock", "clock", "zenswarm.sim_clock", clock_args)
     uavs = {
-        u.id: sup.start("uav", f"uav-{u.id}", "zenswarm.agents", [*joined, "--uav-id", u.id])
+        u.id: sup.start("uav", f"uav-{u.id}", "zenswarm.agents", [*joined, *comm, "--uav-id", u.id])
         for u in scenario.uavs
     }
     print(f"router {endpoint}; pids in {out / 'pids.json'}", flush=True)

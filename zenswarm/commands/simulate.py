@@ -23,9 +23,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=0.0,
         metavar="M",
-        help="jitter initial positions uniformly by ±M m per axis (robustness runs, needs --seed)",
+        help="jitter initial positions uniformly by ±M m per axis (robustness runs, seeded by --seed)",
     )
-    parser.add_argument("--seed", type=int, default=None, help="seed for --jitter (default: the scenario's)")
+    from zenswarm.commands.common import add_comm_arguments
+
+    add_comm_arguments(parser)  # its --seed also seeds --jitter
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,15 +38,16 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from zenswarm.commands.common import load_or_report
+    from zenswarm.commands.common import apply_comm_arguments, comm_summary, load_or_report, run_info
 
-    scenario = load_or_report(args.scenario, args.params)
+    loaded = load_or_report(args.scenario, args.params)
+    scenario = None if loaded is None else apply_comm_arguments(loaded, args)
     if scenario is None:
         return 2
     if args.jitter < 0:
         print(f"zenswarm: --jitter must be >= 0, got {args.jitter}", file=sys.stderr)
         return 2
-    seed = args.seed if args.seed is not None else scenario.seed
+    seed = scenario.seed
     if args.jitter > 0:
         scenario = scenario.jittered(args.jitter, 0 if seed is None else seed)
     out = args.out or Path("runs") / scenario.name
@@ -55,11 +58,14 @@ def run(args: argparse.Namespace) -> int:
     from zenswarm.engine import simulate
 
     n = len(scenario.uavs)
-    print(f"simulate {scenario.name}: {n} UAVs, seed {seed}, jitter ±{args.jitter} m", flush=True)
+    print(
+        f"simulate {scenario.name}: {n} UAVs, seed {seed}, jitter ±{args.jitter} m; {comm_summary(scenario)}",
+        flush=True,
+    )
     total = round(scenario.params.t_max / scenario.params.dt)
     with tqdm(total=total, unit="step", disable=None, leave=False) as bar:
         trajectory = simulate(scenario, neighbours=args.neighbours, on_step=lambda k, _n: bar.update(1))
-    metrics = write_outputs(trajectory, out, plots=not args.no_plots)
+    metrics = write_outputs(trajectory, out, plots=not args.no_plots, run_info=run_info(scenario))
     print(summary_line(metrics))
     print(f"wrote {out}/")
     return 0
