@@ -48,6 +48,10 @@ EVERYTHING = CommParams(
 """Every condition at once (range 150 m: in paper-4 some peers are out of reach at first)."""
 
 
+def shortened(sc: Scenario, t_max: float) -> Scenario:
+    return replace(sc, params=msgspec.structs.replace(sc.params, t_max=t_max))
+
+
 def as_quadrotors(sc: Scenario) -> Scenario:
     return replace(sc, uavs=tuple(replace(u, uav_type="quadrotor") for u in sc.uavs))
 
@@ -102,7 +106,7 @@ def test_a_delay_delivers_each_state_exactly_rint_d_over_dt_ticks_late(
 
 def test_the_broadcast_period_holds_each_state_until_the_next() -> None:
     sc = packaged_scenario("paper-4")
-    sc = replace(sc, params=msgspec.structs.replace(sc.params, t_max=3.0)).with_comm(CommParams(period=4), 0)
+    sc = shortened(sc, 3.0).with_comm(CommParams(period=4), 0)
     logic = {u.id: UavLogic(u, sc.params, "r", sc.comm, 0, sc.ids) for u in sc.uavs}
     me = logic[sc.ids[0]]
     assert me.receiver is not None
@@ -206,7 +210,7 @@ def test_engine_and_every_uav_logic_are_bit_equal_under_every_condition(variant:
 
 def test_a_different_seed_gives_a_different_trajectory_and_the_same_seed_the_same() -> None:
     sc = packaged_scenario("paper-4")
-    sc = replace(sc, params=msgspec.structs.replace(sc.params, t_max=60.0))
+    sc = shortened(sc, 60.0)
     comm = CommParams(loss=0.2, noise=0.5)
     a = simulate(sc.with_comm(comm, 1)).position
     assert np.array_equal(a, simulate(sc.with_comm(comm, 1)).position, equal_nan=True)

@@ -176,26 +176,40 @@ def _as_u64(x: int | I64) -> U64:
     return np.atleast_1d(np.asarray(x, dtype=np.int64)).astype(np.uint64)
 
 
-def uniforms(seed: int, sender: I64, receiver: I64, tick: I64, stream: int) -> F64:
-    """Uniforms in [0, 1), one per message (the key arrays broadcast together): the top 53 bits of
-    mix(mix(mix(mix(mix(seed) ^ sender) ^ receiver) ^ tick) ^ stream), times 2⁻⁵³."""
+def message_keys(seed: int, sender: I64, receiver: I64, tick: I64) -> U64:
+    """The hash of each message's keys, mix(mix(mix(mix(seed) ^ sender) ^ receiver) ^ tick)
+    (the key arrays broadcast together); its streams are drawn from it by `stream_uniforms`."""
     z = _mix(np.array([seed % 2**64], dtype=np.uint64))
     z = _mix(z ^ _as_u64(sender))
     z = _mix(z ^ _as_u64(receiver))
-    z = _mix(z ^ _as_u64(tick))
-    z = _mix(z ^ _as_u64(stream))
+    return _mix(z ^ _as_u64(tick))
+
+
+def stream_uniforms(keys: U64, stream: int) -> F64:
+    """Uniforms in [0, 1), one per message: the top 53 bits of mix(keys ^ stream), times 2⁻⁵³."""
+    z = _mix(keys ^ _as_u64(stream))
     out: F64 = (z >> _S11).astype(np.float64) * _U53
     return out
 
 
-def gaussians(seed: int, sender: I64, receiver: I64, tick: I64, first_stream: int) -> F64:
+def uniforms(seed: int, sender: I64, receiver: I64, tick: I64, stream: int) -> F64:
+    """Uniforms in [0, 1), one per message of keys (seed, sender, receiver, tick) and `stream`."""
+    return stream_uniforms(message_keys(seed, sender, receiver, tick), stream)
+
+
+def stream_gaussians(keys: U64, first_stream: int) -> F64:
     """Standard Gaussians, one per message: Irwin–Hall, Σ of the uniforms of streams first_stream …
     first_stream + 11, added in stream order, minus 6."""
-    total = uniforms(seed, sender, receiver, tick, first_stream)
+    total = stream_uniforms(keys, first_stream)
     for term in range(1, IRWIN_HALL_TERMS):
-        total = total + uniforms(seed, sender, receiver, tick, first_stream + term)
+        total = total + stream_uniforms(keys, first_stream + term)
     out: F64 = total - 6.0
     return out
+
+
+def gaussians(seed: int, sender: I64, receiver: I64, tick: I64, first_stream: int) -> F64:
+    """Standard Gaussians, one per message of keys (seed, sender, receiver, tick) (`stream_gaussians`)."""
+    return stream_gaussians(message_keys(seed, sender, receiver, tick), first_stream)
 
 
 # -- the per-message draws ----------------------------------------------------------------------
@@ -251,33 +265,34 @@ def transmit(
     receiver = np.asarray(receiver, dtype=np.int64)
     tick = np.asarray(tick, dtype=np.int64)
     m = len(sender)
+    keys = message_keys(seed, sender, receiver, tick)
     received = np.ones(m, dtype=np.bool_)
     if comm.range is not None or comm.loss > 0 or comm.loss_ratio > 0:
         d = link_distance(sender_pos, receiver_pos)
         if comm.range is not None:
             received &= d <= comm.range
         if comm.loss > 0 or comm.loss_ratio > 0:
-            u = uniforms(seed, sender, receiver, tick, STREAM_LOSS)
+            u = stream_uniforms(keys, STREAM_LOSS)
             received &= ~(u < loss_probability(comm, d))
     arrival = tick.copy()
     if comm.delay > 0 or comm.delay_jitter > 0:
         delay = np.full(m, comm.delay)
         if comm.delay_jitter > 0:
-            u = uniforms(seed, sender, receiver, tick, STREAM_DELAY)
+            u = stream_uniforms(keys, STREAM_DELAY)
             delay = np.maximum(0.0, comm.delay + comm.delay_jitter * (2.0 * u - 1.0))
         arrival = tick + np.rint(delay / dt).astype(np.int64)
-    pos = _noisy(sender_pos, comm.noise, seed, sender, receiver, tick, STREAM_POSITION_NOISE)
-    vel = _noisy(sender_vel, comm.velocity_noise, seed, sender, receiver, tick, STREAM_VELOCITY_NOISE)
+    pos = _noisy(sender_pos, comm.noise, keys, STREAM_POSITION_NOISE)
+    vel = _noisy(sender_vel, comm.velocity_noise, keys, STREAM_VELOCITY_NOISE)
     return Transmission(received, arrival, pos, vel)
 
 
-def _noisy(x: F64, sigma: float, seed: int, sender: I64, receiver: I64, tick: I64, first: int) -> F64:
+def _noisy(x: F64, sigma: float, keys: U64, first: int) -> F64:
     """x (M, 3) plus σ·z per component (z standard Gaussian, streams first + 12c …); x if σ = 0."""
     if sigma == 0:
         return np.array(x, dtype=np.float64, copy=True).reshape(-1, 3)
     out = np.empty((len(x), 3))
     for c in range(3):
-        z = gaussians(seed, sender, receiver, tick, first + IRWIN_HALL_TERMS * c)
+        z = stream_gaussians(keys, first + IRWIN_HALL_TERMS * c)
         out[:, c] = x[:, c] + sigma * z
     return out
 
