@@ -1,0 +1,473 @@
+"""The sweep file and its resolved plan: every (scene, seed, grid point) run, validated before any runs.
+
+Sweep file (TOML; paths relative to the file)::
+
+    description = "..."                      # optional
+    scenarios = ["../paper-*.toml", "x.toml"]  # scenario files or globs (sorted; a glob must match)
+    battery = { count = 50, seed = 7 }       # optional: generated encounters (zenswarm.battery)
+    seeds = [0, 1, 2]                        # run seeds, default [0]
+    runtime = "engine"                       # engine (default) | launch (zenswarm launch per run)
+    mode = "lockstep"                        # launch only: lockstep (default) | realtime
+    rate = 1.0                               # launch only, realtime: sim seconds per wall second
+    [params]                                 # optional overrides for every run (a --params table)
+    t_max = 60.0
+    [grid]                                   # at least one key, each a non-empty list of values
+    "avoidance" = ["paper", "vo"]            # the rule: its own parameters are kept if it is the
+                                             # scene's rule, else that rule's defaults
+    w1 = [200.0, 427.0]                      # any key of Params (model.md §7)
+    "avoidance.m_on" = [0.5, 2.0]            # a parameter of the avoidance rule (dotted)
+    delay = [0.0, 0.5]                       # a field of zenswarm.comm.CommParams: a [comm] override
+
+A run's parameters are the scene's own, then `[params]`, then the grid point, applied as one
+`--params` table (`Run.overrides`), so `zenswarm launch --params` of that table flies the same
+parameters. A dotted key that is not a parameter of the rule a run flies (`avoidance.m_on` with
+`vo`) does not apply to that run: its value is recorded as empty, and the points that differ only
+in it are one run. The run seed is recorded per row and passed to the run as the scenario's
+`seed` (the engine is deterministic and does not read it; the comm model will); a battery scene
+also records its own `scene_seed` (`zenswarm.battery.scene_seed`), a file its `seed`.
+
+A run is identified by (scenario, seed, grid values): `Run.key`, which `results.csv` repeats.
+Every error is a `SweepError` whose one-line message names the file and the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import glob
+import importlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+from zenswarm.avoidance import RuleError, resolve
+from zenswarm.battery import generate_battery
+from zenswarm.params import PARAM_NAMES, Params, ParamsError, merge_tables
+from zenswarm.scenario import Scenario, ScenarioError, load_scenario
+
+Runtime = Literal["engine", "launch"]
+Mode = Literal["lockstep", "realtime"]
+Value = str | int | float | bool
+
+
+class SweepError(ValueError):
+    """A sweep file is malformed or names something that does not exist (a one-line message)."""
+
+
+class BatterySpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    count: Annotated[int, msgspec.Meta(ge=1)]
+    seed: Annotated[int, msgspec.Meta(ge=0)]
+
+
+class SweepFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    grid: dict[str, Any]
+    scenarios: list[str] = msgspec.field(default_factory=list)
+    battery: BatterySpec | None = None
+    seeds: Annotated[list[Annotated[int, msgspec.Meta(ge=0)]], msgspec.Meta(min_length=1)] = msgspec.field(
+        default_factory=lambda: [0]
+    )
+    runtime: Runtime = "engine"
+    mode: Mode | None = None
+    rate: Annotated[float, msgspec.Meta(gt=0)] | None = None
+    params: dict[str, Any] = msgspec.field(default_factory=dict)
+    description: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Scene:
+    """One scenario of the sweep, as loaded (its own parameters, before `[params]` and the grid)."""
+
+    name: str
+    source: str
+    """The file as the sweep names it (relative to the sweep file), or `battery seed S scene I`."""
+    scene_seed: int | None
+    """A battery scene's `scene_seed(S, I)`; a file's own `seed`."""
+    scenario: Scenario
+    toml: str
+    """The scenario's TOML text (what a launch flies)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Run:
+    """One run of the plan: a scene with a seed and a grid point."""
+
+    scene: Scene
+    seed: int
+    values: dict[str, Value | None]
+    """Grid key → value (None: a dotted key that does not apply to the rule this run flies)."""
+    overrides: dict[str, Any]
+    """The `--params` table applied over the scene's own parameters (`[params]` and the point)."""
+    comm: dict[str, Any]
+    """The `[comm]` overrides of the point (see `apply_comm`)."""
+    scenario: Scenario
+    """The scene with `params` and seed applied: what the engine flies."""
+
+    @property
+    def key(self) -> tuple[str, ...]:
+        return run_key(self.scene.name, self.seed, [self.values[k] for k in self.values])
+
+
+@dataclass(frozen=True, slots=True)
+class Plan:
+    path: Path
+    file: SweepFile
+    keys: tuple[str, ...]
+    grid: dict[str, list[Value]]
+    """Each grid key's values, normalised to the parameter's type (200 → 200.0 for a float)."""
+    scenes: tuple[Scene, ...]
+    runs: tuple[Run, ...]
+    points: int
+    """Size of the grid (product of the value counts), before dropping keys that do not apply."""
+
+    @property
+    def mode(self) -> Mode:
+        return self.file.mode or "lockstep"
+
+    def describe(self) -> dict[str, Any]:
+        """The resolved plan, JSON-ready (DIR/sweep.json)."""
+        f = self.file
+        return {
+            "sweep": str(self.path),
+            "description": f.description,
+            "runtime": f.runtime,
+            "mode": self.mode if f.runtime == "launch" else None,
+            "rate": f.rate,
+            "seeds": f.seeds,
+            "battery": None if f.battery is None else msgspec.to_builtins(f.battery),
+            "params": f.params,
+            "grid": self.grid,
+            "grid_points": self.points,
+            "scenes": [
+                {
+                    "name": s.name,
+                    "source": s.source,
+                    "scene_seed": s.scene_seed,
+                    "n_uavs": len(s.scenario.uavs),
+                    "t_max_s": s.scenario.params.t_max,
+                    "rule": s.scenario.params.avoidance.rule,
+                }
+                for s in self.scenes
+            ],
+            "runs": [
+                {
+                    "scenario": r.scene.name,
+                    "seed": r.seed,
+                    "values": r.values,
+                    "overrides": r.overrides,
+                    "comm": r.comm,
+                }
+                for r in self.runs
+            ],
+        }
+
+
+def format_value(value: Value | None) -> str:
+    """A grid value or metric as results.csv writes it (floats as their shortest repr; None empty)."""
+    if value is None:
+        return ""
+    return repr(value) if isinstance(value, float) else str(value)
+
+
+def run_key(scenario: str, seed: int | str, values: list[Value | None] | list[str]) -> tuple[str, ...]:
+    """The identity of a run: scenario, seed and the grid values, as strings of results.csv."""
+    return (scenario, str(seed), *(v if isinstance(v, str) else format_value(v) for v in values))
+
+
+# --- the comm seam ---------------------------------------------------------------------------------
+
+COMM_KEYS: tuple[str, ...] = (
+    "delay",
+    "delay_jitter",
+    "loss",
+    "loss_ratio",
+    "loss_distance",
+    "range",
+    "noise",
+    "velocity_noise",
+    "period",
+    "prediction",
+    "timeout",
+)
+"""The fields `zenswarm.comm.CommParams` is being built with (branch `comm`): grid keys that are
+recognised as comm keys, and refused with a clear message, while that module is not here."""
+
+
+def apply_comm(scenario: Scenario | None, table: dict[str, Any], source: str) -> Scenario | None:
+    """THE seam for comm keys: `scenario` with `table` as its `[comm]` overrides.
+
+    With `scenario=None` only the keys are checked. Grid keys are comm keys when they name a field of
+    `zenswarm.comm.CommParams` (or, while that module is absent, of `COMM_KEYS`). Until the comm
+    model is wired here, a non-empty table is an error; to wire it, validate `table` over the
+    scenario's own comm parameters, return the scenario with them, and (in `execute`) fly such
+    runs through `simulate` if the batched engine does not model communication, and write a
+    `[comm]` table into the scenario file of a launch (`execute.launch_files`).
+    """
+    if not table:
+        return scenario
+    names = ", ".join(sorted(table))
+    try:
+        importlib.import_module("zenswarm.comm")
+    except ModuleNotFoundError:
+        raise SweepError(
+            f"{source}: comm keys need zenswarm.comm ({names}); this build has no communication model"
+        ) from None
+    raise SweepError(
+        f"{source}: comm keys ({names}): zenswarm.comm exists but the sweep does not pass [comm] "
+        "overrides yet (wire zenswarm.sweep.plan.apply_comm)"
+    )
+
+
+def comm_keys() -> frozenset[str]:
+    """The grid keys `apply_comm` takes: `CommParams`' fields, or `COMM_KEYS` before it exists."""
+    try:
+        comm = importlib.import_module("zenswarm.comm")
+    except ModuleNotFoundError:
+        return frozenset(COMM_KEYS)
+    return frozenset(f.name for f in msgspec.structs.fields(comm.CommParams))
+
+
+# --- loading ---------------------------------------------------------------------------------------
+
+
+def load_sweep(path: str | Path) -> Plan:
+    """Read, validate and resolve a sweep file; raises `SweepError` (one line, naming file and field)."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise SweepError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise SweepError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        doc = msgspec.toml.decode(raw, type=SweepFile)
+    except msgspec.ValidationError as exc:
+        raise SweepError(f"{path}: {_field_message(exc)}") from None
+    except msgspec.DecodeError as exc:
+        raise SweepError(f"{path}: not valid TOML ({_one_line(exc)})") from None
+    return resolve_plan(doc, path)
+
+
+def resolve_plan(doc: SweepFile, path: Path) -> Plan:
+    """The plan of a decoded sweep file (`path` locates its relative scenario paths and names errors)."""
+
+    def fail(field: str, problem: str) -> SweepError:
+        return SweepError(f"{path}: field `{field}`: {problem}")
+
+    if doc.runtime != "launch":
+        for key in ("mode", "rate"):
+            if getattr(doc, key) is not None:
+                raise fail(key, 'only with runtime = "launch"')
+    if doc.rate is not None and doc.mode != "realtime":
+        raise fail("rate", 'only with mode = "realtime"')
+    if len(set(doc.seeds)) != len(doc.seeds):
+        raise fail("seeds", f"duplicate seeds in {doc.seeds}")
+    scenes = _scenes(doc, path, fail)
+    try:
+        Params().with_overrides(doc.params, source="")
+    except ParamsError as exc:
+        raise SweepError(f"{path}: field `params`{_one_line(exc)}") from None
+    grid = _grid(doc, path, fail)
+    keys = tuple(grid)
+    runs: list[Run] = []
+    seen: set[tuple[str, ...]] = set()
+    points = _product([grid[k] for k in keys])
+    comm = comm_keys()
+    for scene in scenes:
+        base = scene.scenario.params.with_overrides(doc.params, source=f"{path}: params")
+        for point in points:
+            values = dict(zip(keys, point, strict=True))
+            table, applied, comm_table = _point_table(values, base, comm)
+            where = f"{path}: {scene.name} at " + ", ".join(
+                f"{k} = {format_value(v)}" for k, v in applied.items()
+            )
+            overrides = merge_tables(doc.params, table)
+            try:
+                params = scene.scenario.params.with_overrides(overrides, source=where)
+            except ParamsError as exc:
+                raise SweepError(_one_line(exc)) from None
+            scenario = apply_comm(scene.scenario.with_params(params), comm_table, where)
+            assert scenario is not None
+            for seed in doc.seeds:
+                run = Run(
+                    scene=scene,
+                    seed=seed,
+                    values=applied,
+                    overrides=overrides,
+                    comm=comm_table,
+                    scenario=dataclasses.replace(scenario, seed=seed),
+                )
+                if run.key not in seen:
+                    seen.add(run.key)
+                    runs.append(run)
+    return Plan(path, doc, keys, grid, tuple(scenes), tuple(runs), len(points))
+
+
+def _scenes(doc: SweepFile, path: Path, fail: Any) -> list[Scene]:
+    if not doc.scenarios and doc.battery is None:
+        raise fail("scenarios", "no scenes: give scenario files or a battery")
+    scenes: list[Scene] = []
+    for n, pattern in enumerate(doc.scenarios):
+        field = f"scenarios[{n}]"
+        full = path.parent / pattern
+        if glob.has_magic(pattern):
+            matches = sorted(Path(p) for p in glob.glob(str(full)))
+            if not matches:
+                raise fail(field, f"{pattern!r} matches no file")
+        elif not full.is_file():
+            raise fail(field, f"{pattern!r}: no such file ({full})")
+        else:
+            matches = [full]
+        for file in matches:
+            try:
+                sc = load_scenario(file)
+            except ScenarioError as exc:
+                raise SweepError(f"{path}: field `{field}`: {_one_line(exc)}") from None
+            shown = Path(pattern).parent / file.name if glob.has_magic(pattern) else Path(pattern)
+            scenes.append(Scene(sc.name, shown.as_posix(), sc.seed, sc, file.read_text(encoding="utf-8")))
+    if doc.battery is not None:
+        for index, enc in enumerate(generate_battery(doc.battery.count, doc.battery.seed)):
+            source = f"battery seed {doc.battery.seed} scene {index}"
+            scenes.append(Scene(enc.name, source, enc.seed, enc.scenario, enc.toml))
+    names: dict[str, str] = {}
+    for s in scenes:
+        if s.name in names:
+            raise fail("scenarios", f"two scenes are named {s.name!r} ({names[s.name]} and {s.source})")
+        names[s.name] = s.source
+    return scenes
+
+
+def _grid(doc: SweepFile, path: Path, fail: Any) -> dict[str, list[Value]]:
+    """Each key checked (a Params key, `avoidance.<rule parameter>` or a comm key) and its values
+    validated one by one and normalised to the parameter's type."""
+    if not doc.grid:
+        raise fail("grid", "empty: give at least one key with a list of values")
+    comm = comm_keys()
+    rules = _rules_flown(doc)
+    grid: dict[str, list[Value]] = {}
+    for key, raw in doc.grid.items():
+        field = f"grid.{key}"
+        if not isinstance(raw, list):
+            raise fail(field, f"must be a list of values, got {type(raw).__name__}")
+        if not raw:
+            raise fail(field, "empty list: give at least one value")
+        values: list[Value] = []
+        for i, value in enumerate(raw):
+            if isinstance(value, dict | list) or not isinstance(value, Value):
+                raise fail(f"{field}[{i}]", f"must be a number, string or boolean, got {value!r}")
+            if isinstance(value, float) and not math.isfinite(value):
+                raise fail(f"{field}[{i}]", f"must be finite, got {value!r}")
+            values.append(_checked(key, value, rules, comm, lambda p, f=f"{field}[{i}]": fail(f, p)))
+        if len({format_value(v) for v in values}) != len(values):
+            raise fail(field, f"duplicate values in {raw}")
+        grid[key] = values
+    return grid
+
+
+def _checked(key: str, value: Value, rules: set[str], comm: frozenset[str], fail: Any) -> Value:
+    """`value` validated for `key` and converted to its parameter's type."""
+    if key == "avoidance":
+        if not isinstance(value, str):
+            raise fail(f"an avoidance rule name, got {value!r}")
+        try:
+            p = Params().with_overrides({"avoidance": value}, source="")
+        except ParamsError as exc:
+            raise fail(_one_line(exc).lstrip(": ")) from None
+        rule: str = p.avoidance.rule
+        return rule
+    if key.startswith("avoidance."):
+        name = key.removeprefix("avoidance.")
+        owners = [r for r in sorted(rules) if name in _rule_fields(r)]
+        if not owners or name == "rule":
+            flown = ", ".join(sorted(rules))
+            raise fail(f"`{name}` is not a parameter of the avoidance rules this sweep flies ({flown})")
+        try:
+            p = Params().with_overrides({"avoidance": {"rule": owners[0], name: value}}, source="")
+        except ParamsError as exc:
+            raise fail(_one_line(exc).lstrip(": ")) from None
+        converted: Value = getattr(p.avoidance, name)
+        return converted
+    if key in PARAM_NAMES:
+        try:
+            p = Params().with_overrides({key: value}, source="")
+        except ParamsError as exc:
+            raise fail(_one_line(exc).lstrip(": ")) from None
+        converted = getattr(p, key)
+        return converted
+    if key in comm:
+        return value  # validated by apply_comm, per run
+    raise fail("not a parameter (model.md §7, `avoidance.<rule parameter>`) nor a comm key")
+
+
+def _rules_flown(doc: SweepFile) -> set[str]:
+    """Every rule a run of this sweep may fly: the grid's, the `[params]`' and the shipped ones
+    (the scenes' own rules are among these or plug-ins, whose parameters are checked per run)."""
+    from zenswarm.avoidance import BUILTIN
+
+    rules = set(BUILTIN)
+    for value in doc.grid.get("avoidance", []) if isinstance(doc.grid.get("avoidance"), list) else []:
+        if isinstance(value, str):
+            rules.add(value)
+    own = doc.params.get("avoidance")
+    if isinstance(own, str):
+        rules.add(own)
+    elif isinstance(own, dict) and isinstance(own.get("rule"), str):
+        rules.add(own["rule"])
+    return rules
+
+
+def _rule_fields(rule: str) -> frozenset[str]:
+    try:
+        return frozenset(f.name for f in msgspec.structs.fields(resolve(rule).params))
+    except RuleError:
+        return frozenset()
+
+
+def _point_table(
+    values: dict[str, Value], base: Params, comm: frozenset[str]
+) -> tuple[dict[str, Any], dict[str, Value | None], dict[str, Any]]:
+    """A grid point as (params table, the values that apply, comm table) for a scene whose
+    parameters (with `[params]`) are `base`."""
+    table: dict[str, Any] = {}
+    comm_table: dict[str, Any] = {}
+    for key, value in values.items():
+        if key in comm and key not in PARAM_NAMES:
+            comm_table[key] = value
+        elif "." not in key and key != "avoidance":
+            table[key] = value
+    rule = str(values.get("avoidance", base.avoidance.rule))
+    fields = _rule_fields(rule)
+    applied: dict[str, Value | None] = {}
+    rule_table: dict[str, Any] = {}
+    for key, value in values.items():
+        name = key.removeprefix("avoidance.")
+        if key.startswith("avoidance.") and name not in fields:
+            applied[key] = None
+            continue
+        applied[key] = value
+        if key.startswith("avoidance."):
+            rule_table[name] = value
+    if "avoidance" in values or rule_table:
+        table["avoidance"] = {"rule": rule, **rule_table}
+    return table, applied, comm_table
+
+
+def _product(lists: list[list[Value]]) -> list[tuple[Value, ...]]:
+    out: list[tuple[Value, ...]] = [()]
+    for values in lists:
+        out = [(*head, v) for head in out for v in values]
+    return out
+
+
+def _field_message(exc: msgspec.ValidationError) -> str:
+    text = _one_line(exc)
+    if " - at `$" in text:
+        what, where = text.rsplit(" - at `$", 1)
+        field = where.rstrip("`").lstrip(".")
+        return f"field `{field}`: {what}" if field else what
+    return text
+
+
+def _one_line(exc: Exception) -> str:
+    return " ".join(str(exc).split())
