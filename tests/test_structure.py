@@ -94,6 +94,10 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.optimize.runner",
             "zenswarm.optimize.convergence",
             "zenswarm.optimize.evaluation",
+            "zenswarm.sweep",
+            "zenswarm.sweep.plan",
+            "zenswarm.sweep.execute",
+            "zenswarm.sweep.figures",
         ],
     ),
     (
@@ -111,6 +115,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.commands.optimize",
             "zenswarm.commands.evaluate",
             "zenswarm.commands.check_rule",
+            "zenswarm.commands.sweep",
             "zenswarm.conformance",
             "zenswarm.launch",
             "zenswarm.launch.supervisor",
@@ -121,7 +126,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
 # third-party package → the only modules that may import it (at any depth)
 RESTRICTED = {
     "zenoh": {"zenswarm.bus"},
-    "matplotlib": {"zenswarm.analysis.plots", "zenswarm.optimize.convergence"},
+    "matplotlib": {"zenswarm.analysis.plots", "zenswarm.optimize.convergence", "zenswarm.sweep.figures"},
 }
 PURE = ["zenswarm.model", "zenswarm.params", "zenswarm.scenario", "zenswarm.engine", "zenswarm.trajectory"]
 HEAVY = ["zenoh", "asyncio", "matplotlib", "cma", "tqdm"]

@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "launch": "zenswarm.commands.launch",
     "report": "zenswarm.commands.report",
     "check-rule": "zenswarm.commands.check_rule",
+    "sweep": "zenswarm.commands.sweep",
 }
 
 
