@@ -111,11 +111,20 @@ def _by_key(rows: Sequence[Row], key: str, labels: list[str], path: Path) -> Non
             jitter = [(i % 7 - 3) * 0.025 for i in range(len(vs))]
             ax.scatter([x + j for j in jitter], vs, s=9, color="tab:blue", alpha=0.45, zorder=3, lw=0)
         med = [(x, statistics.median(vs)) for x, vs in zip(xs, values, strict=True) if vs]
+        numeric = all(_num(lab) is not None for lab in labels)  # no line between categories
         if med:
-            ax.plot(*zip(*med, strict=True), "o-", color="tab:blue", lw=2, ms=6, label="median", zorder=4)
+            ax.plot(
+                *zip(*med, strict=True),
+                "o-" if numeric else "o",
+                color="tab:blue",
+                lw=2,
+                ms=6,
+                label="median",
+                zorder=4,
+            )
         _d0_line(ax, d0s)
         ax.set_ylabel(ylabel)
-        ax.set_title(ylabel.split(" [")[0].split(",")[0])
+        ax.set_title(ylabel.split(" [")[0])
         ax.legend(loc="best", fontsize=8)
     share = []
     for g in groups:
@@ -186,10 +195,10 @@ def _heatmap(
             vmin=float(finite.min()) if finite.size else 0.0, vmax=float(finite.max()) if finite.size else 1.0
         )
     im = left.imshow(dist, cmap="RdYlGn", norm=norm, aspect="auto", origin="lower")
-    d0_text = f" (d0 = {d0s[0]:g} m: white)" if isinstance(norm, TwoSlopeNorm) else ""
-    fig.colorbar(im, ax=left, label=f"median min inter-swarm distance [m]{d0_text}")
+    d0_text = f"\n(d0 = {d0s[0]:g} m: the colour scale's centre)" if isinstance(norm, TwoSlopeNorm) else ""
+    fig.colorbar(im, ax=left, label="distance [m]")
     im2 = right.imshow(share, cmap="Reds", vmin=0.0, vmax=1.0, aspect="auto", origin="lower")
-    fig.colorbar(im2, ax=right, label="share of runs with inter-swarm violations")
+    fig.colorbar(im2, ax=right, label="share of runs")
     for i in range(len(b_labels)):
         for j in range(len(a_labels)):
             if np.isfinite(dist[i, j]):
@@ -198,7 +207,11 @@ def _heatmap(
                 k, n = counts[(i, j)]
                 colour = "white" if share[i, j] > 0.6 else "black"
                 right.text(j, i, f"{k}/{n}", ha="center", va="center", fontsize=9, color=colour)
-    for ax, title in ((left, "median min inter-swarm distance"), (right, "violating runs")):
+    titles = (
+        f"median min inter-swarm distance{d0_text}",
+        "runs with inter-swarm violations (some pair < d0)",
+    )
+    for ax, title in zip((left, right), titles, strict=True):
         ax.set_xticks(range(len(a_labels)), a_labels)
         ax.set_yticks(range(len(b_labels)), b_labels)
         ax.set_xlabel(a)
