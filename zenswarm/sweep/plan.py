@@ -36,6 +36,7 @@ import dataclasses
 import glob
 import importlib
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -339,7 +340,7 @@ def _scenes(doc: SweepFile, path: Path, fail: Any) -> list[Scene]:
 
 
 def _grid(doc: SweepFile, path: Path, fail: Any) -> dict[str, list[Value]]:
-    """Each key checked (a Params key, `avoidance.<rule parameter>` or a comm key) and its values
+    """Each key checked (a Params key, `avoidance.<rule parameter>` or a comm key), then its values
     validated one by one and normalised to the parameter's type."""
     if not doc.grid:
         raise fail("grid", "empty: give at least one key with a list of values")
@@ -348,6 +349,9 @@ def _grid(doc: SweepFile, path: Path, fail: Any) -> dict[str, list[Value]]:
     grid: dict[str, list[Value]] = {}
     for key, raw in doc.grid.items():
         field = f"grid.{key}"
+        problem = _key_problem(key, rules, comm)
+        if problem:
+            raise fail(field, problem)
         if not isinstance(raw, list):
             raise fail(field, f"must be a list of values, got {type(raw).__name__}")
         if not raw:
@@ -358,46 +362,48 @@ def _grid(doc: SweepFile, path: Path, fail: Any) -> dict[str, list[Value]]:
                 raise fail(f"{field}[{i}]", f"must be a number, string or boolean, got {value!r}")
             if isinstance(value, float) and not math.isfinite(value):
                 raise fail(f"{field}[{i}]", f"must be finite, got {value!r}")
-            values.append(_checked(key, value, rules, comm, lambda p, f=f"{field}[{i}]": fail(f, p)))
+            try:
+                values.append(_converted(key, value, rules, comm))
+            except ParamsError as exc:
+                raise fail(f"{field}[{i}]", _one_line(exc).lstrip(": ")) from None
         if len({format_value(v) for v in values}) != len(values):
             raise fail(field, f"duplicate values in {raw}")
         grid[key] = values
     return grid
 
 
-def _checked(key: str, value: Value, rules: set[str], comm: frozenset[str], fail: Any) -> Value:
-    """`value` validated for `key` and converted to its parameter's type."""
+def _key_problem(key: str, rules: set[str], comm: frozenset[str]) -> str | None:
+    """Why `key` cannot be a grid key, or None."""
+    if key == "avoidance" or key in PARAM_NAMES or key in comm:
+        return None
+    if key.startswith("avoidance."):
+        name = key.removeprefix("avoidance.")
+        if name != "rule" and any(name in _rule_fields(r) for r in rules):
+            return None
+        flown = ", ".join(sorted(rules))
+        return f"`{name}` is not a parameter of the avoidance rules this sweep may fly ({flown})"
+    if "." in key:
+        return "only the `avoidance` table has dotted keys (`avoidance.<rule parameter>`)"
+    return "not a parameter (model.md §7, or `avoidance.<rule parameter>`) nor a comm key"
+
+
+def _converted(key: str, value: Value, rules: set[str], comm: frozenset[str]) -> Value:
+    """`value` validated for `key` and converted to its parameter's type; raises ParamsError."""
     if key == "avoidance":
         if not isinstance(value, str):
-            raise fail(f"an avoidance rule name, got {value!r}")
-        try:
-            p = Params().with_overrides({"avoidance": value}, source="")
-        except ParamsError as exc:
-            raise fail(_one_line(exc).lstrip(": ")) from None
-        rule: str = p.avoidance.rule
+            raise ParamsError(f"an avoidance rule name, got {value!r}")
+        rule: str = Params().with_overrides({"avoidance": value}, source="").avoidance.rule
         return rule
     if key.startswith("avoidance."):
         name = key.removeprefix("avoidance.")
-        owners = [r for r in sorted(rules) if name in _rule_fields(r)]
-        if not owners or name == "rule":
-            flown = ", ".join(sorted(rules))
-            raise fail(f"`{name}` is not a parameter of the avoidance rules this sweep flies ({flown})")
-        try:
-            p = Params().with_overrides({"avoidance": {"rule": owners[0], name: value}}, source="")
-        except ParamsError as exc:
-            raise fail(_one_line(exc).lstrip(": ")) from None
+        owner = next(r for r in sorted(rules) if name in _rule_fields(r))
+        p = Params().with_overrides({"avoidance": {"rule": owner, name: value}}, source="")
         converted: Value = getattr(p.avoidance, name)
         return converted
     if key in PARAM_NAMES:
-        try:
-            p = Params().with_overrides({key: value}, source="")
-        except ParamsError as exc:
-            raise fail(_one_line(exc).lstrip(": ")) from None
-        converted = getattr(p, key)
+        converted = getattr(Params().with_overrides({key: value}, source=""), key)
         return converted
-    if key in comm:
-        return value  # validated by apply_comm, per run
-    raise fail("not a parameter (model.md §7, `avoidance.<rule parameter>`) nor a comm key")
+    return value  # a comm key: validated by apply_comm, per run
 
 
 def _rules_flown(doc: SweepFile) -> set[str]:
@@ -462,11 +468,14 @@ def _product(lists: list[list[Value]]) -> list[tuple[Value, ...]]:
 
 def _field_message(exc: msgspec.ValidationError) -> str:
     text = _one_line(exc)
-    if " - at `$" in text:
-        what, where = text.rsplit(" - at `$", 1)
-        field = where.rstrip("`").lstrip(".")
-        return f"field `{field}`: {what}" if field else what
-    return text
+    what, where = text.rsplit(" - at `$", 1) if " - at `$" in text else (text, "")
+    field = where.rstrip("`").lstrip(".")
+    unknown = re.fullmatch(r"Object contains unknown field `([^`]+)`", what)
+    if unknown is not None:
+        inside = SweepFile if not field else BatterySpec if field == "battery" else None
+        known = "" if inside is None else f" (known: {', '.join(sorted(inside.__struct_fields__))})"
+        return f"field `{'.'.join(filter(None, (field, unknown.group(1))))}`: unknown field{known}"
+    return f"field `{field}`: {what}" if field else what
 
 
 def _one_line(exc: Exception) -> str:
