@@ -13,7 +13,8 @@ from tests.helpers import SCENARIOS
 from zenswarm.analysis.metrics import run_metrics
 from zenswarm.cli import main
 from zenswarm.engine import simulate
-from zenswarm.sweep.execute import PREFIX, Outcome, Progress, execute, make_tasks, metric_cells
+from zenswarm.optimize.batch import end_step
+from zenswarm.sweep.execute import PREFIX, Outcome, Progress, execute, make_tasks, metric_cells, samples
 from zenswarm.sweep.plan import Plan, SweepError, load_sweep
 
 
@@ -111,6 +112,24 @@ k = [10.0, 20.0]
             k: v for k, v in ref.items() if k != "engine"
         }
         assert (row["engine"], ref["engine"]) == ("numpy-batch", "numpy")
+
+
+def test_tasks_are_equal_stacks_one_per_worker_unless_memory_caps_them(tmp_path):
+    plan = load_sweep(
+        _write(tmp_path, f"scenarios = ['{_rel(tmp_path, 'paper-?.toml')}']\n[grid]\nk = [1.0, 2.0, 3.0]\n")
+    )
+    assert len(plan.runs) == 12  # one stack group: k is a per-row gain
+    work = {id(r): samples(r.scenario) for r in plan.runs}
+    two = make_tasks(plan.runs, workers=2)
+    assert len(two) == 2
+    sizes = [sum(work[id(r)] for r in t) for t in two]
+    assert max(sizes) / min(sizes) < 1.25
+    capped = make_tasks(plan.runs, workers=2, max_samples=40_000)
+    assert len(capped) > 2
+    for t in capped:
+        longest = max(end_step(r.scenario.params.t_max, r.scenario.params.dt) + 1 for r in t)
+        assert sum(len(r.scenario.uavs) for r in t) * longest <= 40_000 or len(t) == 1
+    assert sorted(id(r) for t in capped for r in t) == sorted(work)
 
 
 def test_a_rerun_flies_only_the_missing_rows(tmp_path):

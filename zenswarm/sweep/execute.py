@@ -10,8 +10,9 @@ A rerun skips every run whose (scenario, seed, grid values) already has a row (`
 
 `runtime = "engine"`: the pending runs are grouped by `batch.structure_key` (runs whose parameters
 differ only in per-row gains, w1..w4, k, the rule's `row_gains`, and in t_max share a group), and
-each group is cut into tasks of similar run length, at most `MAX_TASK_SAMPLES` UAV-samples each
-(memory: the stack's trajectory arrays), sized so that every worker gets several. A task is one
+each group, sorted by run length, is cut into tasks of equal work, a multiple of the worker count
+of them and at most `MAX_TASK_SAMPLES` UAV-samples each (memory: the stack's trajectory arrays),
+so a small sweep flies one large stack per worker (`make_tasks`). A task is one
 stacked fleet (`batch.run_blocks`: bit-equal to `simulate` of each run) flown and scored in a worker
 of a spawn-context process pool, largest tasks first.
 
@@ -22,9 +23,11 @@ of a spawn-context process pool, largest tasks first.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
+import math
 import os
 import subprocess
 import sys
@@ -37,6 +40,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import msgspec
+import numpy as np
 
 from zenswarm.optimize.batch import BatchStats, end_step, run_blocks, structure_key
 from zenswarm.scenario import Scenario
@@ -48,8 +52,6 @@ LAUNCH_DIR = "launch"
 PREFIX = ("scenario", "source", "scene_seed", "seed")
 MAX_TASK_SAMPLES = 3_000_000
 """Cap on a task's stack, UAVs × samples (its position and velocity arrays: 48 B per UAV-sample)."""
-MIN_TASK_SAMPLES = 400_000
-"""Tasks are not cut smaller than this (about 260 UAVs of a 150 s run) unless the sweep is small."""
 LOG_EVERY_S = 10.0
 
 Row = dict[str, str]
@@ -188,15 +190,16 @@ def samples(sc: Scenario) -> int:
     return len(sc.uavs) * (end_step(sc.params.t_max, sc.params.dt) + 1)
 
 
-def make_tasks(
-    runs: Sequence[Run],
-    workers: int,
-    max_samples: int = MAX_TASK_SAMPLES,
-    min_samples: int = MIN_TASK_SAMPLES,
-) -> list[list[Run]]:
-    """Runs cut into stackable tasks (see the module docstring), largest first."""
+def make_tasks(runs: Sequence[Run], workers: int, max_samples: int = MAX_TASK_SAMPLES) -> list[list[Run]]:
+    """Runs cut into stackable tasks (see the module docstring), largest first.
+
+    The work (UAV-samples) is cut into a multiple of `workers` parts of at most `max_samples`: one
+    stack per worker for a small sweep (the larger a stack, the faster per agent-step). Each group of
+    stackable runs, sorted by run length, gets its share of parts as contiguous slices of equal work.
+    """
     total = sum(samples(r.scenario) for r in runs)
-    target = max(min(total // max(3 * workers, 1), max_samples), min(min_samples, max_samples))
+    workers = max(workers, 1)
+    target = total / (workers * max(1, math.ceil(total / (workers * max_samples)))) if total else 1.0
     groups: dict[Any, list[Run]] = {}
     for r in runs:
         groups.setdefault(_group_key(r), []).append(r)
@@ -206,15 +209,19 @@ def make_tasks(
             tasks += [[r] for r in members]
             continue
         members = sorted(members, key=lambda r: end_step(r.scenario.params.t_max, r.scenario.params.dt))
+        work = sum(samples(r.scenario) for r in members)
+        parts = max(1, round(work / target))
         task: list[Run] = []
-        uavs = 0
+        made, done, uavs = 0, 0, 0
         for r in members:
             n, length = len(r.scenario.uavs), end_step(r.scenario.params.t_max, r.scenario.params.dt) + 1
-            if task and (uavs + n) * length > target:  # members are sorted: length is the stack's
+            part_end = work * (made + 1) / parts  # where the current part's share of the work ends
+            if task and (done + samples(r.scenario) / 2 > part_end or (uavs + n) * length > max_samples):
                 tasks.append(task)
-                task, uavs = [], 0
+                task, uavs, made = [], 0, made + 1
             task.append(r)
             uavs += n
+            done += samples(r.scenario)
         if task:
             tasks.append(task)
     tasks.sort(key=lambda t: -sum(samples(r.scenario) for r in t))
@@ -232,12 +239,16 @@ def _group_key(run: Run) -> Any:
 class TaskOutput:
     metrics: list[dict[str, Any]]
     stats: BatchStats = field(default_factory=BatchStats)
+    """The simulation's work and time (`run_blocks`)."""
+    cpu_s: float = 0.0
+    """CPU time of the whole task in its worker: simulation and metrics [s]."""
 
 
 def fly_task(scenarios: list[Scenario], stacked: bool = True) -> TaskOutput:
     """Fly scenarios (their params applied) as one stack, or one by one, and compute their metrics."""
     from zenswarm.analysis.metrics import run_metrics
 
+    c_task = time.process_time()
     stats = BatchStats()
     if stacked:
         trajectories = run_blocks([(sc, sc.params) for sc in scenarios], stats)
@@ -250,9 +261,13 @@ def fly_task(scenarios: list[Scenario], stacked: bool = True) -> TaskOutput:
         stats.add(BatchStats(0, steps, time.perf_counter() - t0, 0, time.process_time() - c0, 0))
     out = []
     for tr in trajectories:
+        # a stacked run's arrays are strided views of the stack's: the metrics read contiguous ones faster
+        tr = dataclasses.replace(
+            tr, position=np.ascontiguousarray(tr.position), velocity=np.ascontiguousarray(tr.velocity)
+        )
         m = run_metrics(tr)
         out.append({k: v for k, v in m.items() if not isinstance(v, dict)})
-    return TaskOutput(out, stats)
+    return TaskOutput(out, stats, time.process_time() - c_task)
 
 
 def _fly(args: tuple[list[Scenario], bool]) -> TaskOutput:
@@ -267,6 +282,8 @@ class Outcome:
     failed: int = 0
     wall_s: float = 0.0
     stats: BatchStats = field(default_factory=BatchStats)
+    cpu_s: float = 0.0
+    """Worker CPU time, simulation and metrics [s] (engine runtime)."""
     errors: list[str] = field(default_factory=list)
 
 
@@ -401,6 +418,7 @@ def execute(
                     results.append(r, m)
                 outcome.flown += len(task)
                 outcome.stats.add(output.stats)
+                outcome.cpu_s += output.cpu_s
                 progress.update(len(task))
 
             tasks = make_tasks(pending, workers)
