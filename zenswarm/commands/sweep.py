@@ -82,10 +82,15 @@ def run(args: argparse.Namespace) -> int:
         return _error(str(exc))
     except OSError as exc:
         return _error(f"cannot write {args.out}: {exc.strerror}")
-    rate = outcome.stats.agent_steps / outcome.wall_s if outcome.wall_s > 0 else 0.0
+    steps = outcome.stats.agent_steps
+    speed = (
+        f", {steps / outcome.wall_s / 1e6:.2f} M agent-steps/s"
+        if outcome.flown and outcome.wall_s > 0
+        else ""
+    )
     print(
-        f"flew {outcome.flown} runs in {outcome.wall_s:.1f} s ({outcome.stats.agent_steps:,} agent-steps, "
-        f"{rate / 1e6:.2f} M agent-steps/s); {outcome.skipped} already there; {outcome.failed} failed"
+        f"flew {outcome.flown} runs in {outcome.wall_s:.1f} s ({steps:,} agent-steps{speed}); "
+        f"{outcome.skipped} already there; {outcome.failed} failed"
     )
     print(_summary(rows))
     if not args.no_figures and rows:
