@@ -87,7 +87,7 @@ def measure(workers: int, values: int) -> dict[str, Any]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    parser.add_argument("--values", type=int, default=5, help="values per grid key (3 keys; default 5: 125 points, 500 runs)")
+    parser.add_argument("--values", type=int, default=5, help="values per grid key (3 keys; 5: 500 runs)")
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
