@@ -13,9 +13,8 @@ from tests.helpers import SCENARIOS
 from zenswarm.analysis.metrics import run_metrics
 from zenswarm.cli import main
 from zenswarm.engine import simulate
-from zenswarm.optimize.batch import end_step
 from zenswarm.sweep.execute import PREFIX, Outcome, Progress, execute, make_tasks, metric_cells, samples
-from zenswarm.sweep.plan import Plan, SweepError, load_sweep
+from zenswarm.sweep.plan import Plan, SweepError, format_value, load_sweep
 
 
 def _write(tmp_path: Path, body: str, name: str = "sweep.toml") -> Path:
@@ -127,7 +126,7 @@ def test_tasks_are_equal_stacks_one_per_worker_unless_memory_caps_them(tmp_path)
     capped = make_tasks(plan.runs, workers=2, max_samples=40_000)
     assert len(capped) > 2
     for t in capped:
-        longest = max(end_step(r.scenario.params.t_max, r.scenario.params.dt) + 1 for r in t)
+        longest = max(r.scenario.params.max_steps + 1 for r in t)
         assert sum(len(r.scenario.uavs) for r in t) * longest <= 40_000 or len(t) == 1
     assert sorted(id(r) for t in capped for r in t) == sorted(work)
 
@@ -232,12 +231,30 @@ def test_a_bad_sweep_file_is_one_line_naming_file_and_field(tmp_path, capsys, bo
     assert not (tmp_path / "out").exists()
 
 
-def test_comm_keys_are_a_clear_error_until_the_comm_model_is_here(tmp_path, capsys):
-    sweep = _write(tmp_path, f"scenarios = ['{_rel(tmp_path, 't1.toml')}']\n[grid]\ndelay = [0.0, 0.5]\n")
+def test_comm_keys_sweep_the_link_conditions_seeded_per_run(tmp_path):
+    sweep = _write(
+        tmp_path,
+        f"scenarios = ['{_rel(tmp_path, 't1.toml')}']\nseeds = [1, 2]\n[params]\nt_max = 45.0\n"
+        "[grid]\ndelay = [0.0, 1.0]\nloss = [0.2]\nnoise = [1.0]\n",
+    )
+    plan = load_sweep(sweep)
+    _, rows = _quiet(plan, tmp_path / "out", workers=2)
+    assert len(rows) == 4
+    by_key = {(r["seed"], r["delay"]): r for r in rows}
+    for run in plan.runs:  # each row is `simulate` of the scenario with those links and that seed
+        assert run.scenario.comm.delay == float(run.values["delay"])
+        expected = run_metrics(simulate(run.scenario))["min_inter_swarm_distance_m"]
+        got = by_key[(str(run.seed), format_value(run.values["delay"]))]["min_inter_swarm_distance_m"]
+        assert float(got) == expected
+    delayed = {by_key[(s, "1.0")]["min_inter_swarm_distance_m"] for s in ("1", "2")}
+    assert len(delayed) == 2  # the seed draws the losses and the noise
+
+
+def test_a_bad_comm_value_is_a_one_line_error(tmp_path, capsys):
+    sweep = _write(tmp_path, f"scenarios = ['{_rel(tmp_path, 't1.toml')}']\n[grid]\nloss = [0.1, 1.5]\n")
     assert main(["sweep", str(sweep), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1
-    assert "comm keys need zenswarm.comm (delay)" in err and str(sweep) in err
+    assert len(err.splitlines()) == 1 and str(sweep) in err and "loss" in err, err
 
 
 def test_heatmap_keys_are_checked(tmp_path, capsys):

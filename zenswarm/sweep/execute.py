@@ -42,7 +42,7 @@ from typing import Any, TextIO
 import msgspec
 import numpy as np
 
-from zenswarm.optimize.batch import BatchStats, end_step, run_blocks, structure_key
+from zenswarm.optimize.batch import BatchStats, run_blocks, structure_key
 from zenswarm.scenario import Scenario
 from zenswarm.sweep.plan import Plan, Run, SweepError, format_value, run_key
 
@@ -187,7 +187,7 @@ class Progress:
 
 def samples(sc: Scenario) -> int:
     """A run's size for memory and balance: UAVs × recorded samples at most."""
-    return len(sc.uavs) * (end_step(sc.params.t_max, sc.params.dt) + 1)
+    return len(sc.uavs) * (sc.params.max_steps + 1)
 
 
 def make_tasks(runs: Sequence[Run], workers: int, max_samples: int = MAX_TASK_SAMPLES) -> list[list[Run]]:
@@ -208,13 +208,13 @@ def make_tasks(runs: Sequence[Run], workers: int, max_samples: int = MAX_TASK_SA
         if key is None:
             tasks += [[r] for r in members]
             continue
-        members = sorted(members, key=lambda r: end_step(r.scenario.params.t_max, r.scenario.params.dt))
+        members = sorted(members, key=lambda r: r.scenario.params.max_steps)
         work = sum(samples(r.scenario) for r in members)
         parts = max(1, round(work / target))
         task: list[Run] = []
         made, done, uavs = 0, 0, 0
         for r in members:
-            n, length = len(r.scenario.uavs), end_step(r.scenario.params.t_max, r.scenario.params.dt) + 1
+            n, length = len(r.scenario.uavs), r.scenario.params.max_steps + 1
             part_end = work * (made + 1) / parts  # where the current part's share of the work ends
             if task and (done + samples(r.scenario) / 2 > part_end or (uavs + n) * length > max_samples):
                 tasks.append(task)
@@ -229,8 +229,9 @@ def make_tasks(runs: Sequence[Run], workers: int, max_samples: int = MAX_TASK_SA
 
 
 def _group_key(run: Run) -> Any:
-    """Runs with equal keys can share a stack; None: flown alone by `simulate` (see `apply_comm`)."""
-    if run.comm:
+    """Runs with equal keys can share a stack; None: flown alone by `simulate`, which models the links
+    (the batched engine assumes perfect ones)."""
+    if not run.scenario.comm.perfect:
         return None
     return structure_key(run.scenario.params)
 
@@ -338,6 +339,8 @@ def launch_files(run: Run, folder: Path) -> tuple[Path, Path | None]:
     folder.mkdir(parents=True, exist_ok=True)
     doc = msgspec.toml.decode(run.scene.toml)
     doc["seed"] = run.seed
+    if run.comm:
+        doc["comm"] = {**doc.get("comm", {}), **run.comm}
     scenario = folder / "scenario.toml"
     scenario.write_bytes(msgspec.toml.encode(doc))
     if not run.overrides:

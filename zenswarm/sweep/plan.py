@@ -14,7 +14,7 @@ Sweep file (TOML; paths relative to the file)::
     [grid]                                   # at least one key, each a non-empty list of values
     "avoidance" = ["paper", "vo"]            # the rule: its own parameters are kept if it is the
                                              # scene's rule, else that rule's defaults
-    w1 = [200.0, 427.0]                      # any key of Params (model.md §7)
+    w1 = [200.0, 427.0]                      # any key of Params (docs/spec/model.md §7)
     "avoidance.m_on" = [0.5, 2.0]            # a parameter of the avoidance rule (dotted)
     delay = [0.0, 0.5]                       # a field of zenswarm.comm.CommParams: a [comm] override
 
@@ -23,8 +23,10 @@ A run's parameters are the scene's own, then `[params]`, then the grid point, ap
 parameters. A dotted key that is not a parameter of the rule a run flies (`avoidance.m_on` with
 `vo`) does not apply to that run: its value is recorded as empty, and the points that differ only
 in it are one run. The run seed is recorded per row and passed to the run as the scenario's
-`seed` (the engine is deterministic and does not read it; the comm model will); a battery scene
-also records its own `scene_seed` (`zenswarm.battery.scene_seed`), a file its `seed`.
+`seed`, which seeds the communication model (with perfect links the run does not depend on it);
+a battery scene also records its own `scene_seed` (`zenswarm.battery.scene_seed`), a file its
+`seed`. Runs whose links are not perfect fly one by one in `simulate` (the batched engine models
+perfect links only).
 
 A run is identified by (scenario, seed, grid values): `Run.key`, which `results.csv` repeats.
 Every error is a `SweepError` whose one-line message names the file and the field.
@@ -34,7 +36,6 @@ from __future__ import annotations
 
 import dataclasses
 import glob
-import importlib
 import math
 import re
 from dataclasses import dataclass
@@ -45,6 +46,7 @@ import msgspec
 
 from zenswarm.avoidance import RuleError, resolve
 from zenswarm.battery import generate_battery
+from zenswarm.comm import CommParams
 from zenswarm.params import PARAM_NAMES, Params, ParamsError, merge_tables
 from zenswarm.scenario import Scenario, ScenarioError, load_scenario
 
@@ -178,55 +180,24 @@ def run_key(scenario: str, seed: int | str, values: list[Value | None] | list[st
 
 # --- the comm seam ---------------------------------------------------------------------------------
 
-COMM_KEYS: tuple[str, ...] = (
-    "delay",
-    "delay_jitter",
-    "loss",
-    "loss_ratio",
-    "loss_distance",
-    "range",
-    "noise",
-    "velocity_noise",
-    "period",
-    "prediction",
-    "timeout",
-)
-"""The fields `zenswarm.comm.CommParams` is being built with (branch `comm`): grid keys that are
-recognised as comm keys, and refused with a clear message, while that module is not here."""
+COMM_KEYS: frozenset[str] = frozenset(f.name for f in msgspec.structs.fields(CommParams))
+"""Grid keys that set the communication model (`[comm]`) rather than the parameters."""
 
 
 def apply_comm(scenario: Scenario | None, table: dict[str, Any], source: str) -> Scenario | None:
-    """THE seam for comm keys: `scenario` with `table` as its `[comm]` overrides.
+    """`scenario` with `table` over its own `[comm]` conditions (validated: errors name `source`).
 
-    With `scenario=None` only the keys are checked. Grid keys are comm keys when they name a field of
-    `zenswarm.comm.CommParams` (or, while that module is absent, of `COMM_KEYS`). Until the comm
-    model is wired here, a non-empty table is an error; to wire it, validate `table` over the
-    scenario's own comm parameters, return the scenario with them, and (in `execute`) fly such
-    runs through `simulate` if the batched engine does not model communication, and write a
-    `[comm]` table into the scenario file of a launch (`execute.launch_files`).
+    With `scenario=None` only the values are checked. Runs whose links are not perfect are flown
+    by `simulate` (the batched engine models perfect links only; `execute._group_key`).
     """
     if not table:
         return scenario
-    names = ", ".join(sorted(table))
+    own = CommParams() if scenario is None else scenario.comm
     try:
-        importlib.import_module("zenswarm.comm")
-    except ModuleNotFoundError:
-        raise SweepError(
-            f"{source}: comm keys need zenswarm.comm ({names}); this build has no communication model"
-        ) from None
-    raise SweepError(
-        f"{source}: comm keys ({names}): zenswarm.comm exists but the sweep does not pass [comm] "
-        "overrides yet (wire zenswarm.sweep.plan.apply_comm)"
-    )
-
-
-def comm_keys() -> frozenset[str]:
-    """The grid keys `apply_comm` takes: `CommParams`' fields, or `COMM_KEYS` before it exists."""
-    try:
-        comm = importlib.import_module("zenswarm.comm")
-    except ModuleNotFoundError:
-        return frozenset(COMM_KEYS)
-    return frozenset(f.name for f in msgspec.structs.fields(comm.CommParams))
+        comm = msgspec.convert({**msgspec.structs.asdict(own), **table}, CommParams, strict=False)
+    except (msgspec.ValidationError, ValueError) as exc:
+        raise SweepError(f"{source}: comm: {exc}") from None
+    return None if scenario is None else dataclasses.replace(scenario, comm=comm)
 
 
 # --- loading ---------------------------------------------------------------------------------------
@@ -274,7 +245,7 @@ def resolve_plan(doc: SweepFile, path: Path) -> Plan:
     runs: list[Run] = []
     seen: set[tuple[str, ...]] = set()
     points = _product([grid[k] for k in keys])
-    comm = comm_keys()
+    comm = COMM_KEYS
     for scene in scenes:
         base = scene.scenario.params.with_overrides(doc.params, source=f"{path}: params")
         for point in points:
@@ -344,7 +315,7 @@ def _grid(doc: SweepFile, path: Path, fail: Any) -> dict[str, list[Value]]:
     validated one by one and normalised to the parameter's type."""
     if not doc.grid:
         raise fail("grid", "empty: give at least one key with a list of values")
-    comm = comm_keys()
+    comm = COMM_KEYS
     rules = _rules_flown(doc)
     grid: dict[str, list[Value]] = {}
     for key, raw in doc.grid.items():
