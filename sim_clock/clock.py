@@ -6,7 +6,9 @@ k; a lost UAV (liveliness gone) is removed at once. The run finishes after tick 
 no UAV is left.
 
 `Realtime`: the shell calls `advance()` every dt/rate wall seconds; the machine reports which
-live UAVs had not yet published the previous tick (they decide late or from stale states).
+live UAVs had not yet published the previous tick (they decide late or from stale states). A
+*missed tick* is a tick sent while at least one live UAV had not published the previous one:
+`missed` counts them (at most the run's ticks); `misses` counts, per UAV, the ticks it was late for.
 """
 
 from __future__ import annotations
@@ -99,7 +101,8 @@ class Realtime(_Membership):
 
     def __init__(self, uav_ids: list[str], total: int) -> None:
         super().__init__(live=set(uav_ids), total=total)
-        self.misses: dict[str, int] = {}
+        self.misses: dict[str, int] = {}  # per UAV: ticks sent before it had published the previous one
+        self.missed = 0  # ticks sent before every live UAV had published the previous one
 
     def advance(self) -> Advance | Finish:
         """Called at each period: the next tick, or the end of the run."""
@@ -109,6 +112,7 @@ class Realtime(_Membership):
             self.finished = Finish(self.tick, "all_left" if not self.live else "t_max")
             return self.finished
         lagging = tuple(sorted(self.live - self.reported))
+        self.missed += bool(lagging)
         for uav_id in lagging:
             self.misses[uav_id] = self.misses.get(uav_id, 0) + 1
         n_states = len(self.reported)

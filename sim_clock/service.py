@@ -75,6 +75,7 @@ class ClockReport:
     finish: Finish
     lost: dict[str, int]
     misses: dict[str, int]
+    missed: int  # realtime: ticks sent before every live UAV had published the previous one
     rejected: int
     wall_s: float
 
@@ -141,9 +142,14 @@ class ClockService:
                 self._control(bus, Stop, self.machine.tick, reason="aborted")
                 raise
             self._control(bus, Stop, finish.tick, reason=finish.reason)
-        misses = self.machine.misses if isinstance(self.machine, Realtime) else {}
+        m = self.machine
         return ClockReport(
-            finish, dict(self.machine.lost), misses, self.inbox.n_rejected, time.monotonic() - started
+            finish,
+            dict(m.lost),
+            m.misses if isinstance(m, Realtime) else {},
+            m.missed if isinstance(m, Realtime) else 0,
+            self.inbox.n_rejected,
+            time.monotonic() - started,
         )
 
     async def _wait_join(self, alive: Subscription[Presence]) -> None:
@@ -259,10 +265,16 @@ async def run_clock(cfg: ClockConfig, *, watch_parent: bool = False) -> int:
         f = report.finish
         rate = f.tick / report.wall_s if report.wall_s > 0 else 0.0
         lost = ", ".join(f"{u} (tick {t})" for u, t in sorted(report.lost.items())) or "none"
-        lag = sum(report.misses.values())
+        late = sum(report.misses.values())
+        missed = (
+            f"missed ticks: {report.missed} of {f.tick} (sent before every live UAV had published the "
+            f"previous tick; UAV-ticks late: {late}); "
+            if cfg.mode == "realtime"
+            else ""
+        )
         print(
             f"clock: {cfg.mode} run ended after tick {f.tick} ({f.reason}); {report.wall_s:.1f} s wall, "
-            f"{rate:.1f} ticks/s; lost: {lost}; missed ticks: {lag}; rejected messages: {report.rejected}",
+            f"{rate:.1f} ticks/s; lost: {lost}; {missed}rejected messages: {report.rejected}",
             file=sys.stderr,
         )
         return 1 if report.lost else 0

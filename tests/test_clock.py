@@ -76,7 +76,9 @@ def test_realtime_reports_laggards_and_counts_misses() -> None:
     assert c.advance() == Advance(2, 1, ("b",))
     assert c.advance() == Advance(3, 0, ("a", "b"))
     assert c.misses == {"a": 1, "b": 2}
+    assert c.missed == 2  # ticks 2 and 3: a missed tick counts once however many UAVs were late
     assert c.advance() == Finish(3, "t_max")
+    assert c.missed <= c.tick
 
 
 def test_realtime_finishes_when_all_left() -> None:
