@@ -213,8 +213,7 @@ def _kinematics(traj: Trajectory) -> UavKinematics:
         thr = REVERSAL_FRACTION * p.theta_max
         flip = np.einsum("tik,tik->ti", axis[1:], axis[:-1]) < 0
         reversals = (flip & (angle[1:] > thr) & (angle[:-1] > thr)).sum(axis=0).astype(np.int64)
-    step = speed(pos[1:] - pos[:-1])
-    path = np.where(np.isfinite(step), step, 0.0).sum(axis=0)
+    path = np.where(np.isfinite(step := _gap_steps(pos, present)), step, 0.0).sum(axis=0)
     first = np.argmax(present, axis=0)
     last = present.shape[0] - 1 - np.argmax(present[::-1], axis=0)
     cols = np.arange(n)
@@ -234,6 +233,21 @@ def _kinematics(traj: Trajectory) -> UavKinematics:
         path_overhead=overhead,
         reversals=reversals,
     )
+
+
+def _gap_steps(pos: F64, present: Bool) -> F64:
+    """(T−1, N) distance flown into each sample from the UAV's previous *present* sample [m], NaN
+    where it is absent or has no earlier sample. Across a gap (a coasted tick, a lost state) this is
+    the chord between the samples either side: exact for a UAV coasting straight, a lower bound
+    otherwise, never zero; so a gappy path is never shorter than the straight line from its first to
+    its last sample, and the path overhead never negative. Without gaps it is |p(t) − p(t−1)|."""
+    n_t, n = present.shape
+    seen = np.where(present, np.arange(n_t)[:, None], -1)
+    prev = np.maximum.accumulate(seen, axis=0)[:-1]  # (T−1, N): last present sample before t
+    cols = np.arange(n)
+    back = pos[np.maximum(prev, 0), cols]
+    step = speed(pos[1:] - back)
+    return np.where(present[1:] & (prev >= 0), step, np.nan)
 
 
 def _colmax(x: F64) -> F64:

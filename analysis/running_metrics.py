@@ -45,8 +45,9 @@ class RunningMetrics:
     """Run metrics fed one tick at a time (a live recorder); `.snapshot()` is `run_metrics`-shaped.
 
     Each `update` gives the present UAVs of one sample (any order; sorted canonically inside). A UAV
-    missing from a tick is treated as a NaN row of a `Trajectory`: turns and path segments are only
-    formed between consecutive ticks. Targets (per UAV id, m) are needed for the path overhead.
+    missing from a tick is treated as a NaN row of a `Trajectory`: turns are only formed between
+    consecutive ticks, path segments between a UAV's consecutive samples (the chord across a gap).
+    Targets (per UAV id, m) are needed for the path overhead.
     Cost per tick is O(M²) for M present UAVs; memory is O(number of UAVs seen).
     """
 
@@ -175,7 +176,8 @@ class RunningMetrics:
         prev_vel = np.where(cont[:, None], self._last_vel[s], np.nan)  # NaN: no turn into k0
         angle, axis = turn_angle(np.concatenate((prev_vel[None], vel[:-1])), vel)  # (K, M)
         self._max_turn[s] = np.fmax(self._max_turn[s], np.fmax.reduce(angle, axis=0))
-        step0 = np.where(cont, speed(pos[0] - self._last_pos[s]), 0.0)
+        # a UAV back after a gap (coasted ticks, lost states) flew at least the chord across it
+        step0 = np.where(first, 0.0, speed(pos[0] - self._last_pos[s]))
         steps = np.concatenate((step0[None], speed(pos[1:] - pos[:-1])))
         self._path[s] = np.cumsum(np.concatenate((self._path[s][None], steps)), axis=0)[-1]
         thr = REVERSAL_FRACTION * self.params.theta_max

@@ -166,6 +166,67 @@ def test_running_metrics_accepts_any_order_and_partial_snapshots():
     assert snap["all_arrived"] is False
 
 
+def gappy_trajectory() -> Trajectory:
+    """Two UAVs at 5 m/s along x for 21 samples (dt = 1 s), targets 100 m ahead: uav1 straight, with
+    its states of samples 1-2, 5-9 and 15 missing (coasted or lost); uav2 missing its first two
+    samples and a detour of 3 m out and back in y at samples 10-12, sample 11 missing."""
+    n_t = 21
+    t = np.arange(n_t, dtype=float)
+    pos = np.zeros((n_t, 2, 3))
+    pos[:, 0, 0] = pos[:, 1, 0] = 5.0 * t
+    pos[:, 1, 1] = 50.0
+    pos[11, 1, 1] = 53.0
+    vel = np.zeros_like(pos)
+    vel[:, :, 0] = 5.0
+    for k in (1, 2, 5, 6, 7, 8, 9, 15):
+        pos[k, 0] = vel[k, 0] = math.nan
+    for k in (0, 1, 11):
+        pos[k, 1] = vel[k, 1] = math.nan
+    return Trajectory(
+        scenario="gappy",
+        engine="test",
+        params=Params(),
+        t=t,
+        ids=["uav1", "uav2"],
+        swarm=["A", "B"],
+        uav_type=["fixed_wing"] * 2,
+        target=np.array([[100.0, 0, 0], [100.0, 50.0, 0]]),
+        position=pos,
+        velocity=vel,
+        arrival_time={"A": None, "B": None},
+    )
+
+
+def test_path_length_and_overhead_bridge_gaps_and_never_go_negative():
+    tr = gappy_trajectory()
+    m = run_metrics(tr)
+    one, two = m["per_uav"]["uav1"], m["per_uav"]["uav2"]
+    assert one["path_length_m"] == pytest.approx(100.0)  # the gaps are bridged by their chords
+    assert one["path_overhead"] == pytest.approx(0.0, abs=1e-12)
+    # uav2: from x = 10 m (its first sample); the chord across its missing sample 11 is straight
+    assert two["path_length_m"] == pytest.approx(90.0)
+    assert two["path_overhead"] == pytest.approx(0.0, abs=1e-12)
+    assert m["max_path_overhead"] >= 0.0
+    assert running_metrics_of(tr).snapshot() == m  # the live recorder bridges gaps the same way
+
+
+def test_path_overhead_is_never_negative_on_randomly_gappy_tracks():
+    rng = np.random.default_rng(7)
+    tr = gappy_trajectory()
+    for _ in range(20):
+        pos = tr.position.copy()
+        pos[:, :, 1] += np.cumsum(rng.normal(0, 1, size=pos.shape[:2]), axis=0)
+        gone = rng.random(pos.shape[:2]) < 0.4
+        pos[gone] = math.nan
+        vel = np.where(np.isnan(pos), math.nan, tr.velocity)
+        noisy = Trajectory(
+            **{**{f: getattr(tr, f) for f in tr.__dataclass_fields__}, "position": pos, "velocity": vel}
+        )
+        m = run_metrics(noisy)
+        assert all(u["path_overhead"] is None or u["path_overhead"] >= -1e-12 for u in m["per_uav"].values())
+        assert running_metrics_of(noisy).snapshot() == m
+
+
 @pytest.fixture(scope="module")
 def paper1() -> Trajectory:
     return simulate(load_scenario(PAPER[0]))
