@@ -13,12 +13,15 @@ engine's row for this UAV (`zenswarm.engine.Engine.step`), bit for bit, in locks
 * `latched` is the set of peer ids toward which our previous decision set the CPA latch.
 
 Realtime mode decides from the newest state of each peer not after tick k; a stale one (the peer
-is late) is dead-reckoned to tick k at its last velocity and counted in `stale_total`.
+is late) is dead-reckoned to tick k at its last velocity and counted in `stale_total` (and by age,
+k minus its tick, in `stale_ages`); `decisions` counts the steps decided, `stale_decisions` those
+that used at least one dead-reckoned state (the UAV reports them in `UavStats`).
 """
 
 from __future__ import annotations
 
 import functools
+from collections import Counter
 from dataclasses import dataclass
 
 import msgspec
@@ -106,6 +109,9 @@ class UavLogic:
         self.expected: set[str] = set()  # from Start: every UAV of the run
         self.mode: Mode = "lockstep"
         self.stale_total = 0
+        self.stale_ages: Counter[int] = Counter()  # dead-reckoned peer states by age [ticks]
+        self.decisions = 0
+        self.stale_decisions = 0
         self._seq = 0
         self._order: dict[tuple[str, ...], tuple[list[int], int]] = {}  # senders -> (order, our row)
         self._pair_cache: dict[tuple[int, int], tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
@@ -176,6 +182,7 @@ class UavLogic:
         if s.tick >= k:
             return s
         self.stale_total += 1
+        self.stale_ages[k - s.tick] += 1
         lag = (k - s.tick) * self.params.dt
         pos = vec3(np.asarray(s.pos) + np.asarray(s.vel) * lag)
         return msgspec.structs.replace(s, tick=k, t=k * self.params.dt, pos=pos)
@@ -183,6 +190,7 @@ class UavLogic:
     def step(self, tick: Tick) -> UavState | Left:
         """Our tick `tick.tick` state, or `Left` if our swarm arrived at tick-1."""
         p = self.params
+        stale_before = self.stale_total
         snap = self.snapshot(tick)
         states, row = snap.states, snap.row
         fleet = fleet_of(states)
@@ -210,6 +218,8 @@ class UavLogic:
             else np.zeros(len(others), dtype=np.bool_)
         )
         decision = decide(fleet, focal, pair_i, pair_j, latched, p)
+        self.decisions += 1
+        self.stale_decisions += self.stale_total > stale_before
         self.latched = {others[k] for k in decision.latched.nonzero()[0].tolist()}
         # (latches toward UAVs that are not in this fleet are dropped, as the engine clears them)
         vel = decision.vel  # (1, 3)

@@ -4,7 +4,9 @@ Lifecycle: open a client session → subscribe to the run's keys → declare the
 `alive/uav/{id}` → publish `Joined` → on the clock's `Start` publish the tick-0 state → for every
 `Tick(k+1)`: wait (bounded) for the tick-k snapshot, decide, publish the tick-(k+1) state, or
 publish `Left` and exit when our swarm arrived. Exits on `Stop`, SIGTERM/SIGINT, a silent clock,
-or (with `--watch-parent`) when the launcher that started it is gone.
+or (with `--watch-parent`) when the launcher that started it is gone. Realtime: every
+`STATS_EVERY` ticks it publishes its health counters (`UavStats`); in both modes a final
+`UavStats` precedes `Left` or the exit on `Stop` (the recorder's sign that no state follows).
 
 One subscription covers the whole run (`zenswarm/v1/{run}/**`), so messages reach this process in
 the order the router forwarded them (a peer's tick-k state before the tick that follows it). It is
@@ -26,6 +28,7 @@ from zenswarm.bus import Bus, Sample, Subscription
 from zenswarm.lifecycle import ServiceError, run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
+    STATS_EVERY,
     Inbox,
     Joined,
     Left,
@@ -34,6 +37,7 @@ from zenswarm.messages import (
     Stop,
     Tick,
     UavState,
+    UavStats,
     encode,
 )
 from zenswarm.params import Params
@@ -68,7 +72,10 @@ class UavProcess:
         self.inbox = Inbox(run_id)
         self.state_key = keys.state(run_id, me.swarm, me.id)
         self.control_key = keys.control(run_id, "uav", me.id)
+        self.stats_key = keys.stats(run_id, me.id)
         self._control_seq = 0
+        self._stats_seq = 0
+        self._stats_at = 0  # the tick // STATS_EVERY of the last periodic stats
         self._ticks: collections.deque[Tick] = collections.deque()
         self._period = 0.0
         self.skipped = 0  # realtime: ticks coasted through because this process was late
@@ -88,6 +95,25 @@ class UavProcess:
         msg = cls(v=SCHEMA_VERSION, run_id=self.run_id, sender=self.me.id, seq=self._control_seq, **fields)  # type: ignore[arg-type]
         self._control_seq += 1
         bus.publish(self.control_key, encode(msg))
+
+    def _stats(self, bus: Bus, *, final: bool) -> None:
+        lg = self.logic
+        tick = lg.state.tick
+        msg = UavStats(
+            v=SCHEMA_VERSION,
+            run_id=self.run_id,
+            sender=self.me.id,
+            seq=self._stats_seq,
+            tick=tick,
+            t=lg.state.t,
+            decisions=lg.decisions,
+            stale_decisions=lg.stale_decisions,
+            stale_ages=dict(lg.stale_ages),
+            coasted=self.skipped,
+            final=final,
+        )
+        self._stats_seq += 1
+        bus.publish(self.stats_key, encode(msg))
 
     async def _loop(self, bus: Bus, sub: Subscription[Sample]) -> Outcome:
         loop = asyncio.get_running_loop()
@@ -119,6 +145,7 @@ class UavProcess:
             for sample in batch:
                 stop = self._handle(bus, sample)
                 if stop is not None:
+                    self._stats(bus, final=True)
                     return stop
             # step through every tick whose snapshot is complete (realtime: or whose grace expired)
             while self._ticks:
@@ -139,11 +166,15 @@ class UavProcess:
                 waiting_since = loop.time() if self._ticks else None
                 out = self.logic.step(tick)
                 if isinstance(out, Left):
+                    self._stats(bus, final=True)
                     self._control(
                         bus, Left, tick=out.tick, t=out.t, swarm=out.swarm, reason=out.reason, stale=out.stale
                     )
                     return Outcome("arrived", out.tick)
                 bus.publish(self.state_key, encode(out))
+                if tick.mode == "realtime" and out.tick // STATS_EVERY > self._stats_at:
+                    self._stats_at = out.tick // STATS_EVERY
+                    self._stats(bus, final=False)
 
     def _handle(self, bus: Bus, sample: Sample) -> Outcome | None:
         msg = self.inbox.accept(sample.key, sample.payload)

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import collections
+
+import msgspec
 import numpy as np
 import pytest
 
@@ -106,6 +109,13 @@ def test_realtime_dead_reckons_stale_peers_and_counts_them() -> None:
     moved = next(s for s in snap.states if s.sender == peer.id)
     assert moved.pos[0] == pytest.approx(peer.position[0] + peer.velocity[0] * 0.2)
     assert lg.stale_total == 1
+    assert lg.stale_ages == {2: 1}  # its tick-0 state stood in for tick 2
+    lg.stale_total, lg.stale_ages = 0, collections.Counter()
+    lg.step(tick)  # a decision on that dead-reckoned state
+    assert (lg.decisions, lg.stale_decisions, lg.stale_ages) == (1, 1, {2: 1})
+    lg.peer_state(msgspec.structs.replace(stale, seq=1, tick=3, t=0.3))
+    lg.step(Tick(v=1, run_id=RUN, sender="clock", seq=3, tick=4, t=0.4, mode="realtime", n_states=2))
+    assert (lg.decisions, lg.stale_decisions, lg.stale_ages) == (2, 1, {2: 1})  # fresh: not stale
 
 
 @pytest.mark.slow

@@ -15,6 +15,7 @@ from zenswarm.messages import (
     Start,
     Tick,
     UavState,
+    UavStats,
     encode,
 )
 
@@ -90,6 +91,19 @@ STATE_KEY = keys.state(RUN, "A", "uav3")
             rejected=1,
             values={"violations": 0, "xi_col": None},
         ),
+        UavStats(
+            v=1,
+            run_id=RUN,
+            sender="uav3",
+            seq=4,
+            tick=80,
+            t=8.0,
+            decisions=71,
+            stale_decisions=5,
+            stale_ages={1: 6, 3: 1},
+            coasted=9,
+            final=True,
+        ),
     ],
 )
 def test_message_round_trip_is_exact(msg: object) -> None:
@@ -136,6 +150,37 @@ def test_inbox_drops_and_counts_bad_messages(key: str, payload: bytes, reason: s
     assert inbox.rejected == {reason: 1}
     # and it keeps working afterwards
     assert inbox.accept(STATE_KEY, encode(state())) is not None
+
+
+def stats(**over: object) -> UavStats:
+    fields: dict[str, object] = {
+        "v": SCHEMA_VERSION,
+        "run_id": RUN,
+        "sender": "uav3",
+        "seq": 0,
+        "tick": 20,
+        "t": 2.0,
+        "decisions": 20,
+        "stale_decisions": 1,
+        "stale_ages": {2: 1},
+        "coasted": 0,
+    }
+    fields.update(over)
+    return UavStats(**fields)  # type: ignore[arg-type]
+
+
+def test_inbox_validates_uav_stats_like_the_other_messages() -> None:
+    inbox = Inbox(RUN)
+    key = keys.stats(RUN, "uav3")
+    assert key == "zenswarm/v1/r/stats/uav3".replace("/r/", f"/{RUN}/")
+    assert inbox.accept(key, encode(stats())) == stats()
+    assert stats().final is False  # a periodic one unless said otherwise
+    assert inbox.accept(key, encode(stats(sender="uav4"))) is None  # forged on uav3's key
+    assert inbox.accept(STATE_KEY, encode(stats())) is None  # stats on a state key
+    assert inbox.accept(key, encode(state())) is None  # a state on a stats key
+    assert inbox.accept(key, encode(stats(stale_ages={"x": 1}))) is None  # ages are ticks
+    assert inbox.accept(key, encode(stats(v=SCHEMA_VERSION + 1))) is None
+    assert inbox.rejected == {"sender_mismatch": 1, "wrong_type": 2, "malformed": 1, "schema_version": 1}
 
 
 def test_keys_are_per_run_with_the_sender_last() -> None:

@@ -8,6 +8,7 @@ can later pin each key to the one principal allowed to publish it.
     zenswarm/v1/{run_id}/clock/tick                   Tick, published by the clock
     zenswarm/v1/{run_id}/control/{role}/{sender_id}   Start/Stop/Joined/Left/Lost/Lagging
     zenswarm/v1/{run_id}/metrics/{sender_id}          Metrics, published by the recorder
+    zenswarm/v1/{run_id}/stats/{uav_id}               UavStats (realtime health), published by that UAV
     zenswarm/v1/{run_id}/alive/{role}/{id}            liveliness tokens (membership)
 
 `role` is one of `ROLES`. Chunks must be non-empty and free of the key-expression specials
@@ -74,6 +75,14 @@ def all_metrics(run_id: str) -> str:
     return f"{run_root(run_id)}/metrics/*"
 
 
+def stats(run_id: str, uav_id: str) -> str:
+    return f"{run_root(run_id)}/stats/{check_chunk(uav_id, 'UAV id')}"
+
+
+def all_stats(run_id: str) -> str:
+    return f"{run_root(run_id)}/stats/*"
+
+
 def control_prefix(run_id: str) -> str:
     """The key prefix of every run control message (`control(run_id, ...)`)."""
     return f"{run_root(run_id)}/control/"
@@ -100,7 +109,7 @@ def last_chunks(key: str, n: int) -> tuple[str, ...]:
 
 
 def kind(run_id: str, key: str) -> str | None:
-    """The chunk after the run root ('state', 'clock', 'control', 'metrics', 'alive'), or None
+    """The chunk after the run root ('state', 'clock', 'control', 'metrics', 'stats', 'alive'), or None
     if `key` does not belong to `run_id`."""
     root = run_root(run_id) + "/"
     if not key.startswith(root):

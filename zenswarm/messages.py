@@ -122,8 +122,29 @@ class Metrics(_Msg, frozen=True, array_like=True, tag="metrics"):
     values: dict[str, float | int | None] = msgspec.field(default_factory=dict)
 
 
+class UavStats(_Msg, frozen=True, array_like=True, tag="uav_stats"):
+    """A UAV's realtime health counters after stepping to `tick`, cumulative since Start; published
+    on `stats/{uav_id}` every `STATS_EVERY` ticks in realtime and once with `final` (both modes)
+    when the UAV stops or leaves. A final one is the last thing the UAV publishes before `Left`: no
+    state of it follows.
+
+    `decisions`: ticks it stepped through the model; `stale_decisions`: of those, the ones made with
+    at least one peer state older than the previous tick (dead-reckoned); `stale_ages`: how many
+    dead-reckoned peer states had each age (ticks behind the previous tick, >= 1); `coasted`: ticks
+    it flew straight on without deciding because it fell behind the clock."""
+
+    decisions: int
+    stale_decisions: int
+    stale_ages: dict[int, int]
+    coasted: int
+    final: bool = False
+
+
+STATS_EVERY: Final = 20
+"""Realtime: ticks between two periodic `UavStats` of a UAV (2 s of sim time at dt = 0.1)."""
+
 Control = Start | Stop | Joined | Left | Lost | Lagging
-Message = UavState | Tick | Start | Stop | Joined | Left | Lost | Lagging | Metrics
+Message = UavState | Tick | Start | Stop | Joined | Left | Lost | Lagging | Metrics | UavStats
 
 ENCODER: Final = msgspec.msgpack.Encoder()
 DECODER: Final = msgspec.msgpack.Decoder(Message)
@@ -134,6 +155,7 @@ _ALLOWED: Final[dict[str, tuple[type[_Msg], ...]]] = {
     "clock": (Tick,),
     "control": (Start, Stop, Joined, Left, Lost, Lagging),
     "metrics": (Metrics,),
+    "stats": (UavStats,),
 }
 
 
