@@ -8,6 +8,7 @@ Layout of `out_dir` (created if missing)::
                       scenario, engine (0-d str); params_json, arrival_time_json (0-d str, JSON)
     trajectories.png  3D trajectories (only with plots=True)
     distances.png     pairwise distances (only with plots=True)
+    realtime.png      a realtime run: stale decisions and achieved rate (plots=True, realtime runs)
 
 matplotlib is imported only inside the functions that draw, so `plots=False` never imports it.
 Every file is written atomically (`zenswarm.files.atomic_write`).
@@ -24,6 +25,7 @@ import msgspec
 import numpy as np
 
 from zenswarm.analysis.metrics import run_metrics
+from zenswarm.analysis.realtime import RealtimeSeries
 from zenswarm.files import atomic_write
 from zenswarm.params import Params
 from zenswarm.trajectory import Trajectory
@@ -31,6 +33,7 @@ from zenswarm.trajectory import Trajectory
 METRICS_FILE = "metrics.json"
 TRAJECTORY_FILE = "trajectory.npz"
 FIGURE_FILES = ("trajectories.png", "distances.png")
+REALTIME_FIGURE = "realtime.png"
 NPZ_FORMAT = 1
 """Version of the trajectory.npz layout (stored as `format`)."""
 
@@ -93,15 +96,33 @@ def write_figures(traj: Trajectory, out_dir: Path) -> list[Path]:
     return written
 
 
-def write_outputs(traj: Trajectory, out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
-    """Write metrics.json, trajectory.npz and (if `plots`) the figures; returns the metrics dict."""
+def write_outputs(
+    traj: Trajectory,
+    out_dir: Path,
+    *,
+    plots: bool = True,
+    realtime: tuple[dict[str, Any], RealtimeSeries] | None = None,
+) -> dict[str, Any]:
+    """Write metrics.json, trajectory.npz and (if `plots`) the figures; returns the metrics dict.
+    A realtime run's `realtime` (section, series: `analysis.realtime`) becomes the metrics'
+    `realtime` section and the figure realtime.png."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     metrics = run_metrics(traj)
+    if realtime is not None:
+        metrics["realtime"] = realtime[0]
     atomic_write(out_dir / TRAJECTORY_FILE, trajectory_npz(traj))
     atomic_write(out_dir / METRICS_FILE, metrics_json(metrics))
     if plots:
         write_figures(traj, out_dir)
+        if realtime is not None:
+            from zenswarm.analysis.plots import close, figure_png, plot_realtime
+
+            fig = plot_realtime(realtime[1], traj.scenario)
+            try:
+                atomic_write(out_dir / REALTIME_FIGURE, figure_png(fig))
+            finally:
+                close(fig)
     return metrics
 
 
@@ -119,6 +140,19 @@ def render_report(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     if plots:
         write_figures(traj, out_dir)
     return metrics
+
+
+def realtime_warning(metrics: dict[str, object]) -> str | None:
+    """The warning line of an overloaded realtime run (None if it kept up, or is not realtime)."""
+    rt = metrics.get("realtime")
+    if not isinstance(rt, dict) or not rt.get("overloaded"):
+        return None
+    return (
+        "warning: realtime run overloaded ("
+        + "; ".join(rt.get("overload_reasons") or [])
+        + "): its figures are not those of the requested rate; see metrics.json 'realtime' and "
+        "realtime.png, or find the sustainable rate with `python -m benchmarks.realtime_rate`"
+    )
 
 
 def summary_line(metrics: dict[str, object]) -> str:

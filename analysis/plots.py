@@ -1,4 +1,5 @@
-"""The paper's two figures per run: 3D trajectories and pairwise distances over time.
+"""The paper's two figures per run: 3D trajectories and pairwise distances over time; and, for a
+realtime run, how it kept up (`plot_realtime`).
 
 Imports matplotlib at module level (Agg backend, no windows); apart from it only
 `analysis.convergence` uses matplotlib, and imports it on call. Functions return a `Figure` and
@@ -25,6 +26,7 @@ from matplotlib.ticker import MaxNLocator
 
 from zenswarm.analysis.fitness import I64, active_mask
 from zenswarm.analysis.metrics import PairDistances, all_pairs, pair_distances, pair_minima
+from zenswarm.analysis.realtime import COAST_CEILING, RATE_FLOOR, STALE_CEILING, RealtimeSeries
 from zenswarm.trajectory import Trajectory
 
 SWARM_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
@@ -287,6 +289,39 @@ def plot_distances(traj: Trajectory, path: Path | None = None, *, max_pairs: int
     return fig
 
 
+def plot_realtime(rt: RealtimeSeries, scenario: str, path: Path | None = None) -> Figure:
+    """A realtime run over sim time: the share of stale decisions and of coasted UAV-ticks (top)
+    and the achieved rate against the requested one (bottom), with the overload thresholds."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True, layout="constrained")
+    top.plot(rt.t_share, 100 * rt.stale_share, "o-", ms=3, color="#d62728", label="stale decisions")
+    top.plot(rt.t_share, 100 * rt.coasted_share, "s-", ms=3, color="#9467bd", label="coasted UAV-ticks")
+    top.axhline(100 * STALE_CEILING, ls="--", color="grey", lw=1, label=f"threshold {STALE_CEILING:.0%}")
+    if COAST_CEILING != STALE_CEILING:
+        top.axhline(100 * COAST_CEILING, ls=":", color="grey", lw=1)
+    top.set_ylabel("share [%]")
+    top.set_ylim(bottom=0)
+    top.legend(fontsize=9, loc="best")
+    top.grid(alpha=0.3)
+    if len(rt.rate):  # one step per wall window, over the sim time it covered
+        bottom.stairs(
+            rt.rate, rt.t_rate, baseline=None, color="#1f77b4", lw=1.5, label="achieved (per wall window)"
+        )
+    if rt.requested_rate is not None:
+        bottom.axhline(rt.requested_rate, ls="--", color="k", lw=1, label=f"requested {rt.requested_rate:g}")
+        bottom.axhline(
+            RATE_FLOOR * rt.requested_rate, ls=":", color="grey", lw=1, label=f"{RATE_FLOOR:.0%} of requested"
+        )
+    bottom.set_ylabel("rate [sim s / wall s]")
+    bottom.set_xlabel("sim time [s]")
+    bottom.set_ylim(bottom=0)
+    bottom.legend(fontsize=9, loc="lower right")
+    bottom.grid(alpha=0.3)
+    verdict = "OVERLOADED" if rt.overloaded else "kept up"
+    fig.suptitle(f"{scenario}: realtime run, {verdict}", fontsize=13)
+    _save(fig, path)
+    return fig
+
+
 def plot_all(traj: Trajectory) -> dict[str, bytes]:
     """Both figures as PNG bytes: {'trajectories.png': …, 'distances.png': …}."""
     out: dict[str, bytes] = {}
@@ -299,4 +334,4 @@ def plot_all(traj: Trajectory) -> dict[str, bytes]:
     return out
 
 
-__all__ = ["close", "figure_png", "plot_all", "plot_distances", "plot_trajectories"]
+__all__ = ["close", "figure_png", "plot_all", "plot_distances", "plot_realtime", "plot_trajectories"]

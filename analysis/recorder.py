@@ -7,7 +7,9 @@ Recording format (`states.log`, append-only, crash-consistent)::
     repeat: u32 length (LE) | u32 crc32 (LE) | payload   one record per message
 
 The first record's payload is a `LogHeader` (scenario facts and params); the others are the wire
-messages exactly as received (msgpack, after validation). Records are only ever appended. The
+messages exactly as received (msgpack, after validation), each batch of them preceded by a
+`Received` record (the recorder's monotonic wall time when it took the batch: the arrival times
+behind the realtime figures). Records are only ever appended. The
 recorder takes what arrived every `BATCH_PERIOD_S` (at once for a control message) and flushes each
 batch to the OS, so a crash (even kill -9) loses at most the messages of the last 20 ms; a torn
 or corrupt last record (short length or bad CRC) is detected and ignored on read, and everything
@@ -16,6 +18,7 @@ before it is kept.
 
 from __future__ import annotations
 
+import math
 import os
 import struct
 import sys
@@ -37,12 +40,13 @@ from zenswarm.messages import (
     SCHEMA_VERSION,
     Inbox,
     Left,
+    Lost,
     Message,
     Metrics,
     Mode,
     Stop,
-    Tick,
     UavState,
+    UavStats,
     encode,
 )
 from zenswarm.model import natural_key
@@ -61,6 +65,8 @@ BATCH_PERIOD_S = 0.02
 per batch, not once per tick, is what keeps the recorder cheap at high tick rates."""
 MAX_PENDING_TICKS = 256
 """Complete ticks the recorder batches for the running metrics (it also feeds them at every publication)."""
+END_GRACE_S = 2.0
+"""After the clock's Stop: how long the recorder waits for the UAVs' last states and final stats."""
 
 
 class LogHeader(msgspec.Struct, frozen=True, array_like=True, tag="log_header"):
@@ -75,7 +81,14 @@ class LogHeader(msgspec.Struct, frozen=True, array_like=True, tag="log_header"):
     target: list[tuple[float, float, float]]
 
 
-_LOG_DECODER: Final = msgspec.msgpack.Decoder(LogHeader | Message)
+class Received(msgspec.Struct, frozen=True, array_like=True, tag="received"):
+    """The recorder took the messages that follow (up to the next `Received`) at `wall` [s,
+    monotonic clock of the recorder's host]."""
+
+    wall: float
+
+
+_LOG_DECODER: Final = msgspec.msgpack.Decoder(LogHeader | Received | Message)
 
 
 def header_of(scenario: Scenario, run_id: str, mode: str) -> LogHeader:
@@ -122,6 +135,7 @@ class LogContents:
     header: LogHeader | None
     messages: list[Message]
     torn: bool  # the last record was incomplete or corrupt (ignored)
+    received: list[float] = field(default_factory=list)  # per message: its batch's wall time, or NaN
 
 
 def read_log(path: Path) -> LogContents:
@@ -130,6 +144,8 @@ def read_log(path: Path) -> LogContents:
     if not data.startswith(MAGIC):
         raise ValueError(f"{path}: not a zenswarm recording (bad magic)")
     pos, header, messages, torn = len(MAGIC), None, [], False
+    received: list[float] = []
+    wall = math.nan
     while pos < len(data):
         if pos + _FRAME.size > len(data):
             torn = True
@@ -147,15 +163,18 @@ def read_log(path: Path) -> LogContents:
             break
         if isinstance(rec, LogHeader):
             header = rec
+        elif isinstance(rec, Received):
+            wall = rec.wall
         else:
             messages.append(rec)
+            received.append(wall)
         pos = end
-    return LogContents(header, messages, torn)
+    return LogContents(header, messages, torn, received)
 
 
-def trajectory_from_log(path: Path) -> Trajectory:
+def trajectory_from_log(path: Path | LogContents) -> Trajectory:
     """Rebuild the run's `Trajectory` from a recording (rows NaN where a UAV had no state)."""
-    log = read_log(path)
+    log = read_log(path) if isinstance(path, Path) else path
     h = log.header
     if h is None:
         raise ValueError(f"{path}: no header record")
@@ -189,10 +208,17 @@ def trajectory_from_log(path: Path) -> Trajectory:
 
 
 def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
-    """Write metrics.json, trajectory.npz (and figures) from `out_dir/states.log`."""
+    """Write metrics.json, trajectory.npz (and figures) from `out_dir/states.log`; a realtime run's
+    metrics get a `realtime` section and its figures `realtime.png` (`analysis.realtime`)."""
     from zenswarm.analysis.outputs import write_outputs
+    from zenswarm.analysis.realtime import realtime_section
 
-    return write_outputs(trajectory_from_log(Path(out_dir) / LOG_FILE), Path(out_dir), plots=plots)
+    log = read_log(Path(out_dir) / LOG_FILE)
+    traj = trajectory_from_log(log)
+    realtime = None
+    if log.header is not None and log.header.mode == "realtime":
+        realtime = realtime_section(log.messages, log.received, traj)
+    return write_outputs(traj, Path(out_dir), plots=plots, realtime=realtime)
 
 
 def report_dir(out_dir: Path, *, plots: bool = True) -> tuple[dict[str, Any], bool]:
@@ -216,7 +242,14 @@ def report_dir(out_dir: Path, *, plots: bool = True) -> tuple[dict[str, Any], bo
 @dataclass
 class Recording:
     """The recorder's bookkeeping, bus-free: log every message, detect sequence gaps, feed
-    `RunningMetrics` once a tick is complete."""
+    `RunningMetrics` once a tick is complete.
+
+    Tick k is complete when no state of it can still come: every UAV has sent a state of tick k or
+    later, or has ended (`Left`, `Lost`, or its final `UavStats`). A UAV publishes its states in
+    tick order on one link, so a newer state means it will never send one of k (realtime: it
+    coasted through k). The running metrics thus see exactly the states the log holds, and the
+    live figures agree with metrics.json, which is rebuilt from the log; `end()` completes the
+    rest when the run is over."""
 
     writer: LogWriter
     scenario: Scenario
@@ -228,8 +261,10 @@ class Recording:
     stop: Stop | None = None
     _seq: dict[str, int] = field(default_factory=dict)
     _by_tick: dict[int, list[UavState]] = field(default_factory=lambda: defaultdict(list))
-    _n_states: dict[int, int] = field(default_factory=dict)  # tick k -> states announced by Tick(k+1)
-    _last_tick_seen: int = 0
+    _newest: dict[str, int] = field(default_factory=dict)  # UAV -> tick of its newest state
+    _ended: set[str] = field(default_factory=set)  # UAVs that left, were lost or sent final stats
+    stop_at: float | None = None  # wall time [s] the clock's Stop was taken
+    behind: int = 0  # states that came after their tick was fed to the metrics (0 if links are FIFO)
     n_live: int = 0  # UAV states in the last completed tick
     _ranks: dict[str, tuple[tuple[int, int | str], ...]] = field(default_factory=dict)
     _pending: list[tuple[int, list[UavState]]] = field(default_factory=list)  # complete, not yet fed
@@ -261,27 +296,56 @@ class Recording:
         self._seq[key] = msg.seq + 1
         match msg:
             case UavState():
-                self._by_tick[msg.tick].append(msg)
-            case Tick():
-                self._n_states[msg.tick - 1] = msg.n_states
-                self._last_tick_seen = max(self._last_tick_seen, msg.tick)
-            case Left() if msg.reason == "arrived":
-                self.metrics.record_arrival(msg.swarm, (msg.tick - 1) * self.scenario.params.dt)
+                if msg.tick <= self.completed:
+                    self.behind += 1  # kept in the log; warned about at the end
+                else:
+                    self._by_tick[msg.tick].append(msg)
+                self._newest[msg.sender] = max(msg.tick, self._newest.get(msg.sender, -1))
+            case Left():
+                if msg.reason == "arrived":
+                    self.metrics.record_arrival(msg.swarm, (msg.tick - 1) * self.scenario.params.dt)
+                self._ended.add(msg.sender)
+            case Lost():
+                self._ended.add(msg.uav_id)
+            case UavStats() if msg.final:
+                self._ended.add(msg.sender)
             case Stop():
                 self.stop = msg
+                self.stop_at = time.monotonic()
             case _:
                 pass
         return self._complete()
 
-    def _complete(self) -> list[int]:
+    def received(self, wall: float) -> None:
+        """The messages added next were taken at `wall` [s, monotonic] (a `Received` record)."""
+        self.writer.append(msgspec.msgpack.encode(Received(wall)))
+
+    @property
+    def all_ended(self) -> bool:
+        """Every UAV of the scenario left, was lost or sent its final stats: nothing more comes."""
+        return self._ended >= set(self.scenario.ids)
+
+    def finished(self, now: float) -> bool:
+        """The clock stopped and every UAV ended, or `END_GRACE_S` passed since the Stop."""
+        return self.stop_at is not None and (self.all_ended or now - self.stop_at >= END_GRACE_S)
+
+    def end(self) -> list[int]:
+        """The run is over: complete every tick still open (what did not come never will)."""
+        last = max([*self._by_tick, self.stop.tick if self.stop is not None else -1])
+        return self._complete(upto=last)
+
+    def _watermark(self) -> int:
+        """The newest tick no state can still come for."""
+        waiting = [self._newest.get(u, -1) for u in self.scenario.ids if u not in self._ended]
+        if waiting:
+            return min(waiting)
+        return max(self._by_tick, default=self.completed)
+
+    def _complete(self, upto: int | None = None) -> list[int]:
         done = []
-        while True:
+        last = self._watermark() if upto is None else max(upto, self._watermark())
+        while self.completed < last:
             k = self.completed + 1
-            announced = self._n_states.get(k)
-            final = self.stop is not None and k <= self.stop.tick
-            have = len(self._by_tick.get(k, ()))
-            if not (final or (announced is not None and (have >= announced or self._last_tick_seen > k + 1))):
-                break
             states = self._by_tick.pop(k, [])
             states.sort(key=self._rank)  # arrival order varies; a stable order keeps the metrics' cache warm
             self._pending.append((k, states))
@@ -351,6 +415,8 @@ async def record_run(cfg: RecorderConfig) -> int:
                     batch = await sub.batch(BATCH_PERIOD_S)
                 except TimeoutError:
                     batch = sub.pending()
+                if batch:
+                    rec.received(time.monotonic())
                 for sample in batch:
                     if sample.key.startswith(ours):
                         continue
@@ -361,7 +427,9 @@ async def record_run(cfg: RecorderConfig) -> int:
                 if batch:
                     writer.flush()
                 now = time.monotonic()
-                finished = rec.stop is not None and rec.completed >= rec.stop.tick
+                finished = rec.finished(now)
+                if finished:
+                    rec.end()
                 if rec.completed >= 0 and (now - last_pub >= METRICS_PERIOD_S or finished):
                     bus.publish(metrics_key, encode(metrics_message(rec, inbox, seq)))
                     seq, last_pub = seq + 1, now
@@ -372,9 +440,11 @@ async def record_run(cfg: RecorderConfig) -> int:
     assert rec.stop is not None
     summary = finalize(cfg.out_dir, plots=cfg.plots)
     d = summary.get("min_inter_swarm_distance_m")
+    behind = f", {rec.behind} states after their tick was complete" if rec.behind else ""
+    ended = "" if rec.all_ended else f"; not every UAV ended within {END_GRACE_S:.0f} s of the Stop"
     print(
-        f"recorder: {writer.records} records, {rec.gaps} sequence gaps, {inbox.n_rejected} rejected; "
-        f"min inter-swarm distance {d} m; wrote {cfg.out_dir}",
+        f"recorder: {writer.records} records, {rec.gaps} sequence gaps, {inbox.n_rejected} rejected"
+        f"{behind}{ended}; min inter-swarm distance {d} m; wrote {cfg.out_dir}",
         file=sys.stderr,
     )
     return 0

@@ -62,6 +62,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.analysis.separation",
             "zenswarm.analysis.metrics",
             "zenswarm.analysis.running_metrics",
+            "zenswarm.analysis.realtime",
             "zenswarm.analysis.plots",
             "zenswarm.analysis.outputs",
             "zenswarm.analysis.battery_run",

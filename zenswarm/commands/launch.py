@@ -3,7 +3,9 @@
 Starts the embedded router (unless --connect), the recorder, the clock and one process per UAV,
 waits for every UAV to join, shows progress, and writes the same outputs as `simulate` (plus the
 recording states.log, logs/ and pids.json). On a crash of any part, Ctrl-C or SIGTERM it stops
-every process it started and exits non-zero, naming what failed; recorded data is kept.
+every process it started and exits non-zero, naming what failed; recorded data is kept. A realtime
+run that did not keep up (metrics.json `realtime.overloaded`) prints a warning, and with --strict
+exits 3.
 """
 
 from __future__ import annotations
@@ -24,6 +26,10 @@ from zenswarm.launch.supervisor import Binding, Child, Supervisor, binding_cpus,
 from zenswarm.scenario import Scenario
 
 HELP = "run a scenario distributed: router, clock, recorder and one process per UAV"
+EPILOG = """exit codes: 0 ok; 1 the run failed (a process died, ...); 2 bad input; 3 (--strict) the
+realtime run was overloaded (achieved < 90 % of --rate, or > 5 % of decisions stale, or > 5 % of
+UAV-ticks coasted: metrics.json "realtime"); 130 interrupted"""
+EXIT_OVERLOADED = 3
 JOIN_TIMEOUT_S = 120.0
 FINISH_TIMEOUT_S = 120.0
 """After the clock's Stop: how long the recorder may take to write the outputs."""
@@ -33,11 +39,17 @@ POLL_S = 0.1
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from zenswarm.commands.simulate import add_run_arguments
 
+    parser.epilog = EPILOG
     parser.add_argument("scenario", type=Path, help="scenario TOML file (see scenarios/)")
     add_run_arguments(parser)
     parser.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep", help="clock mode")
     parser.add_argument(
         "--rate", type=float, help="realtime only: sim seconds per wall second (default: the clock's, 1)"
+    )
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="realtime only: exit 3 when the run was overloaded (its figures are not the requested rate's)",
     )
     parser.add_argument(
         "--listen", metavar="ENDPOINT", help="router endpoint (default: a free loopback port)"
@@ -92,6 +104,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.rate is not None and args.mode != "realtime":
         print("zenswarm: --rate applies to --mode realtime only", file=sys.stderr)
+        return 2
+    if args.strict and args.mode != "realtime":
+        print("zenswarm: --strict applies to --mode realtime only", file=sys.stderr)
         return 2
     if args.rate is not None and args.rate <= 0:
         print(f"zenswarm: --rate must be > 0, got {args.rate}", file=sys.stderr)
@@ -163,7 +178,7 @@ async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out
         sup.stop_all()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.remove_signal_handler(sig)
-    from zenswarm.analysis.outputs import METRICS_FILE, summary_line
+    from zenswarm.analysis.outputs import METRICS_FILE, realtime_warning, summary_line
 
     metrics = _read_json(out / METRICS_FILE)
     ticks_s = ""
@@ -180,6 +195,11 @@ async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out
         f" in {time.monotonic() - started:.1f} s{ticks_s}{live}"
     )
     print(f"wrote {out}/")
+    warning = realtime_warning(metrics)
+    if warning is not None:
+        print(f"zenswarm: {warning}", file=sys.stderr)
+        if args.strict:
+            return EXIT_OVERLOADED
     return 0
 
 
