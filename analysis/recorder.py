@@ -330,9 +330,9 @@ class Recording:
         return self.stop_at is not None and (self.all_ended or now - self.stop_at >= END_GRACE_S)
 
     def end(self) -> list[int]:
-        """The run is over: complete every tick still open (what did not come never will)."""
-        last = max([*self._by_tick, self.stop.tick if self.stop is not None else -1])
-        return self._complete(upto=last)
+        """The run is over: complete every tick still open (what did not come never will), up to
+        the last one with a state, as `trajectory_from_log` does."""
+        return self._complete(upto=max(self._by_tick, default=self.completed))
 
     def _watermark(self) -> int:
         """The newest tick no state can still come for."""

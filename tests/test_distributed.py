@@ -3,7 +3,9 @@
 * lockstep launches of the paper scenarios equal the in-process engine (bit for bit);
 * nothing is left running after success, Ctrl-C (SIGINT to the launcher), a kill -9'd UAV or a
   kill -9'd recorder, and the recorded data survives;
-* realtime at 10× keeps every inter-swarm pair at ≥ d0;
+* realtime at 10× keeps every inter-swarm pair at ≥ d0; a realtime run far beyond what the host
+  sustains is flagged overloaded (and `--strict` exits 3), a modest one is not, and in both the
+  live minimum the launcher prints is the final one of metrics.json;
 * the bus itself: pub/sub through the router, liveliness, forged messages dropped.
 """
 
@@ -225,6 +227,53 @@ def test_realtime_at_rate_10_keeps_the_swarms_apart(tmp_path: Path) -> None:
     assert metrics["all_arrived"], lag
     assert metrics["min_inter_swarm_distance_m"] >= 15.0, (lag, metrics)
     print(lag)
+
+
+def live_min(stdout: str) -> float:
+    """The live minimum inter-swarm distance of the launcher's last line about the run [m]."""
+    m = re.search(r"live min inter-swarm ([0-9.]+) m", stdout)
+    assert m is not None, stdout
+    return float(m.group(1))
+
+
+def assert_realtime_figures_are_sane(metrics: dict[str, object], stdout: str) -> dict[str, object]:
+    rt = metrics["realtime"]
+    assert isinstance(rt, dict)
+    assert rt["uavs_reporting"] == metrics["n_uavs"]  # every UAV's final stats arrived
+    assert 0 <= rt["missed_ticks"] <= rt["ticks"]
+    assert metrics["max_path_overhead"] is not None and metrics["max_path_overhead"] >= 0.0
+    final = metrics["min_inter_swarm_distance_m"]
+    assert isinstance(final, float)
+    assert live_min(stdout) == pytest.approx(final, abs=5e-4)  # printed with 3 decimals
+    return rt
+
+
+def test_an_overloaded_realtime_run_is_flagged_and_strict_exits_3(tmp_path: Path) -> None:
+    scenario = with_t_max(ROOT / "scenarios" / "paper-4.toml", 60.0, tmp_path)
+    out = tmp_path / "out"
+    result = run_launch(scenario, out, "--mode", "realtime", "--rate", "1000", "--strict")
+    assert result.returncode == 3, result.stderr
+    assert "warning: realtime run overloaded" in result.stderr
+    assert_nothing_left(pids_of(out))
+    metrics = json.loads((out / "metrics.json").read_text())
+    rt = assert_realtime_figures_are_sane(metrics, result.stdout)
+    assert rt["overloaded"] is True and rt["overload_reasons"], rt
+    assert rt["requested_rate"] == pytest.approx(1000.0)
+    # 1000 × is beyond any 2-core host: decisions go stale, UAVs coast, or the clock falls behind
+    assert rt["stale_decision_share"] > 0.05 or rt["coasted_share"] > 0.05 or rt["achieved_rate"] < 900
+
+
+def test_a_modest_realtime_run_keeps_up_and_its_live_minimum_is_the_final_one(tmp_path: Path) -> None:
+    scenario = with_t_max(ROOT / "scenarios" / "paper-1.toml", 15.0, tmp_path)
+    out = tmp_path / "out"
+    result = run_launch(scenario, out, "--mode", "realtime", "--rate", "3", "--strict")
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert result.returncode == 0, (result.stderr, metrics.get("realtime"))
+    assert "overloaded" not in result.stderr
+    rt = assert_realtime_figures_are_sane(metrics, result.stdout)
+    assert rt["overloaded"] is False, rt
+    assert rt["achieved_rate"] == pytest.approx(3.0, rel=0.1)
+    assert rt["stale_decision_share"] <= 0.05 and rt["coasted_share"] <= 0.05
 
 
 def test_bus_pub_sub_liveliness_and_forgery_through_the_router(router: str) -> None:

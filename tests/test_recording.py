@@ -2,20 +2,25 @@
 
 A kill -9 can cut the last record anywhere (torn length, torn payload) and a disk can corrupt it
 (bad CRC): `read_log` keeps every record before it and reports the tail as torn. Sequence gaps are
-counted, and a tick completes once the `Tick` that follows it announced its states.
+counted, and a tick completes once no state of it can still come. The realtime section is computed
+from a synthetic recording.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from tests.helpers import PAPER
 from zenswarm import keys
+from zenswarm.analysis.metrics import run_metrics
+from zenswarm.analysis.realtime import realtime_section
 from zenswarm.analysis.recorder import LOG_FILE, LogWriter, Recording, read_log, trajectory_from_log
-from zenswarm.messages import SCHEMA_VERSION, Tick, UavState, encode
+from zenswarm.messages import SCHEMA_VERSION, Lagging, Message, Start, Stop, Tick, UavState, UavStats, encode
 from zenswarm.scenario import Scenario, load_scenario
 from zenswarm.trajectory import Trajectory
 
@@ -129,3 +134,116 @@ def test_a_sequence_gap_is_counted(tmp_path: Path) -> None:
         rec.add(key, encode(msg), msg)
     rec.writer.close()
     assert rec.gaps == 1
+
+
+def feed(rec: Recording, msg: Message, wall: float | None = None) -> None:
+    if wall is not None:
+        rec.received(wall)
+    match msg:
+        case UavState():
+            key = keys.state(RUN, msg.swarm, msg.sender)
+        case Tick():
+            key = keys.tick(RUN)
+        case UavStats():
+            key = keys.stats(RUN, msg.sender)
+        case _:
+            key = keys.control(RUN, "clock", "clock")
+    rec.add(key, encode(msg), msg)
+
+
+def uav_stats(sender: str, tick: int, seq: int, *, final: bool, **counts: Any) -> UavStats:
+    fields: dict[str, Any] = {"decisions": tick, "stale_decisions": 0, "stale_ages": {}, "coasted": 0}
+    fields.update(counts)
+    return UavStats(
+        v=SCHEMA_VERSION, run_id=RUN, sender=sender, seq=seq, tick=tick, t=tick * 0.1, final=final, **fields
+    )
+
+
+def test_a_tick_completes_only_when_no_state_of_it_can_still_come(tmp_path: Path) -> None:
+    """Realtime: uav1 is three ticks late, uav2 coasts through ticks 2-3. The recorder used to close
+    a tick once the clock was two ticks on, and the late states then reached the log (metrics.json)
+    but not the live metrics; now the live metrics wait for them and equal the final ones."""
+    sc = load_scenario(PAPER[3])
+    path = tmp_path / LOG_FILE
+    rec = Recording(LogWriter(path), sc, RUN, "realtime")
+    late: list[UavState] = []
+    seq = dict.fromkeys(sc.ids, 0)
+
+    def send(n: int, k: int) -> None:
+        msg = state(sc, n, k, seq=seq[sc.ids[n]])
+        seq[sc.ids[n]] += 1
+        feed(rec, msg)
+
+    for k in range(8):
+        for n, u in enumerate(sc.uavs):
+            if u.id == "uav1":
+                late.append(state(sc, n, k, seq=k))
+            elif not (u.id == "uav2" and k in (2, 3)):
+                send(n, k)
+        if k >= 3:  # uav1's state of tick k-3 comes only now
+            feed(rec, late.pop(0))
+        feed(rec, tick_msg(k + 1, len(sc.uavs)))
+        assert rec.completed == max(k - 3, -1)  # held back by uav1, not by uav2's coasted ticks
+    assert rec.behind == 0
+    for u in sc.uavs:
+        feed(rec, uav_stats(u.id, 7, 0, final=True))
+    stop = Stop(v=SCHEMA_VERSION, run_id=RUN, sender="clock", seq=99, tick=8, t=0.8, reason="t_max")
+    feed(rec, stop)
+    assert rec.all_ended and rec.finished(time.monotonic())
+    rec.end()
+    rec.flush_metrics()
+    rec.writer.close()
+    assert rec.completed == 7  # the last tick with a state, as in the rebuilt trajectory
+    traj = trajectory_from_log(path)
+    assert np.isnan(traj.position[2:4, sc.ids.index("uav2")]).all()  # coasted: no states
+    assert np.isnan(traj.position[5:, sc.ids.index("uav1")]).all()  # its last 3 never came
+    assert rec.metrics.snapshot() == run_metrics(traj)  # live = final: the same states
+
+
+def test_the_realtime_section_of_a_synthetic_recording() -> None:
+    """Two UAVs at a requested rate of 10 (period 10 ms), ticks 1..1000 arriving every 10 ms of wall
+    time except a 2 s stall at tick 500; uav2 coasts through 10 ticks, decides 19 times on stale states."""
+    sc = load_scenario(PAPER[0])
+    a, b = sc.uavs[0], sc.uavs[1]
+    start = Start(
+        v=SCHEMA_VERSION, run_id=RUN, sender="clock", seq=0, tick=0, t=0.0, mode="realtime",
+        dt=0.1, t_max=100.0, uavs=[a.id, b.id], period=0.01,
+    )  # fmt: skip
+    msgs: list[Message] = [start]
+    walls: list[float] = [0.0]
+    wall = 0.0
+    for k in range(1, 1001):
+        wall += 0.01 + (2.0 if k == 500 else 0.0)
+        msgs.append(tick_msg(k, 2))
+        walls.append(wall)
+        for n in (0, 1):
+            msgs.append(state(sc, n, k if n == 0 or k % 50 else k - 2, seq=k))  # every 50th of b: late
+            walls.append(wall)
+        if k == 60:
+            lag = Lagging(
+                v=SCHEMA_VERSION, run_id=RUN, sender="clock", seq=1, tick=k, t=6.0, uav_ids=[a.id, b.id]
+            )
+            msgs.append(lag)
+            walls.append(wall)
+    msgs.append(uav_stats(a.id, 1000, 0, final=True))
+    msgs.append(uav_stats(b.id, 1000, 0, final=True, decisions=990, coasted=10, stale_decisions=19,
+                          stale_ages={1: 17, 2: 2, 7: 1}))  # fmt: skip
+    walls += [wall, wall]
+    traj = Trajectory.of(
+        sc, engine="t", params=sc.params, position=np.zeros((1001, len(sc.uavs), 3)),
+        velocity=np.ones((1001, len(sc.uavs), 3)), arrival_time={},
+    )  # fmt: skip
+    rt, series = realtime_section(msgs, walls, traj)
+    assert rt["requested_rate"] == pytest.approx(10.0)
+    assert rt["achieved_rate"] == pytest.approx(999 * 0.1 / (wall - 0.01))  # from tick 1 to 1000
+    assert rt["worst_window_rate"] == pytest.approx(3 * 10 / 5, abs=0.05)  # 3 s of ticks, 2 s stall
+    assert (rt["decisions"], rt["stale_decisions"], rt["coasted_ticks"]) == (1990, 19, 10)
+    assert rt["stale_decision_share"] == pytest.approx(19 / 1990)
+    assert rt["coasted_share"] == pytest.approx(10 / 2000)
+    assert rt["stale_state_age_ticks"] == {"median": 1, "p95": 2, "max": 7}
+    assert (rt["late_states"], rt["late_state_max_ticks"]) == (20, 2)  # b's every 50th
+    assert (rt["missed_ticks"], rt["ticks"]) == (1, 1000)
+    assert rt["per_uav"][b.id]["lagging_ticks"] == 1
+    assert rt["overloaded"] is True  # the 2 s stall: achieved 8.3 of 10
+    assert rt["overload_reasons"] == [f"achieved rate {rt['achieved_rate']:.3g} < 90% of the requested 10"]
+    assert series.overloaded and len(series.rate) == len(series.t_rate) - 1
