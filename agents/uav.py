@@ -53,12 +53,6 @@ so that a UAV publishes on time even when a peer is late: with a long wait (e.g.
 makes the others late for the next tick, which cascades under load into many coasted ticks."""
 
 
-LINGER_S = 0.1
-"""After the last publication, before closing the session: a session closed right after a put can
-drop the batch not yet sent (seen on a loaded host: a UAV's final stats and `Left` never arrived, so
-the clock counted it lost and the launch failed)."""
-
-
 class AgentError(ServiceError):
     """The run cannot continue for this UAV (message says why)."""
 
@@ -95,9 +89,7 @@ class UavProcess:
             )
             bus.declare_token(keys.alive(self.run_id, "uav", self.me.id))
             self._control(bus, Joined, tick=0, t=0.0, swarm=self.me.swarm)
-            outcome = await self._loop(bus, sub)
-            await asyncio.sleep(LINGER_S)  # let zenoh send the final stats and Left before closing
-            return outcome
+            return await self._loop(bus, sub)
 
     def _control(self, bus: Bus, cls: type[Joined] | type[Left], **fields: object) -> None:
         msg = cls(v=SCHEMA_VERSION, run_id=self.run_id, sender=self.me.id, seq=self._control_seq, **fields)  # type: ignore[arg-type]

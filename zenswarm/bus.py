@@ -32,6 +32,9 @@ from zenswarm.lifecycle import ServiceError
 
 T = TypeVar("T")
 OPEN_TIMEOUT_S = 10.0
+CLOSE_LINGER_S = 0.2
+"""On a clean exit, how long a session that published stays open before it closes (so the last
+batched puts go out)."""
 FIFO_CAPACITY = 1 << 16
 """Samples a lazy subscription holds before zenoh's RX thread waits for the consumer (back-pressure)."""
 
@@ -346,6 +349,10 @@ class Bus:
     async def __aexit__(
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
+        if exc_type is None and self._publishers and self._session is not None:
+            # a session closed right after a put can drop what is still batched: seen on a loaded
+            # host, a UAV's `Left` and the clock's `Stop` (after a burst of ticks) never arrived
+            await asyncio.sleep(CLOSE_LINGER_S)
         self.close()
 
     def close(self) -> None:
