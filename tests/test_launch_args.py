@@ -43,3 +43,13 @@ def test_rate_is_taken_in_realtime_mode_and_optional_in_both(launched: list[str]
     assert main(["launch", t1, "--out", str(tmp_path), "--mode", "realtime"]) == 0
     assert main(["launch", t1, "--out", str(tmp_path)]) == 0
     assert launched == ["realtime", "realtime", "lockstep"]
+
+
+def test_strict_applies_to_realtime_only(
+    launched: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    t1 = str(SCENARIOS / "t1.toml")
+    assert main(["launch", t1, "--out", str(tmp_path), "--strict"]) == 2
+    assert capsys.readouterr().err == "zenswarm: --strict applies to --mode realtime only\n"
+    assert main(["launch", t1, "--out", str(tmp_path), "--mode", "realtime", "--strict"]) == 0
+    assert launched == ["realtime"]
