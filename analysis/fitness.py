@@ -20,9 +20,10 @@ no sample counts gives ξ_col = 0 (no recorded risk) and ξ_cor = ξ_vel = NaN (
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
-from typing import overload
+from typing import Any, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -120,7 +121,11 @@ def label_codes(labels: ArrayLike) -> I64:
 
 def active_mask(position: F64, velocity: F64) -> Bool:
     """True where a UAV is present: finite position and velocity; shape (…, T, N)."""
-    return np.asarray(np.isfinite(position).all(axis=-1) & np.isfinite(velocity).all(axis=-1), dtype=np.bool_)
+    # per component rather than `.all(axis=-1)`: a reduction over an axis of 3 is several times slower
+    out = np.isfinite(position[..., 0])
+    for a, k in ((position, 1), (position, 2), (velocity, 0), (velocity, 1), (velocity, 2)):
+        out &= np.isfinite(a[..., k])
+    return out
 
 
 def pair_distance_matrix(position: F64) -> F64:
@@ -145,15 +150,195 @@ def pair_dot_matrix(a: F64) -> F64:
     return out
 
 
+@functools.lru_cache(maxsize=64)
+def upper_pairs(m: int) -> tuple[I64, I64]:
+    """`np.triu_indices(m, 1)` (every unordered pair, row-major), cached and read-only."""
+    ia, ja = np.triu_indices(m, 1)
+    ia.flags.writeable = ja.flags.writeable = False
+    return ia, ja
+
+
+@functools.lru_cache(maxsize=64)
+def _pair_starts(m: int) -> tuple[int, ...]:
+    """Row of pair (i, i+1) in `upper_pairs(m)` for i = 0..m−1, and the number of pairs last."""
+    return (0, *np.cumsum([m - 1 - i for i in range(m)]).tolist())
+
+
+def pair_op(x: NDArray[Any], op: np.ufunc, out: NDArray[Any]) -> NDArray[Any]:
+    """out[p] = op(x[j], x[i]) for the pairs p = (i, j) of `upper_pairs(N)`; x (N, S), out (P, S)."""
+    rows = _pair_starts(len(x))
+    for i in range(len(x) - 1):
+        op(x[i + 1 :], x[i], out=out[rows[i] : rows[i + 1]])
+    return out
+
+
+def upper_pair_distances(position: F64) -> F64:
+    """d_ij [m] of the unordered pairs of `upper_pairs(N)` at every sample, pair-major:
+    (Tc, N, 3) → (P, Tc); NaN where either position is. Bit-equal to `pair_distance_matrix`
+    [:, i, j] (the same ((0 + dx²) + dy²) + dz², dx = x_j − x_i) at a fraction of its work."""
+    n_t, n = position.shape[:2]
+    xyz = np.ascontiguousarray(position.transpose(2, 1, 0))  # (3, N, Tc)
+    n_p = n * (n - 1) // 2
+    out = np.empty((n_p, n_t))
+    tmp = np.empty((n_p, n_t))
+    for k in range(3):
+        pair_op(xyz[k], np.subtract, tmp)
+        if k == 0:
+            np.multiply(tmp, tmp, out=out)  # = 0 + dx²: a square is never −0
+        else:
+            np.multiply(tmp, tmp, out=tmp)
+            out += tmp
+    return np.sqrt(out, out=out)
+
+
 def time_chunks(n_samples: int, n_uavs: int) -> list[slice]:
     """Slices over T so that each chunk holds at most ~CHUNK_ELEMENTS (t, i, j) elements."""
     per = max(1, CHUNK_ELEMENTS // max(1, n_uavs * n_uavs))
     return [slice(a, min(a + per, n_samples)) for a in range(0, n_samples, per)]
 
 
+PAIR_PATH_MIN_SAMPLES = 32
+"""`per_sample_coded` takes the pair path (`per_sample_pairs`) from this many samples on; below, the
+dense (Tc, N, N) one costs fewer calls (the recorder's few ticks at a time). Both give the same bits."""
+
+_Plan = tuple[tuple[tuple[int, int, int], ...], int | None, int]
+
+
+@functools.lru_cache(maxsize=64)
+def _cosine_sum_plan(codes: tuple[int, ...]) -> _Plan:
+    """numpy's pairwise summation of the row-major (N, N) matrix of `where(same_pair, cosine, 0)`
+    (what `.sum(axis=(1, 2))` does per sample), with the structural zeros (diagonal, other swarms)
+    left out: adding +0 changes no partial sum, and no cosine is −0 (it is 0 + …, see
+    `pair_dot_matrix`). Returns the additions as (out, a, b) slots, the root slot (None: no
+    same-swarm pair) and the slot count; slots 0..S−1 are the same-swarm pairs of `upper_pairs`
+    order, further slots temporaries. numpy's scheme (`pairwise_sum`): fewer than 8 entries added in
+    turn, at most 128 with eight strided accumulators, otherwise halved at a multiple of 8."""
+    n = len(codes)
+    ia, ja = upper_pairs(n)
+    same = [p for p in range(len(ia)) if codes[ia[p]] == codes[ja[p]]]
+    slot = np.full((n, n), -1, dtype=np.int64)
+    for s_, p in enumerate(same):
+        slot[ia[p], ja[p]] = slot[ja[p], ia[p]] = s_
+    entry = slot.ravel().tolist()
+    ops: list[tuple[int, int, int]] = []
+    count = [len(same)]
+
+    def add(a: int | None, b: int | None) -> int | None:
+        if a is None:
+            return b
+        if b is None:
+            return a
+        ops.append((count[0], a, b))
+        count[0] += 1
+        return count[0] - 1
+
+    def get(f: int) -> int | None:
+        return None if entry[f] < 0 else int(entry[f])
+
+    def pairwise(lo: int, m: int) -> int | None:
+        if m < 8:
+            res = None
+            for f in range(lo, lo + m):
+                res = add(res, get(f))
+            return res
+        if m <= 128:  # numpy's PW_BLOCKSIZE
+            r = [get(lo + k) for k in range(8)]
+            i = 8
+            while i < m - m % 8:
+                for k in range(8):
+                    r[k] = add(r[k], get(lo + i + k))
+                i += 8
+            res = add(add(add(r[0], r[1]), add(r[2], r[3])), add(add(r[4], r[5]), add(r[6], r[7])))
+            for f in range(lo + i, lo + m):
+                res = add(res, get(f))
+            return res
+        m2 = m // 2
+        m2 -= m2 % 8
+        return add(pairwise(lo, m2), pairwise(lo + m2, m - m2))
+
+    root = pairwise(0, n * n)
+    return tuple(ops), root, count[0]
+
+
+@functools.lru_cache(maxsize=64)
+def _same_pair_rows(codes: tuple[int, ...]) -> I64:
+    """Rows of `upper_pairs(N)` whose two UAVs have the same label code, ascending (read-only)."""
+    ia, ja = upper_pairs(len(codes))
+    c = np.asarray(codes, dtype=np.int64)
+    rows = np.flatnonzero(c[ia] == c[ja])
+    rows.flags.writeable = False
+    return rows
+
+
+def per_sample_pairs(
+    dist: F64, position: F64, velocity: F64, codes: I64, d_col: float
+) -> tuple[F64, F64, F64]:
+    """`per_sample_coded` of samples (Tc, N, 3) given their `upper_pair_distances` (P, Tc).
+
+    The same values bit for bit, with the pair work on the N(N−1)/2 unordered pairs only: ξ_col's
+    Σ Θ(d_col − d_ij) over ordered pairs is a sum of halves (exact in any order), so 2·#{d < d_col}
+    + #{d = d_col} over the active unordered pairs; ξ_cor's cosines are those of the same-swarm
+    pairs (the products commute), summed in numpy's order (`_cosine_sum_plan`); ξ_vel and the
+    counts are the dense path's own calls on the same (Tc, N) layout."""
+    n_t, n = position.shape[:2]
+    key = tuple(int(c) for c in codes)
+    act = active_mask(position, velocity)  # (Tc, N)
+    v = np.where(act[..., None], velocity, 0.0)
+    n_act = act.sum(axis=1)
+    n_pairs = n_act * (n_act - 1)
+    lt = dist < d_col  # NaN (absent position) compares False
+    eq = dist == d_col
+    act_t = np.ascontiguousarray(act.T)  # (N, Tc)
+    pos_fin = np.isfinite(position[..., 0]) & np.isfinite(position[..., 1]) & np.isfinite(position[..., 2])
+    if not np.array_equal(pos_fin, act):  # a position without a velocity: mask such pairs explicitly
+        both = pair_op(act_t, np.logical_and, np.empty(dist.shape, dtype=np.bool_))
+        lt &= both
+        eq &= both
+    risk = 2 * np.count_nonzero(lt, axis=0)
+    if eq.any():
+        risk = risk + np.count_nonzero(eq, axis=0)
+    col = np.where(n_pairs > 0, risk.astype(np.float64) / np.maximum(n_pairs, 1), np.nan)
+    speed = np.sqrt(np.einsum("tik,tik->ti", v, v))  # the dense path's call on its layout
+    vel = np.where(n_act > 0, np.where(act, speed, 0.0).sum(axis=1) / np.maximum(n_act, 1), np.nan)
+    ops, root, n_slots = _cosine_sum_plan(key)
+    if root is None:
+        cos_sum = np.zeros(n_t)
+    else:
+        # unit velocities (N, Tc) per component; 0 where |v| ≤ 1e−9, so also for absent UAVs
+        sp_t = np.ascontiguousarray(speed.T)
+        moving, floor = sp_t > _EPS_SPEED, np.maximum(sp_t, _EPS_SPEED)
+        vt = np.ascontiguousarray(v.transpose(2, 1, 0))  # (3, N, Tc)
+        rows = _same_pair_rows(key)
+        ia, ja = upper_pairs(n)
+        si, sj = ia[rows], ja[rows]
+        cos = np.zeros((len(rows), n_t))
+        for k in range(3):
+            u = np.where(moving, vt[k] / floor, 0.0)
+            cos += u[si] * u[sj]  # ((0 + ux_i ux_j) + uy_i uy_j) + uz_i uz_j, as pair_dot_matrix
+        slots: list[F64 | None] = [*cos, *([None] * (n_slots - len(rows)))]
+        for o, a, b in ops:
+            slots[o] = slots[a] + slots[b]  # type: ignore[operator]
+        total = slots[root]
+        assert total is not None
+        cos_sum = total
+    m_s = np.zeros((int(codes.max()) + 1 if n else 0, n_t), dtype=np.int64)
+    np.add.at(m_s, codes, act_t)  # active UAVs per swarm and sample
+    n_same = (m_s * (m_s - 1)).sum(axis=0)
+    cor = np.where(n_same > 0, cos_sum / np.maximum(n_same, 1), np.nan)
+    return col, cor, vel
+
+
 def per_sample_coded(position: F64, velocity: F64, codes: I64, d_col: float) -> tuple[F64, F64, F64]:
     """Per-sample ξ_col, ξ_cor, ξ_vel of one run: (T, N, 3), (T, N, 3), (N,) → three (T,) arrays."""
     n_t, n = position.shape[:2]
+    if n_t >= PAIR_PATH_MIN_SAMPLES and n >= 2:
+        out = [np.full(n_t, np.nan) for _ in range(3)]
+        for sl in time_chunks(n_t, n):
+            pos, v = position[sl], velocity[sl]
+            parts = per_sample_pairs(upper_pair_distances(pos), pos, v, codes, d_col)
+            for o, x in zip(out, parts, strict=True):
+                o[sl] = x
+        return out[0], out[1], out[2]
     col = np.full(n_t, np.nan)
     cor = np.full(n_t, np.nan)
     vel = np.full(n_t, np.nan)
