@@ -2,8 +2,9 @@
 
 Pure NumPy. Positions in m, times in s. Pairs are unordered (i < j in the order of the ids given);
 d_ij = |p_j − p_i| as `analysis.fitness.pair_distance_matrix` (elementwise, so bit-identical
-whatever else is in the batch). A pair counts at a sample when both positions are finite (a UAV's
-rows are NaN once its swarm has left).
+whatever else is in the batch), computed per unordered pair by `upper_pair_distances` (pair-major,
+(P, T)). A pair counts at a sample when both positions are finite (a UAV's rows are NaN once its
+swarm has left).
 
 * **inter-swarm** (acceptance A1, docs/spec/model.md §5.3): pairs of different labels, every sample. Minimum
   distance (with its pair and time); `violations`: pair-samples with d_ij < d0; `violating_pairs`:
@@ -19,7 +20,6 @@ fused copy of these reductions, tested bit-equal to this module.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -27,7 +27,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from zenswarm.analysis.fitness import F64, I64, Bool, label_codes, pair_distance_matrix, time_chunks
+from zenswarm.analysis.fitness import (
+    F64,
+    I64,
+    Bool,
+    label_codes,
+    time_chunks,
+    upper_pair_distances,
+    upper_pairs,
+)
 from zenswarm.trajectory import Trajectory
 
 INTRA_SETTLE_S = 20.0
@@ -48,12 +56,9 @@ def intrusion_penalty(close: F64, d0: float) -> float:
     return float(((d0 - close) / d0).sum())
 
 
-@functools.lru_cache(maxsize=64)
-def upper_pairs(m: int) -> tuple[I64, I64]:
-    """`np.triu_indices(m, 1)` (every unordered pair, row-major), cached and read-only."""
-    ia, ja = np.triu_indices(m, 1)
-    ia.flags.writeable = ja.flags.writeable = False
-    return ia, ja
+def _rows(x: F64, keep: Bool) -> F64:
+    """x[keep] along the first axis, without a copy when every row is kept."""
+    return x if keep.all() else x[keep]
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,14 +80,16 @@ class Closest:
     pair: tuple[str, str] | None = None
 
     def offer(self, dist: F64, t: F64, ia: I64, ja: I64, ids: Sequence[str]) -> None:
-        """dist (Tc, P) with NaN for absent pairs; keeps the first strict minimum in (t, pair) order."""
+        """dist (P, Tc), pair-major, NaN for absent pairs; keeps the first strict minimum in (t, pair)
+        order (the earliest sample holding the smallest distance, and its first pair)."""
         if dist.size == 0:
             return
-        masked = np.where(np.isfinite(dist), dist, np.inf)
-        k = int(np.argmin(masked))
-        d = float(masked.flat[k])
-        if d < self.distance:
-            row, col = divmod(k, dist.shape[1])
+        per_t = np.fmin.reduce(dist, axis=0)  # NaN only where every pair is absent
+        row = int(np.argmin(np.where(np.isnan(per_t), np.inf, per_t)))
+        d = float(per_t[row])
+        if d < self.distance:  # NaN compares False
+            at = dist[:, row]
+            col = int(np.argmin(np.where(np.isnan(at), np.inf, at)))
             self.distance, self.time = d, float(t[row])
             self.pair = (ids[int(ia[col])], ids[int(ja[col])])
 
@@ -116,29 +123,35 @@ class Separation:
 
     def add(self, t: F64, position: F64, codes: I64, ids: Sequence[str]) -> None:
         """Samples t (Tc,) [s], positions (Tc, M, 3) [m] of UAVs `ids` with swarm label codes (M,)."""
-        ia, ja = upper_pairs(position.shape[1])
+        if position.shape[1] < 2:
+            return
+        self.add_pairs(t, upper_pair_distances(position), codes, ids)
+
+    def add_pairs(self, t: F64, dist: F64, codes: I64, ids: Sequence[str]) -> None:
+        """`add` given the samples' `upper_pair_distances` (P, Tc) [m] instead of the positions."""
+        ia, ja = upper_pairs(len(codes))
         if ia.size == 0:
             return
-        dist = pair_distance_matrix(position)[:, ia, ja]  # (Tc, P)
         inter = codes[ia] != codes[ja]
-        d_inter, d_intra = dist[:, inter], dist[:, ~inter]
+        d_inter, d_intra = _rows(dist, inter), _rows(dist, ~inter)
         i_inter, j_inter, i_intra, j_intra = ia[inter], ja[inter], ia[~inter], ja[~inter]
         self.inter.offer(d_inter, t, i_inter, j_inter, ids)
         self.intra_all_t.offer(d_intra, t, i_intra, j_intra, ids)
         close = d_inter < self.d0  # NaN (absent) compares False
         if close.any():
             self.violations += int(np.count_nonzero(close))
-            self.penalty += intrusion_penalty(d_inter[close], self.d0)
-            for col in np.flatnonzero(close.any(axis=0)).tolist():
+            # the distances in (sample, pair) order, as a (Tc, P) layout would list them
+            self.penalty += intrusion_penalty(d_inter.T[close.T], self.d0)
+            for col in np.flatnonzero(close.any(axis=1)).tolist():
                 self.violating_pairs.add((ids[int(i_inter[col])], ids[int(j_inter[col])]))
         late = settled(t, self.settle_s)
         if late.any() and d_intra.size:
-            d_late = d_intra[late]
+            d_late = _rows(d_intra.T, late).T
             self.intra.offer(d_late, t[late], i_intra, j_intra, ids)
             close = d_late < self.d0
             if close.any():
                 self.intra_violations += int(np.count_nonzero(close))
-                self.intra_penalty += intrusion_penalty(d_late[close], self.d0)
+                self.intra_penalty += intrusion_penalty(d_late.T[close.T], self.d0)
 
     def inter_safety(self) -> Safety:
         return Safety(self.violations, self.penalty, self.inter.distance)
