@@ -261,6 +261,13 @@ def _cosine_sum_plan(codes: tuple[int, ...]) -> _Plan:
 
 
 @functools.lru_cache(maxsize=64)
+def _swarm_members(codes: tuple[int, ...]) -> tuple[I64, ...]:
+    """The UAV indices of each label code present, by code."""
+    c = np.asarray(codes, dtype=np.int64)
+    return tuple(np.flatnonzero(c == k) for k in np.unique(c).tolist())
+
+
+@functools.lru_cache(maxsize=64)
 def _same_pair_rows(codes: tuple[int, ...]) -> I64:
     """Rows of `upper_pairs(N)` whose two UAVs have the same label code, ascending (read-only)."""
     ia, ja = upper_pairs(len(codes))
@@ -321,9 +328,10 @@ def per_sample_pairs(
         total = slots[root]
         assert total is not None
         cos_sum = total
-    m_s = np.zeros((int(codes.max()) + 1 if n else 0, n_t), dtype=np.int64)
-    np.add.at(m_s, codes, act_t)  # active UAVs per swarm and sample
-    n_same = (m_s * (m_s - 1)).sum(axis=0)
+    n_same = np.zeros(n_t, dtype=np.int64)  # ordered same-swarm pairs of active UAVs
+    for c in _swarm_members(key):
+        m_s = act_t[c].sum(axis=0)  # active UAVs of the swarm
+        n_same += m_s * (m_s - 1)
     cor = np.where(n_same > 0, cos_sum / np.maximum(n_same, 1), np.nan)
     return col, cor, vel
 
@@ -434,6 +442,15 @@ def _mean_counted(x: F64, empty: float) -> F64:
         if ok.size:
             out[b] = math.fsum(ok.tolist()) / ok.size
     return out
+
+
+def order_of_samples(col: F64, cor: F64, vel: F64) -> OrderParameters:
+    """The run's order parameters from its per-sample ones (T,) each (`per_sample_coded`)."""
+    return OrderParameters(
+        float(_mean_counted(col, 0.0)[0]),
+        float(_mean_counted(cor, math.nan)[0]),
+        float(_mean_counted(vel, math.nan)[0]),
+    )
 
 
 def batch_order_parameters(

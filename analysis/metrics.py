@@ -25,13 +25,17 @@ from numpy.typing import NDArray
 from zenswarm.analysis.fitness import (
     F64,
     I64,
+    PAIR_PATH_MIN_SAMPLES,
     Bool,
     OrderParameters,
     active_mask,
     fitness_from_order,
+    label_codes,
+    order_of_samples,
     order_parameters,
-    pair_distance_matrix,
+    per_sample_pairs,
     time_chunks,
+    upper_pair_distances,
 )
 from zenswarm.analysis.separation import Closest, Separation, trajectory_separation
 from zenswarm.params import Params
@@ -242,6 +246,25 @@ def _colmax(x: F64) -> F64:
     return np.where(ok.any(axis=0), np.where(ok, x, -np.inf).max(axis=0, initial=-np.inf), np.nan)
 
 
+def separation_and_order(traj: Trajectory) -> tuple[Separation, OrderParameters]:
+    """`trajectory_separation(traj)` and the run's `order_parameters` (d_col of its params), from
+    one computation of the pair distances per block of `time_chunks` (the separation's blocks)."""
+    p = traj.params
+    n_t, n = traj.position.shape[:2]
+    if n_t < PAIR_PATH_MIN_SAMPLES or n < 2:
+        order = order_parameters(traj.position, traj.velocity, traj.swarm, d_col=p.d_col)
+        return trajectory_separation(traj), order
+    codes = label_codes(traj.swarm)
+    sep = Separation(p.d0)
+    xi = np.full((3, n_t), np.nan)
+    for sl in time_chunks(n_t, n):
+        pos, vel = traj.position[sl], traj.velocity[sl]
+        dist = upper_pair_distances(pos)
+        sep.add_pairs(traj.t[sl], dist, codes, traj.ids)
+        xi[0, sl], xi[1, sl], xi[2, sl] = per_sample_pairs(dist, pos, vel, codes, p.d_col)
+    return sep, order_of_samples(xi[0], xi[1], xi[2])
+
+
 def run_metrics(traj: Trajectory) -> dict[str, Any]:
     """Metrics of a recorded run (docs/spec/model.md §5.3–5.4, §4), JSON-ready.
 
@@ -254,7 +277,7 @@ def run_metrics(traj: Trajectory) -> dict[str, Any]:
     """
     p = traj.params
     n_t = traj.position.shape[0]
-    order = order_parameters(traj.position, traj.velocity, traj.swarm, d_col=p.d_col)
+    sep, order = separation_and_order(traj)
     return metrics_dict(
         scenario=traj.scenario,
         engine=traj.engine,
@@ -262,7 +285,7 @@ def run_metrics(traj: Trajectory) -> dict[str, Any]:
         n_samples=n_t,
         t_end=float(traj.t[-1]) if n_t else math.nan,
         arrival_time=traj.arrival_time,
-        sep=trajectory_separation(traj),
+        sep=sep,
         kin=_kinematics(traj),
         order=order,
     )
@@ -299,8 +322,8 @@ def pair_minima(traj: Trajectory) -> tuple[I64, I64, F64]:
     i, j = all_pairs(n)
     best = np.full(i.size, np.inf)
     for sl in time_chunks(n_t, n):
-        d = pair_distance_matrix(traj.position[sl])[:, i, j]
-        best = np.minimum(best, np.where(np.isfinite(d), d, np.inf).min(axis=0, initial=np.inf))
+        d = upper_pair_distances(traj.position[sl])  # (P, Tc), pairs in all_pairs order
+        best = np.minimum(best, np.where(np.isfinite(d), d, np.inf).min(axis=1, initial=np.inf))
     return i, j, best
 
 
