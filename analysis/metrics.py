@@ -74,9 +74,21 @@ METRIC_KEYS: tuple[str, ...] = (
 # shared primitives
 
 
+def cross(a: F64, b: F64) -> F64:
+    """a × b over the last axis (…, 3): `np.cross`'s own operations (a1·b2 − a2·b1, …, the same
+    bits) without its dtype copies of both operands and axis moves."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    tmp = np.empty(out.shape[:-1])
+    for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+        np.multiply(a[..., i], b[..., j], out=out[..., k])
+        np.multiply(a[..., j], b[..., i], out=tmp)
+        out[..., k] -= tmp
+    return out
+
+
 def turn_angle(v_prev: F64, v_next: F64) -> tuple[F64, F64]:
     """Angle between consecutive velocities [rad] as atan2(|u×v|, u·v), and the turn axis u×v; (…, 3) in."""
-    axis = np.cross(v_prev, v_next)
+    axis = cross(v_prev, v_next)
     cross_norm = np.sqrt(np.einsum("...k,...k->...", axis, axis))
     dot = np.einsum("...k,...k->...", v_prev, v_next)
     return np.arctan2(cross_norm, dot), axis
