@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, overload
+from typing import Any, TypeVar, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -235,29 +236,42 @@ def _cosine_sum_plan(codes: tuple[int, ...]) -> _Plan:
     def get(f: int) -> int | None:
         return None if entry[f] < 0 else int(entry[f])
 
-    def pairwise(lo: int, m: int) -> int | None:
-        if m < 8:
-            res = None
-            for f in range(lo, lo + m):
-                res = add(res, get(f))
-            return res
-        if m <= 128:  # numpy's PW_BLOCKSIZE
-            r = [get(lo + k) for k in range(8)]
-            i = 8
-            while i < m - m % 8:
-                for k in range(8):
-                    r[k] = add(r[k], get(lo + i + k))
-                i += 8
-            res = add(add(add(r[0], r[1]), add(r[2], r[3])), add(add(r[4], r[5]), add(r[6], r[7])))
-            for f in range(lo + i, lo + m):
-                res = add(res, get(f))
-            return res
-        m2 = m // 2
-        m2 -= m2 % 8
-        return add(pairwise(lo, m2), pairwise(lo + m2, m - m2))
-
-    root = pairwise(0, n * n)
+    root = pairwise_sum(get, add, 0, n * n)
     return tuple(ops), root, count[0]
+
+
+T = TypeVar("T")
+PW_BLOCKSIZE = 128
+"""numpy's pairwise-summation block size."""
+
+
+def pairwise_sum(
+    get: Callable[[int], T | None], add: Callable[[T | None, T | None], T | None], lo: int, n: int
+) -> T | None:
+    """Entries lo..lo+n−1 added in the order of numpy's pairwise summation (what `np.sum` does along
+    a contiguous axis): fewer than 8 in turn, at most `PW_BLOCKSIZE` with eight strided
+    accumulators, otherwise halved at a multiple of 8. `get(f)` is entry f (None: a structural
+    zero); `add` combines two partial sums (None: nothing yet). Reproducing this order is what
+    keeps sums over subsets bit-equal to numpy's sum over the whole matrix."""
+    if n < 8:
+        res = None
+        for f in range(lo, lo + n):
+            res = add(res, get(f))
+        return res
+    if n <= PW_BLOCKSIZE:
+        r = [get(lo + k) for k in range(8)]
+        i = 8
+        while i < n - n % 8:
+            for k in range(8):
+                r[k] = add(r[k], get(lo + i + k))
+            i += 8
+        res = add(add(add(r[0], r[1]), add(r[2], r[3])), add(add(r[4], r[5]), add(r[6], r[7])))
+        for f in range(lo + i, lo + n):
+            res = add(res, get(f))
+        return res
+    half = n // 2
+    half -= half % 8
+    return add(pairwise_sum(get, add, lo, half), pairwise_sum(get, add, lo + half, n - half))
 
 
 @functools.lru_cache(maxsize=64)

@@ -172,7 +172,10 @@ def test_intra_swarm_safety_counts_same_swarm_pairs_after_settling():
 
 
 def test_numpy_pairwise_summation_is_reproduced():
-    from zenswarm.optimize.batched_scoring import _pairwise
+    from zenswarm.analysis.fitness import pairwise_sum
+
+    def add(x, y):
+        return y if x is None else x if y is None else x + y
 
     rng = np.random.default_rng(5)
     for n in (1, 2, 3, 5, 9, 11, 12, 15, 23):
@@ -184,7 +187,7 @@ def test_numpy_pairwise_summation_is_reproduced():
         def entry(f, flat=flat, nz=nz):
             return flat[:, f] if f in nz else None
 
-        got = _pairwise(entry, 0, n * n)
+        got = pairwise_sum(entry, add, 0, n * n)
         np.testing.assert_array_equal(np.zeros(50) if got is None else got, a.sum(axis=(1, 2)))
 
 

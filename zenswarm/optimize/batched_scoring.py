@@ -15,8 +15,9 @@ reproduced with the analysis' own rounding:
   2·#{d < d_col} + #{d = d_col} over unordered active pairs; the division is the same operation.
 * ξ_cor(t): the cosines are ((0 + ux_i ux_j) + uy_i uy_j) + uz_i uz_j of the same unit vectors (same
   `einsum` speed); their sum over the (N, N) matrix is numpy's pairwise summation of the N² entries
-  in row-major order (`_pairwise`: < 8 entries sequential from 0, ≤ 128 entries eight strided
-  accumulators, otherwise halved at a multiple of 8), with the zero entries (diagonal, other swarms)
+  in row-major order (`analysis.fitness.pairwise_sum`: < 8 entries sequential from 0, ≤ 128
+  entries eight strided accumulators, otherwise halved at a multiple of 8), with the zero entries
+  (diagonal, other swarms)
   skipped — adding +0 changes no partial sum, and no cosine is −0.
 * ξ_vel(t), n_act, the pair counts: the same numpy calls on the same per-sample layout.
 * Means over samples: `math.fsum` (correctly rounded) of the counted samples, as `_mean_counted`.
@@ -33,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from zenswarm.analysis.fitness import OrderParameters, fitness, fitness_from_order, time_chunks
+from zenswarm.analysis.fitness import OrderParameters, fitness, fitness_from_order, pairwise_sum, time_chunks
 from zenswarm.analysis.separation import Safety, intrusion_penalty, settled, trajectory_separation
 from zenswarm.trajectory import Trajectory
 
@@ -57,7 +58,6 @@ def run_score(traj: Trajectory) -> RunScore:
     )
 
 
-_PW_BLOCK = 128  # numpy's PW_BLOCKSIZE
 _CHUNK_PAIR_SAMPLES = 1 << 17
 """Pair-samples per chunk of the batched scoring (128 k float64 = 1 MB per pair array)."""
 
@@ -69,29 +69,6 @@ def _add(a: np.ndarray | None, b: np.ndarray | None) -> np.ndarray | None:
         return a
     out: np.ndarray = a + b
     return out
-
-
-def _pairwise(get: Any, lo: int, n: int) -> np.ndarray | None:
-    """numpy's pairwise sum of entries lo..lo+n−1; `get(f)` is entry f, None for a structural zero."""
-    if n < 8:
-        res = None
-        for f in range(lo, lo + n):
-            res = _add(res, get(f))
-        return res
-    if n <= _PW_BLOCK:
-        r = [get(lo + k) for k in range(8)]
-        i = 8
-        while i < n - n % 8:
-            for k in range(8):
-                r[k] = _add(r[k], get(lo + i + k))
-            i += 8
-        res = _add(_add(_add(r[0], r[1]), _add(r[2], r[3])), _add(_add(r[4], r[5]), _add(r[6], r[7])))
-        for f in range(lo + i, lo + n):
-            res = _add(res, get(f))
-        return res
-    n2 = n // 2
-    n2 -= n2 % 8
-    return _add(_pairwise(get, lo, n2), _pairwise(get, lo + n2, n - n2))
 
 
 def _fsum_mean(x: np.ndarray, empty: float) -> float:
@@ -198,7 +175,7 @@ def _score_group(trajs: list[Trajectory], codes: np.ndarray) -> list[RunScore]:
             r = flat[f]
             return None if r < 0 else cs[r]
 
-        cos_sum = _pairwise(entry, 0, n * n)
+        cos_sum = pairwise_sum(entry, _add, 0, n * n)
         if cos_sum is None:
             cos_sum = np.zeros(m)
         m_s = np.stack([act_t[w].sum(axis=0) for w in swarm_cols])  # active UAVs per swarm
