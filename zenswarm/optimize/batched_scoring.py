@@ -17,8 +17,7 @@ reproduced with the analysis' own rounding:
   `einsum` speed); their sum over the (N, N) matrix is numpy's pairwise summation of the N² entries
   in row-major order (`analysis.fitness.pairwise_sum`: < 8 entries sequential from 0, ≤ 128
   entries eight strided accumulators, otherwise halved at a multiple of 8), with the zero entries
-  (diagonal, other swarms)
-  skipped — adding +0 changes no partial sum, and no cosine is −0.
+  (diagonal, other swarms) skipped — adding +0 changes no partial sum, and no cosine is −0.
 * ξ_vel(t), n_act, the pair counts: the same numpy calls on the same per-sample layout.
 * Means over samples: `math.fsum` (correctly rounded) of the counted samples, as `_mean_counted`.
 * Violation counts and minima are order-free; a penalty sum is re-done with the layout and the
