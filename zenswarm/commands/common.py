@@ -14,6 +14,12 @@ from zenswarm.params import ParamsError
 from zenswarm.scenario import Scenario, ScenarioError, load_run_scenario
 
 
+def bad_input(message: str) -> int:
+    """Print `zenswarm: error: message` to stderr; the exit code of bad input (2)."""
+    print(f"zenswarm: error: {message}", file=sys.stderr)
+    return 2
+
+
 def load_or_report(path: Path, params_path: Path | None) -> Scenario | None:
     """`zenswarm.scenario.load_run_scenario`, or None after printing `zenswarm: error: …` to stderr."""
     try:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from pathlib import Path
 
 HELP = "fitness and inter-swarm safety of a parameter set (validation set, paper scenarios)"
@@ -31,18 +30,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the results as JSON")
 
 
-def _fail(msg: str) -> int:
-    print(f"zenswarm: error: {msg}", file=sys.stderr)
-    return 2
-
-
 def run(args: argparse.Namespace) -> int:
+    from zenswarm.commands.common import bad_input
     from zenswarm.optimize.evaluation import evaluate, evaluate_run, run_table, table
     from zenswarm.params import ParamsError
     from zenswarm.scenario import ScenarioError
 
     if args.workers < 1:
-        return _fail(f"--workers must be >= 1, got {args.workers}")
+        return bad_input(f"--workers must be >= 1, got {args.workers}")
     folder = Path(args.params)
     try:
         if folder.is_dir():
@@ -50,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             doc = evaluate(args.params, args.scenes, args.workers)
     except (ParamsError, ScenarioError) as exc:
-        return _fail(str(exc))
+        return bad_input(str(exc))
     print(f"evaluate --params {args.params} (validation seed {doc.get('validation_seed', '-')})")
     if "parameters" in doc:
         for entry in doc["parameters"].values():

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from pathlib import Path
 
 HELP = "optimise parameters with CMA-ES (checkpointed; --resume continues)"
@@ -61,12 +60,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def _fail(msg: str) -> int:
-    print(f"zenswarm: error: {msg}", file=sys.stderr)
-    return 2
-
-
 def run(args: argparse.Namespace) -> int:
+    from zenswarm.commands.common import bad_input
     from zenswarm.optimize.checkpoint import ResumeError
     from zenswarm.optimize.config import RunConfig, default_x0, fixed_params
     from zenswarm.optimize.runner import run as run_cma
@@ -75,17 +70,17 @@ def run(args: argparse.Namespace) -> int:
 
     for key in ("generations", "popsize", "scenes", "workers"):
         if getattr(args, key) < 1:
-            return _fail(f"--{key} must be >= 1, got {getattr(args, key)}")
+            return bad_input(f"--{key} must be >= 1, got {getattr(args, key)}")
     if args.popsize < 2:
-        return _fail("--popsize must be >= 2")
+        return bad_input("--popsize must be >= 2")
     if not 0 < args.sigma0 <= 1:
-        return _fail(f"--sigma0 must be in (0, 1], got {args.sigma0}")
+        return bad_input(f"--sigma0 must be in (0, 1], got {args.sigma0}")
     if args.max_scene_s is not None and args.max_scene_s <= 0:
-        return _fail(f"--max-scene-s must be > 0, got {args.max_scene_s}")
+        return bad_input(f"--max-scene-s must be > 0, got {args.max_scene_s}")
     if args.seed < 0:
-        return _fail(f"--seed must be >= 0, got {args.seed}")
+        return bad_input(f"--seed must be >= 0, got {args.seed}")
     if args.patience < 0:
-        return _fail(f"--patience must be >= 0, got {args.patience}")
+        return bad_input(f"--patience must be >= 0, got {args.patience}")
     try:
         start = load_params(args.params) if args.params else None
         base = dict(start.table) if start else {}
@@ -93,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         names = parse_names(args.optimize, fixed)
         space = Space(names, fixed)
     except (ValueError, ParamsError) as exc:
-        return _fail(str(exc))
+        return bad_input(str(exc))
     cfg = RunConfig(
         names=names,
         base=base,
@@ -117,5 +112,5 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
         )
     except (ResumeError, ValueError) as exc:
-        return _fail(str(exc))
+        return bad_input(str(exc))
     return 0

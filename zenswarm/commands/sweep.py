@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from pathlib import Path
 
 HELP = "fly a grid over scenarios, batteries, seeds and parameters; results.csv (resumable) and figures"
@@ -34,27 +33,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dry-run", action="store_true", help="write sweep.json and print the plan only")
 
 
-def _error(message: str) -> int:
-    print(f"zenswarm: error: {message}", file=sys.stderr)
-    return 2
-
-
 def run(args: argparse.Namespace) -> int:
+    from zenswarm.commands.common import bad_input
     from zenswarm.sweep.execute import PLAN, RESULTS, execute, write_plan
     from zenswarm.sweep.plan import SweepError, load_sweep
 
     if args.workers < 1:
-        return _error(f"--workers must be >= 1, got {args.workers}")
+        return bad_input(f"--workers must be >= 1, got {args.workers}")
     try:
         plan = load_sweep(args.sweep)
     except SweepError as exc:
-        return _error(str(exc))
+        return bad_input(str(exc))
     heatmap: tuple[str, str] | None = None
     if args.heatmap is not None:
         keys = [k.strip() for k in args.heatmap.split(",")]
         swept = [k for k, vs in plan.grid.items() if len(vs) >= 2]
         if len(keys) != 2 or keys[0] == keys[1] or not set(keys) <= set(swept):
-            return _error(
+            return bad_input(
                 f"--heatmap wants two different swept grid keys (of {', '.join(swept)}), got {args.heatmap!r}"
             )
         heatmap = (keys[0], keys[1])
@@ -73,15 +68,15 @@ def run(args: argparse.Namespace) -> int:
         try:
             write_plan(plan, args.out)
         except OSError as exc:
-            return _error(f"cannot write {args.out / PLAN}: {exc.strerror}")
+            return bad_input(f"cannot write {args.out / PLAN}: {exc.strerror}")
         print(f"wrote {args.out / PLAN}")
         return 0
     try:
         outcome, rows = execute(plan, args.out, workers=args.workers)
     except SweepError as exc:
-        return _error(str(exc))
+        return bad_input(str(exc))
     except OSError as exc:
-        return _error(f"cannot write {args.out}: {exc.strerror}")
+        return bad_input(f"cannot write {args.out}: {exc.strerror}")
     steps = outcome.stats.agent_steps
     speed = (
         f", {steps / outcome.wall_s / 1e6:.2f} M agent-steps/s"
