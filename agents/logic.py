@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import cast
 
 import msgspec
 import numpy as np
@@ -193,6 +194,8 @@ class Snapshot:
     states: list[UavState]
     row: int
     senders: tuple[str, ...]  # of `states`, in arrival order (a key of the membership)
+    age: tuple[int, ...] | None = None
+    """Per state, how many ticks old it is at the decision (0: fresh, ours always); None: all 0."""
 
 
 class UavLogic:
@@ -261,13 +264,17 @@ class UavLogic:
     # -- the decision ---------------------------------------------------------------------------
     def snapshot(self, tick: Tick) -> Snapshot:
         k = tick.tick - 1
+        ages: list[int] | None = None
         if self.receiver is not None:
             self.receiver.deliver_upto(k)
-            others = self.receiver.view(k, self.peers)
+            others = self.receiver.view(k, self.peers)  # `tick` stays the sending tick
+            ages = [k - s.tick for s in others]
         elif tick.mode == "lockstep":
             others = self.peers.at(k)
         else:
-            others = [self._extrapolated(s, k) for s in self.peers.latest_upto(k)]
+            latest = self.peers.latest_upto(k)
+            ages = [k - s.tick for s in latest]
+            others = [self._extrapolated(s, k) for s in latest]
         states = [*others, self.state]
         senders = tuple(s.sender for s in states)
         cached = self._order.get(senders)
@@ -275,7 +282,8 @@ class UavLogic:
             order = canonical_order(list(senders))
             cached = self._order[senders] = (order, order.index(len(states) - 1))  # we come last
         order, row = cached
-        return Snapshot([states[n] for n in order], row, senders)
+        age = None if ages is None or not any(ages) else tuple(([*ages, 0])[n] for n in order)
+        return Snapshot([states[n] for n in order], row, senders, age)
 
     def coast_to(self, k: int) -> int:
         """Realtime, when this process fell behind the clock: fly straight on (constant velocity)
@@ -308,8 +316,8 @@ class UavLogic:
         """Our tick `tick.tick` state, or `Left` if our swarm arrived at tick-1."""
         p = self.params
         snap = self.snapshot(tick)
-        states, row = snap.states, snap.row
-        fleet = fleet_of(states)
+        states, row, age = snap.states, snap.row, snap.age
+        fleet = fleet_of(states, age, p.dt)
         if self._arrival_possible(tick, snap.senders):
             # fleet_of codes the swarms present as 0..S-1, which is the inverse np.unique would give
             dist = swarm_goal_distance(fleet, fleet.swarm)
@@ -324,8 +332,9 @@ class UavLogic:
                     else:
                         self.peer_gone(states[int(n)].sender, tick.tick)
                 states = [states[int(n)] for n in keep]
+                age = None if age is None else tuple(age[int(n)] for n in keep)
                 row = int(np.flatnonzero(keep == row)[0])
-                fleet = fleet_of(states)
+                fleet = fleet_of(states, age, p.dt)
             else:
                 self._no_arrival_until(tick, snap.senders, fleet, dist)
         focal = np.array([row], dtype=np.int64)
@@ -412,12 +421,18 @@ class UavLogic:
         return state
 
 
-def fleet_of(states: list[UavState]) -> Fleet:
-    """A `Fleet` of `states` (already in canonical order); swarm codes rank the labels present."""
+def fleet_of(states: list[UavState], age: tuple[int, ...] | None = None, dt: float = 0.0) -> Fleet:
+    """A `Fleet` of `states` (already in canonical order); swarm codes rank the labels present.
+
+    `age` gives per state its age in ticks (None: all fresh); the fleet's ages are ticks × `dt` [s],
+    the engine's arithmetic (`zenswarm.views`)."""
     swarm, fixed_wing = _membership(tuple((s.swarm, s.uav_type) for s in states))
     rows = np.array([s.pos + s.vel + s.goal for s in states], dtype=np.float64).reshape(-1, 9)
+    ages = None if age is None else cast(NDArray[np.float64], np.array(age, dtype=np.int64) * dt)
     # column views: the model's operations are elementwise or copy first, so strides do not matter
-    return Fleet(pos=rows[:, 0:3], vel=rows[:, 3:6], swarm=swarm, goal=rows[:, 6:9], fixed_wing=fixed_wing)
+    return Fleet(
+        pos=rows[:, 0:3], vel=rows[:, 3:6], swarm=swarm, goal=rows[:, 6:9], fixed_wing=fixed_wing, age=ages
+    )
 
 
 @functools.lru_cache(maxsize=256)

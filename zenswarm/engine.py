@@ -188,7 +188,7 @@ class Engine:
         assert blocks is not None
         n = len(self.active)
         uav = blocks.uav
-        fleet = Fleet(blocks.pos, blocks.vel, f.swarm[uav], f.goal[uav], f.fixed_wing[uav])
+        fleet = Fleet(blocks.pos, blocks.vel, f.swarm[uav], f.goal[uav], f.fixed_wing[uav], blocks.age)
         pi, pj = blocks.pairs()
         keys = uav[pi] * n + uav[pj]
         decision = decide(fleet, blocks.own_row, pi, pj, self._latched_of(keys), p)

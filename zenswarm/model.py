@@ -51,6 +51,9 @@ class Fleet:
 
     `swarm` holds integer codes whose order is the order of the swarm labels (the overtaking
     tie-break compares labels); `fixed_wing` is True for fixed-wing, False for quadrotor UAVs.
+    `age` is how old each row's state is [s]: a·dt for a peer state a ticks old under the
+    communication model (`zenswarm.comm`; its position already predicted to the decision's tick),
+    0 for the deciding UAV's own row; None means 0 everywhere (perfect links).
     """
 
     pos: F64  # (N, 3) m
@@ -58,6 +61,7 @@ class Fleet:
     swarm: I64  # (N,)
     goal: F64  # (N, 3) m, the swarm's end point
     fixed_wing: Bool  # (N,)
+    age: F64 | None = None  # (N,) s
 
 
 @dataclass(frozen=True, slots=True)
@@ -224,6 +228,7 @@ def _forces(
         other=other,
         latched=latched,
         gains=None if gains is None else gains.rule,
+        age=fleet.age,
     )
     avoided = p.rule.decide(encounter, p.avoidance, p)
     if avoided.direction is not None:

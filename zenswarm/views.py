@@ -34,6 +34,7 @@ class Blocks:
     own_row: I64  # (A,)
     pos: F64  # (R, 3) m: exact for own rows, received (noisy, predicted) for the others
     vel: F64  # (R, 3) m/s
+    age: F64  # (R,) s: a·dt for a peer state a ticks old, 0 for own rows (`zenswarm.model.Fleet.age`)
 
     def pairs(self) -> tuple[I64, I64]:
         """Pairs (own row of the block, other row of the block), sorted by (i, j): a UAV's
@@ -55,6 +56,7 @@ class Blocks:
             own_row=new_row[self.own_row[keep_block]],
             pos=self.pos[rows],
             vel=self.vel[rows],
+            age=self.age[rows],
         )
 
 
@@ -129,5 +131,7 @@ class CommViews:
         rows_vel[peer] = self.held_vel[at]
         age = k - self.held_tick[at]
         rows_pos[peer] = predicted_position(self.comm, self.dt, age, self.held_pos[at], rows_vel[peer])
+        rows_age = np.zeros(len(uav))
+        rows_age[peer] = age * self.dt  # as `zenswarm.agents.logic` computes it: ticks × dt
         own_row = np.flatnonzero(own)
-        return Blocks(receiver, uav, block, own_row, rows_pos, rows_vel)
+        return Blocks(receiver, uav, block, own_row, rows_pos, rows_vel, rows_age)

@@ -87,6 +87,9 @@ class Encounter:
     latched: Bool  # (P,) the rule's latches from the previous decision
     gains: Mapping[str, F64] | None
     """Per fleet row, the values of the rule's `row_gains` (a batch of parameter sets), or None."""
+    age: F64 | None = None
+    """(N,) [s] how old each fleet row's state is (`zenswarm.model.Fleet.age`): 0 for the focal
+    UAVs' own rows; None means 0 everywhere (perfect links)."""
 
     @property
     def n(self) -> int:
