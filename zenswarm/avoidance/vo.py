@@ -23,7 +23,18 @@ terms, the safety net and `constrain` are the model's, unchanged. Per focal UAV 
           + [μ_i(u) < d0 + b_on] (w_unsafe + k_unsafe (d0 + b_on − μ_i(u))),
    u* = argmin J (the first candidate on ties). û* replaces f_tar.
 
-What it needs from the broadcasts: p_j, v_j and the swarm label of each peer (as the paper rule).
+6. Stale states. A peer state of age a > 0 (`Encounter.age`: delayed, or held over lost messages;
+   its position already predicted to now at constant velocity) widens that pair's protected
+   distance by e_j = k_age·drift_j(a) + k_noise·σ. drift_j bounds how far the peer can have left the
+   predicted straight line since: a fixed-wing peer at speed v turning at ω_max by at most
+   R(1 − cos ω_max a) ≤ v·ω_max·a²/2, a quadrotor accelerating at a_max by a_max·a²/2. σ is the
+   assumed position noise (a parameter: one decision cannot tell noise from motion). The latch
+   test becomes μ_ij(u_pref) < d0 + b + e_j, and the joint miss min_j (μ_ij(u) − e_j). A fresh
+   state (a = 0: always the own one, every one under perfect links) gets e_j = 0, so the rule is
+   then exactly the rule without ages.
+
+What it needs from the broadcasts: p_j, v_j and the swarm label of each peer (as the paper rule),
+and, from the receive path, how old each held state is.
 
 **Bit-equality.** Per-pair terms are elementwise; the per-focal minimum over pairs is
 `np.minimum.reduceat` over the focal's contiguous block of pairs (min is exact, so any order gives
@@ -79,6 +90,15 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
     """Cost of a candidate whose joint miss is below d0 + b_on."""
     k_unsafe: NonNegative = 100.0
     """Extra cost per metre of that shortfall [1/m]."""
+    k_age: NonNegative = 1.0
+    """Scale of the drift allowance of a peer state of age a > 0 (module docstring, step 6): k_age ·
+    v_j·ω_max·a²/2 for a fixed-wing peer, k_age · a_max·a²/2 for a quadrotor [m]; 0 turns it off."""
+    sigma: NonNegative = 1.0
+    """Assumed standard deviation of the position noise of a received peer state, per component
+    [m] (the rule cannot see the link's noise; a GNSS-grade 1 m by default)."""
+    k_noise: NonNegative = 2.0
+    """Noise allowance k_noise·sigma [m] added to the protected distance of a peer state of age
+    a > 0 (a state that came over a link); 0 turns it off."""
 
     def __post_init__(self) -> None:
         if self.b_off < self.b_on:
@@ -93,7 +113,15 @@ class VoRule:
     row_gains: tuple[str, ...] = ()
     conflict_keeps: Literal["velocity", "target"] = "target"
     hysteresis = (("b_on", "b_off"),)
-    bounds: Mapping[str, Bound] = MappingProxyType({})
+    bounds: Mapping[str, Bound] = MappingProxyType(
+        {
+            b.name: b
+            for b in (
+                Bound("k_age", 0.0, 3.0, "linear", "-", "scale of the stale-state drift allowance"),
+                Bound("k_noise", 0.0, 4.0, "linear", "-", "noise allowance in standard deviations"),
+            )
+        }
+    )
 
     def gains(self, q: VoParams, p: Params) -> dict[str, float]:
         return {}
@@ -114,6 +142,7 @@ class VoRule:
             enc.latched,
             q,
             p,
+            enc.age,
         )
         # the safety net acts on every other-swarm pair inside d0
         net = enc.other[enc.r[enc.other] < p.d0]
@@ -204,12 +233,14 @@ def select(
     latched: Bool,
     q: VoParams,
     p: Params,
+    age: F64 | None = None,
 ) -> tuple[F64, Bool, I64]:
     """The rule for the `focal` UAVs: direction (3, M) unit, new latches (P,), threats (M,).
 
     `vel` (3, N) [m/s] are all fleet velocities, `goal_dir` (3, M) the focal unit target
     directions ĝ, `other` the indices of the other-swarm pairs within D_safe2 (sorted), `diff`
-    (6, P) the pair rows (v_j − v_i, p_j − p_i) of the model, `latched` (P,) the previous latches.
+    (6, P) the pair rows (v_j − v_i, p_j − p_i) of the model, `latched` (P,) the previous latches,
+    `age` (N,) [s] how old each fleet row's state is (None: all 0).
     """
     n, m = vel.shape[1], len(focal)
     in_o = np.zeros(len(latched), dtype=np.bool_)
@@ -264,7 +295,10 @@ def select(
         t_pref.take(q_slot),
         horizon,
     )
+    allowance = stale_allowance(age, pair_j.take(other), bb, fixed_wing, q, p)
     thr = p.d0 + np.where(latched.take(other), q.b_off, q.b_on)
+    if allowance is not None:
+        thr = thr + allowance
     bad = mu2_pref < thr * thr
     in_o[other[bad]] = True
     threats = np.bincount(q_slot[bad], minlength=m).astype(np.int64, copy=False)
@@ -330,7 +364,10 @@ def select(
         horizon,
     )
     starts = np.flatnonzero(np.r_[True, k_q[1:] != k_q[:-1]])
-    mu = np.sqrt(np.minimum.reduceat(mu2, starts, axis=0))  # (M', C) joint miss
+    if allowance is None:
+        mu = np.sqrt(np.minimum.reduceat(mu2, starts, axis=0))  # (M', C) joint miss
+    else:  # the joint miss less each pair's allowance (= the line above where it is 0: √ is monotone)
+        mu = np.minimum.reduceat(np.sqrt(mu2) - allowance.take(use)[:, None], starts, axis=0)
 
     const = np.concatenate(
         (np.zeros(_N_EXTRA), q.w_port * np.maximum(delta, 0.0) + q.w_pitch * gamma * gamma)
@@ -348,6 +385,27 @@ def select(
     direction = goal_dir.copy()
     direction[:, conflicted] = chosen
     return direction, in_o, threats
+
+
+def stale_allowance(
+    age: F64 | None, peer: I64, speed2: F64, fixed_wing: Bool, q: VoParams, p: Params
+) -> F64 | None:
+    """Per pair (Q,): what is added to the protected distance for the age of the peer's state [m].
+
+    `peer` (Q,) are the fleet rows of the peers, `speed2` (Q,) their |v_j|² [m²/s²]. A state of
+    age a > 0 gets k_age·drift(a) + k_noise·sigma, drift(a) = |v_j|·ω_max·a²/2 (fixed-wing) or
+    a_max·a²/2 (quadrotor); a fresh one 0. None when every state is fresh (the rule as without ages).
+    """
+    if age is None:
+        return None
+    a = age.take(peer)
+    stale = a > 0.0
+    if not stale.any():
+        return None
+    omega = p.theta_max / p.dt
+    rate = np.where(fixed_wing.take(peer), np.sqrt(speed2) * omega, p.a_max)  # lateral acceleration
+    out: F64 = np.where(stale, q.k_age * (rate * (0.5 * a * a)) + q.k_noise * q.sigma, 0.0)
+    return out
 
 
 RULE = VoRule()
