@@ -4,11 +4,15 @@
   right-of-way);
 * acceptance A1-A5/A7 of docs/spec/model.md §5.3 on the paper scenarios and T1-T6 flown with the rule;
 * the battery regression in small form: fixed-seed encounters of `zenswarm battery --seed 0` that
-  the paper rule fails and the new rule must pass (benchmarks/battery.py runs the full battery).
+  the paper rule fails and the new rule must pass (benchmarks/battery.py runs the full battery);
+* stale states (docs/avoidance-study/stale-states.md): with fresh states the rule is bit-identical
+  to the rule before ages existed; under delay, jitter, loss and noise it keeps d0 on the paper
+  scenes, also at a delay where the rule without the allowance (k_age = k_noise = 0) does not.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import replace
 from functools import cache
@@ -26,6 +30,7 @@ from tests.helpers import (
 )
 from zenswarm.avoidance.vo import acos_approx, candidate_grid, miss2, select
 from zenswarm.battery import generate_encounter, scene_seed
+from zenswarm.comm import CommParams
 from zenswarm.engine import simulate
 from zenswarm.model import Fleet, decide, dense_pairs
 from zenswarm.params import Params, ParamsError
@@ -255,3 +260,64 @@ def test_the_same_scenes_fail_with_the_paper_rule(index: int) -> None:
     traj = simulate(with_rule(encounter(index), "paper"))
     assert min_inter_swarm(traj) == pytest.approx(REGRESSION[index], abs=0.01)
     assert min_inter_swarm(traj) < 15.0
+
+
+# --- stale states ------------------------------------------------------------------------------
+
+# sha256 (first 16 hex digits) of the position array of each paper scene flown with `vo` before
+# the rule knew the age of a state (commit 71ddb78): perfect links must keep these bit for bit
+BEFORE_AGES = {
+    "paper-1": "4a809e460a10fd1c",
+    "paper-2": "a88d8d613723986c",
+    "paper-3": "142a4c412e7fe408",
+    "paper-4": "48f41f884559ceb7",
+}
+
+
+@pytest.mark.parametrize("name", sorted(BEFORE_AGES))
+def test_vo_with_perfect_links_is_bit_identical_to_the_rule_before_ages(name: str) -> None:
+    position = np.ascontiguousarray(run(name).position)
+    assert hashlib.sha256(position.tobytes()).hexdigest()[:16] == BEFORE_AGES[name]
+
+
+def test_fresh_ages_are_the_rule_without_ages_and_a_stale_peer_widens_the_latch() -> None:
+    p = Params(avoidance="vo")
+    focal = np.arange(2, dtype=np.int64)
+    pi, pj = dense_pairs(2, focal)
+    off = np.zeros(2, dtype=np.bool_)
+    for offset in (0.0, 10.0, 21.5, 40.0):
+        plain = decide(head_on(offset, 60.0), focal, pi, pj, off, p)
+        zero = decide(replace(head_on(offset, 60.0), age=np.zeros(2)), focal, pi, pj, off, p)
+        assert np.array_equal(plain.vel, zero.vel) and np.array_equal(plain.latched, zero.latched)
+    # 21.5 m passes d0 + b_on = 20 m with fresh states; a 1 s old peer adds
+    # v·ω·a²/2 + k_noise·σ = 5·0.5/2 + 2 = 3.25 m, so it latches
+    between = head_on(21.5)
+    assert not decide(between, focal, pi, pj, off, p).latched.any()
+    stale = replace(between, age=np.array([0.0, 1.0]))
+    assert decide(stale, focal, pi, pj, off, p).latched.tolist() == [True, False]
+    blind = Params().with_overrides({"avoidance": {"rule": "vo", "k_age": 0.0, "k_noise": 0.0}})
+    assert not decide(stale, focal, pi, pj, off, blind).latched.any()
+
+
+STATED = CommParams(delay=1.0, delay_jitter=0.2, loss=0.1, noise=1.0, prediction="constant_velocity")
+"""The link conditions the default rule must hold d0 under (docs/avoidance-study/stale-states.md)."""
+
+
+def stale_run(name: str, comm: CommParams, rule: dict[str, object] | None = None) -> Trajectory:
+    sc = load_scenario(SCENARIOS / f"{name}.toml")
+    table = {"avoidance": {"rule": "vo", **(rule or {})}}
+    sc = sc.with_params(sc.params.with_overrides(table, source="test"))
+    return simulate(sc.with_comm(comm, 0))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", PAPER_NAMES)
+def test_vo_keeps_d0_on_the_paper_scenes_under_the_stated_link_conditions(name: str) -> None:
+    assert min_inter_swarm(stale_run(name, STATED)) >= 15.0
+
+
+@pytest.mark.slow
+def test_vo_keeps_d0_at_three_seconds_delay_where_the_rule_without_the_allowance_does_not() -> None:
+    late = replace(STATED, delay=3.0)
+    assert min_inter_swarm(stale_run("paper-4", late)) >= 15.0
+    assert min_inter_swarm(stale_run("paper-4", late, {"k_age": 0.0, "k_noise": 0.0})) < 15.0

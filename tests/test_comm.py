@@ -71,6 +71,41 @@ def test_perfect_links_keep_todays_path_and_lossless_views_equal_it() -> None:
     assert np.array_equal(fly_in_memory(lossless), plain.position, equal_nan=True)
 
 
+def test_a_state_is_as_old_as_its_ticks_in_both_runtimes_and_fresh_under_perfect_links(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Fleet.age: 0 (None) under perfect links; else (tick − sending tick)·dt per peer row, 0 for
+    the own row, the same in the engine's views and in every UAV's logic."""
+    sc = shortened(packaged_scenario("paper-4"), 6.0)
+    seen: dict[tuple[str, int], list[float]] = {}
+    original = UavLogic.snapshot
+
+    def spy(self: UavLogic, tick: Tick) -> Snapshot:
+        snap = original(self, tick)
+        ages = [0.0] * len(snap.states) if snap.age is None else [a * sc.params.dt for a in snap.age]
+        assert ages[snap.row] == 0.0
+        seen[(self.me.id, tick.tick)] = ages
+        return snap
+
+    monkeypatch.setattr(UavLogic, "snapshot", spy)
+    fly_in_memory(sc)
+    assert seen and all(not any(a) for a in seen.values())  # perfect links: every state fresh
+    seen.clear()
+    late = sc.with_comm(CommParams(delay=0.5, delay_jitter=0.3, loss=0.3), 5)
+    fly_in_memory(late)
+    engine = Engine(late)
+    ids = [u.id for u in late.uavs]
+    while not engine.done:
+        blocks = engine._blocks
+        assert blocks is not None
+        assert not blocks.age[blocks.own_row].any()
+        for a, receiver in enumerate(blocks.receiver.tolist()):
+            rows = blocks.block == a
+            assert blocks.age[rows].tolist() == seen[(ids[receiver], engine.step_count + 1)]
+        engine.step()
+    assert max(max(a) for a in seen.values()) >= 0.5
+
+
 def decided_from(sc: Scenario, monkeypatch: pytest.MonkeyPatch) -> dict[str, list[tuple[int, list[int]]]]:
     """Per UAV: (decision tick, sending ticks of the peer states it decided from), in memory."""
     seen: dict[str, list[tuple[int, list[int]]]] = {}
@@ -195,11 +230,15 @@ def test_jitter_is_uniform_noise_is_gaussian_and_draws_ignore_the_batch() -> Non
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("variant", ["paper-4", "paper-1-quadrotors"])
+@pytest.mark.parametrize("variant", ["paper-4", "paper-1-quadrotors", "paper-4-vo", "paper-1-quadrotors-vo"])
 def test_engine_and_every_uav_logic_are_bit_equal_under_every_condition(variant: str) -> None:
-    base = packaged_scenario(variant.removesuffix("-quadrotors"))
-    if variant.endswith("quadrotors"):
+    """`-vo`: the default rule, which reads the age of each state (`Fleet.age`)."""
+    name = variant.removesuffix("-vo")
+    base = packaged_scenario(name.removesuffix("-quadrotors"))
+    if name.endswith("quadrotors"):
         base = as_quadrotors(base)
+    if variant.endswith("-vo"):
+        base = base.with_params(base.params.with_overrides({"avoidance": "vo"}, source="test"))
     sc = base.with_comm(EVERYTHING, 17)
     engine = simulate(sc)
     memory = fly_in_memory(sc)
