@@ -17,6 +17,7 @@ import math
 from dataclasses import replace
 from functools import cache
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -318,6 +319,6 @@ def test_vo_keeps_d0_on_the_paper_scenes_under_the_stated_link_conditions(name: 
 
 @pytest.mark.slow
 def test_vo_keeps_d0_at_three_seconds_delay_where_the_rule_without_the_allowance_does_not() -> None:
-    late = replace(STATED, delay=3.0)
+    late = msgspec.structs.replace(STATED, delay=3.0)
     assert min_inter_swarm(stale_run("paper-4", late)) >= 15.0
     assert min_inter_swarm(stale_run("paper-4", late, {"k_age": 0.0, "k_noise": 0.0})) < 15.0
