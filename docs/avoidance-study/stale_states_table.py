@@ -61,9 +61,10 @@ def main() -> None:
             groups[(scene_set, links, rule)].append(row)
     print(
         "| scenes | links | rule | min inter-swarm (worst scene) | median scene min | scenes with "
-        "violations | violation pair-steps | min intra t ≥ 20 s | scenes with intra < 15 m |"
+        "violations | violation pair-steps | min intra t ≥ 20 s | scenes with intra < 15 m | all arrived "
+        "| max path overhead |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     order = {"perfect": "0"}
     for (scene_set, links, rule), rows in sorted(
         groups.items(), key=lambda kv: (kv[0][0][0] != "p", order.get(kv[0][1], kv[0][1]), kv[0][2])
@@ -76,7 +77,9 @@ def main() -> None:
         print(
             f"| {name} | {links} | {rule} | {inter[worst]:.2f} m ({rows[worst]['scenario'][:11]}) "
             f"| {statistics.median(inter):.2f} m | {sum(v > 0 for v in viol)} | {sum(viol)} "
-            f"| {min(intra):.2f} m | {sum(d < D0 for d in intra)} |"
+            f"| {min(intra):.2f} m | {sum(d < D0 for d in intra)} "
+            f"| {sum(r['all_arrived'] == 'True' for r in rows)}/{len(rows)} "
+            f"| {100 * max(float(r['max_path_overhead']) for r in rows):.1f} % |"
         )
 
 
