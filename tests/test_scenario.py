@@ -107,3 +107,16 @@ def test_bad_params_file_names_file_and_key(tmp_path: Path):
     f.write_text("kk = 3.0\n")
     with pytest.raises(ParamsError, match=r"p.toml: .*unknown field `kk`"):
         load_params(f)
+
+
+def test_a_folder_given_as_a_scenario_or_params_file_is_a_one_line_error(tmp_path, capsys):
+    from zenswarm.cli import main
+
+    scenario = str(Path(__file__).resolve().parents[1] / "scenarios" / "t1.toml")
+    assert main(["simulate", str(tmp_path), "--no-plots", "--out", str(tmp_path / "a")]) == 2
+    assert (
+        main(["simulate", scenario, "--params", str(tmp_path), "--no-plots", "--out", str(tmp_path / "b")])
+        == 2
+    )
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines == [f"zenswarm: error: {tmp_path}: is a folder, not a file"] * 2

@@ -1,10 +1,24 @@
-"""Writing files so that a reader never sees half of one: the one definition of an atomic write."""
+"""Files in and out: reading an input file with a one-line error, and the one atomic write."""
 
 from __future__ import annotations
 
 import os
 import secrets
+from collections.abc import Callable
 from pathlib import Path
+
+
+def read_input(path: Path, error: Callable[[str], Exception]) -> bytes:
+    """The bytes of the input file `path`; if it is missing or cannot be read (a folder, no
+    permission), raises `error("PATH: why")`, a one-line message."""
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise error(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a folder, not a file") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read ({exc.strerror})") from None
 
 
 def atomic_write(path: Path, data: bytes) -> None:

@@ -19,6 +19,7 @@ import msgspec
 from zenswarm.avoidance import BUILTIN, DEFAULT_RULE, AvoidanceRule, resolve, rule_params
 from zenswarm.avoidance import params_table as avoidance_table
 from zenswarm.bounds import NonNegative, Positive
+from zenswarm.files import read_input
 
 AlignmentMode = Literal["friction", "plain"]
 TargetMode = Literal["unit", "raw"]
@@ -211,10 +212,9 @@ class ParamOverrides:
 def load_params(path: str | Path) -> ParamOverrides:
     """Read a `--params FILE.toml`: a flat table of §7 keys, or one `[params]` table."""
     path = Path(path)
+    raw = read_input(path, ParamsError)
     try:
-        table = msgspec.toml.decode(path.read_bytes())
-    except FileNotFoundError:
-        raise ParamsError(f"{path}: no such file") from None
+        table = msgspec.toml.decode(raw)
     except msgspec.DecodeError as exc:
         raise ParamsError(f"{path}: not valid TOML ({exc})") from None
     if set(table) == {"params"} and isinstance(table["params"], dict):

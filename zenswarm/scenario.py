@@ -36,6 +36,7 @@ import msgspec
 import numpy as np
 
 from zenswarm.comm import CommParams
+from zenswarm.files import read_input
 from zenswarm.model import Fleet, canonical_order
 from zenswarm.params import ParamOverrides, Params, ParamsError, load_params, params_from_dict
 
@@ -146,12 +147,7 @@ class Scenario:
 def load_scenario(path: str | Path, overrides: ParamOverrides | None = None) -> Scenario:
     """Read and validate a scenario file; `overrides` (e.g. from `--params`) win over its own."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+    raw = read_input(path, ScenarioError)
     return parse_scenario(raw, source=str(path), overrides=overrides)
 
 

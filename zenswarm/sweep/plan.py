@@ -47,6 +47,7 @@ import msgspec
 from zenswarm.avoidance import RuleError, resolve
 from zenswarm.battery import generate_battery
 from zenswarm.comm import CommParams
+from zenswarm.files import read_input
 from zenswarm.params import PARAM_NAMES, Params, ParamsError, merge_tables
 from zenswarm.scenario import Scenario, ScenarioError, load_scenario
 
@@ -206,12 +207,7 @@ def apply_comm(scenario: Scenario | None, table: dict[str, Any], source: str) ->
 def load_sweep(path: str | Path) -> Plan:
     """Read, validate and resolve a sweep file; raises `SweepError` (one line, naming file and field)."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise SweepError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise SweepError(f"{path}: cannot read ({exc.strerror})") from None
+    raw = read_input(path, SweepError)
     try:
         doc = msgspec.toml.decode(raw, type=SweepFile)
     except msgspec.ValidationError as exc:
