@@ -74,6 +74,7 @@ def plot_convergence(
     ax.set_xlabel("generation (each sees new seeded scenes, so J is noisy)")
     ax.set_ylabel("objective J")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlim(gens[0] - 1, max(gens[-1], gens[0] + 1) + 0.5)  # whole generations, the start star
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(
@@ -111,6 +112,7 @@ def plot_convergence(
         a.set_title(f"{name} [{b.unit}] → {_fmt(final)}{tag}", fontsize=9, color="tab:red" if at else "black")
         a.tick_params(labelsize=7)
         a.xaxis.set_major_locator(MaxNLocator(integer=True, nbins=5))
+        a.set_xlim(gens[0] - 1, max(gens[-1], gens[0] + 1) + 0.5)
         a.grid(alpha=0.3)
         if n == 0:
             a.legend(fontsize=6, loc="best")
