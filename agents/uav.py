@@ -33,6 +33,7 @@ from zenswarm.messages import (
     Joined,
     Left,
     Lost,
+    Roster,
     Start,
     Stop,
     Tick,
@@ -68,7 +69,7 @@ class UavProcess:
         self.run_id = run_id
         self.connect = connect
         self.logic = UavLogic(me, scenario.params, run_id, scenario.comm, scenario.comm_seed, scenario.ids)
-        self.inbox = Inbox(run_id)
+        self.inbox = Inbox(run_id, Roster.of(scenario))
         self.state_key = keys.state(run_id, me.swarm, me.id)
         self.control_key = keys.control(run_id, "uav", me.id)
         self.stats_key = keys.stats(run_id, me.id)
@@ -209,7 +210,7 @@ async def run_uav(
         print(
             f"uav {me.id}: {outcome.reason} at tick {outcome.tick} after {time.monotonic() - started:.1f} s"
             f" (stale peer states {proc.logic.stale_total}, ticks skipped {proc.skipped},"
-            f" rejected messages {proc.inbox.n_rejected})",
+            f" rejected messages {proc.inbox.n_rejected}{proc.inbox.by_reason()})",
             file=sys.stderr,
         )
         return 0

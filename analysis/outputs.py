@@ -97,7 +97,7 @@ def write_figures(traj: Trajectory, out_dir: Path) -> list[Path]:
     return written
 
 
-RUN_INFO_KEYS = ("comm", "seed")
+RUN_INFO_KEYS = ("comm", "seed", "rejected")
 """Keys of metrics.json that describe how the run was made, not what it did (kept by `render_report`)."""
 
 

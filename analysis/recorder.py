@@ -44,6 +44,7 @@ from zenswarm.messages import (
     Message,
     Metrics,
     Mode,
+    Roster,
     Stop,
     UavState,
     UavStats,
@@ -90,7 +91,13 @@ class Received(msgspec.Struct, frozen=True, array_like=True, tag="received"):
     wall: float
 
 
-_LOG_DECODER: Final = msgspec.msgpack.Decoder(LogHeader | Received | Message)
+class Rejected(msgspec.Struct, frozen=True, array_like=True, tag="rejected"):
+    """What the recorder's `Inbox` dropped, by reason (`messages.Inbox`): its last record."""
+
+    counts: dict[str, int]
+
+
+_LOG_DECODER: Final = msgspec.msgpack.Decoder(LogHeader | Received | Rejected | Message)
 
 
 def header_of(scenario: Scenario, run_id: str, mode: str) -> LogHeader:
@@ -167,6 +174,7 @@ class LogContents:
     messages: list[Message]
     torn: bool  # the last record was incomplete or corrupt (ignored)
     received: list[float] = field(default_factory=list)  # per message: its batch's wall time, or NaN
+    rejected: dict[str, int] | None = None  # what the recorder dropped, by reason (None: not said)
 
 
 def read_log(path: Path) -> LogContents:
@@ -176,6 +184,7 @@ def read_log(path: Path) -> LogContents:
         raise ValueError(f"{path}: not a zenswarm recording (bad magic)")
     pos, header, messages, torn = len(MAGIC), None, [], False
     received: list[float] = []
+    rejected: dict[str, int] | None = None
     wall = math.nan
     while pos < len(data):
         if pos + _FRAME.size > len(data):
@@ -196,11 +205,13 @@ def read_log(path: Path) -> LogContents:
             header = rec
         elif isinstance(rec, Received):
             wall = rec.wall
+        elif isinstance(rec, Rejected):
+            rejected = dict(rec.counts)
         else:
             messages.append(rec)
             received.append(wall)
         pos = end
-    return LogContents(header, messages, torn, received)
+    return LogContents(header, messages, torn, received, rejected)
 
 
 def trajectory_from_log(path: Path | LogContents) -> Trajectory:
@@ -211,12 +222,16 @@ def trajectory_from_log(path: Path | LogContents) -> Trajectory:
         raise ValueError(f"{path}: no header record")
     params = msgspec.json.decode(h.params_json.encode(), type=Params)
     row = {u: n for n, u in enumerate(h.ids)}
-    states = [m for m in log.messages if isinstance(m, UavState) and m.sender in row]
+    states = [m for m in log.messages if isinstance(m, UavState) and m.sender in row and m.tick >= 0]
     steps = max((s.tick for s in states), default=0)
     n = len(h.ids)
     position = np.full((steps + 1, n, 3), np.nan)
     velocity = np.full((steps + 1, n, 3), np.nan)
-    for s in states:
+    seen: set[tuple[int, str]] = set()
+    for s in states:  # the first state of a (tick, UAV) wins, as in the Inbox
+        if s.tick < 0 or (s.tick, s.sender) in seen:
+            continue
+        seen.add((s.tick, s.sender))
         position[s.tick, row[s.sender]] = s.pos
         velocity[s.tick, row[s.sender]] = s.vel
     arrival: dict[str, float | None] = dict.fromkeys(sorted(set(h.swarm)))
@@ -249,7 +264,10 @@ def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     realtime = None
     if log.header is not None and log.header.mode == "realtime":
         realtime = realtime_section(log.messages, log.received, traj)
-    return write_outputs(traj, Path(out_dir), plots=plots, run_info=run_info(log.header), realtime=realtime)
+    info = run_info(log.header)
+    if log.rejected is not None:
+        info["rejected"] = dict(sorted(log.rejected.items()))
+    return write_outputs(traj, Path(out_dir), plots=plots, run_info=info, realtime=realtime)
 
 
 def report_dir(out_dir: Path, *, plots: bool = True) -> tuple[dict[str, Any], bool]:
@@ -427,7 +445,7 @@ async def record_run(cfg: RecorderConfig) -> int:
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     writer = LogWriter(cfg.out_dir / LOG_FILE)
     rec = Recording(writer, cfg.scenario, cfg.run_id, cfg.mode)
-    inbox = Inbox(cfg.run_id)
+    inbox = Inbox(cfg.run_id, Roster.of(cfg.scenario))
     metrics_key = keys.metrics(cfg.run_id, RECORDER_ID)
     seq = 0
     last_pub = -1e9
@@ -465,6 +483,7 @@ async def record_run(cfg: RecorderConfig) -> int:
                     bus.publish(metrics_key, encode(metrics_message(rec, inbox, seq)))
                     seq, last_pub = seq + 1, now
                 if finished:
+                    writer.append(msgspec.msgpack.encode(Rejected(dict(inbox.rejected))))
                     break
     finally:
         writer.close()
@@ -475,6 +494,7 @@ async def record_run(cfg: RecorderConfig) -> int:
     ended = "" if rec.all_ended else f"; not every UAV ended within {END_GRACE_S:.0f} s of the Stop"
     print(
         f"recorder: {writer.records} records, {rec.gaps} sequence gaps, {inbox.n_rejected} rejected"
+        f"{inbox.by_reason()}"
         f"{behind}{ended}; min inter-swarm distance {d} m; wrote {cfg.out_dir}",
         file=sys.stderr,
     )

@@ -44,6 +44,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ScenarioError, ParamsError) as exc:
         print(f"clock: error: {exc}", file=sys.stderr)
         return 2
+    from zenswarm.messages import Roster
     from zenswarm.sim_clock.service import ClockConfig, run_clock
 
     p = scenario.params
@@ -56,6 +57,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         mode=args.mode,
         rate=args.rate,
         wait_for=args.wait_for,
+        roster=Roster.of(scenario),
     )
     try:
         return asyncio.run(run_clock(cfg, watch_parent=args.watch_parent))

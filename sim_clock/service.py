@@ -29,6 +29,7 @@ from zenswarm.messages import (
     Left,
     Lost,
     Mode,
+    Roster,
     Start,
     Stop,
     Tick,
@@ -59,6 +60,7 @@ class ClockConfig:
     mode: Mode = "lockstep"
     rate: float = 1.0
     wait_for: list[str] = field(default_factory=list)  # other roles/ids, e.g. ["recorder/recorder"]
+    roster: Roster | None = None  # the scenario's UAVs (`messages.Roster.of`): binds states to the run
 
     @property
     def total(self) -> int:
@@ -78,12 +80,13 @@ class ClockReport:
     missed: int  # realtime: ticks sent before every live UAV had published the previous one
     rejected: int
     wall_s: float
+    by_reason: str = ""  # ": reason n, ..." of the rejected messages
 
 
 class ClockService:
     def __init__(self, cfg: ClockConfig) -> None:
         self.cfg = cfg
-        self.inbox = Inbox(cfg.run_id)
+        self.inbox = Inbox(cfg.run_id, cfg.roster)
         self.tick_key = keys.tick(cfg.run_id)
         self.control_key = keys.control(cfg.run_id, "clock", CLOCK_ID)
         self._tick_seq = 0
@@ -107,11 +110,14 @@ class ClockService:
     ) -> None:
         msg = msg_type(**self._head(tick, self._control_seq), **fields)  # type: ignore[arg-type]
         self._control_seq += 1
+        if isinstance(msg, Start):
+            self.inbox.start(msg)
         bus.publish(self.control_key, encode(msg))
 
     def _tick(self, bus: Bus, adv: Advance) -> None:
         msg = Tick(**self._head(adv.tick, self._tick_seq), mode=self.cfg.mode, n_states=adv.n_states)  # type: ignore[arg-type]
         self._tick_seq += 1
+        self.inbox.advance(adv.tick)  # we do not hear our own ticks: the state window follows them
         bus.publish(self.tick_key, encode(msg))
 
     async def run(self) -> ClockReport:
@@ -150,6 +156,10 @@ class ClockService:
             m.missed if isinstance(m, Realtime) else 0,
             self.inbox.n_rejected,
             time.monotonic() - started,
+            "".join(
+                f"{', ' if n else ': '}{r} {c}"
+                for n, (r, c) in enumerate(sorted(self.inbox.rejected.items()))
+            ),
         )
 
     async def _wait_join(self, alive: Subscription[Presence]) -> None:
@@ -274,7 +284,8 @@ async def run_clock(cfg: ClockConfig, *, watch_parent: bool = False) -> int:
         )
         print(
             f"clock: {cfg.mode} run ended after tick {f.tick} ({f.reason}); {report.wall_s:.1f} s wall, "
-            f"{rate:.1f} ticks/s; lost: {lost}; {missed}rejected messages: {report.rejected}",
+            f"{rate:.1f} ticks/s; lost: {lost}; {missed}"
+            f"rejected messages: {report.rejected}{report.by_reason}",
             file=sys.stderr,
         )
         return 1 if report.lost else 0

@@ -8,13 +8,20 @@ wire name and never changes.
 
 Receivers call `Inbox.accept(key, payload)`: it decodes with the one module-level decoder and
 drops, and counts by reason, anything malformed, of the wrong type for its key, from another run,
-of another schema version, or whose sender id does not match the key it came on (forgery).
+of another schema version, or whose sender id does not match the key it came on (forgery). It also
+binds messages to roles (control only from the clock, `Joined`/`Left` only from the UAV itself,
+metrics only from the recorder) and drops states with non-finite floats. Given the run's `Roster`
+(what every process knows from the scenario) it binds them to the run as well: states and UAV
+messages only from roster members with their swarm, type and goal; ticks within the receiver's
+window; one state per (tick, sender), the first; speeds and jumps a UAV can fly (see `Inbox`).
 """
 
 from __future__ import annotations
 
+import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Final, Literal, NamedTuple
 
 import msgspec
@@ -168,9 +175,54 @@ def vec3(values: Sequence[float] | NDArray[np.float64]) -> Vec3:
     return (float(values[0]), float(values[1]), float(values[2]))
 
 
+@dataclass(frozen=True, slots=True)
+class Member:
+    """What the scenario says about one UAV of the run (every process reads the same file)."""
+
+    swarm: str
+    uav_type: str
+    goal: Vec3
+    start: Vec3  # its tick-0 position
+
+
+PAST_TICKS: Final[Mapping[str, int]] = {"lockstep": 4, "realtime": 100}
+"""How far behind the receiver's current tick a state (or `Left`) may be. Lockstep needs one (the
+tick-k states are used at tick k+1); realtime tolerates UAVs that fall 10 s (at dt 0.1) behind."""
+FUTURE_TICKS: Final = 4
+"""How far ahead of the receiver's current tick a state may be (nobody is ahead of the clock; the
+margin covers a state that overtakes the clock's tick on its way to us)."""
+REALTIME_TICK_SKIP: Final = 100
+"""Realtime: the largest step between two accepted ticks (lockstep: exactly one)."""
+JUMP_SLACK_M: Final = 1.0
+"""Added to the distance a UAV can fly between two of its states (rounding, nothing physical)."""
+
+
+@dataclass(frozen=True)
+class Roster:
+    """The run as every process knows it before any message: the scenario's UAVs (`members`), the
+    step `dt` [s] and the highest speed any UAV may report, `v_bound` [m/s]."""
+
+    members: Mapping[str, Member]
+    dt: float
+    v_bound: float
+
+    @classmethod
+    def of(cls, scenario: object) -> Roster:
+        """The roster of a `zenswarm.scenario.Scenario`: v_bound is 1.5 × the fastest of v0 and
+        the initial speeds (the constraints never let a UAV exceed max(v0, its speed now))."""
+        from zenswarm.scenario import Scenario
+
+        assert isinstance(scenario, Scenario)
+        p = scenario.params
+        fastest = max([p.v0, *(math.sqrt(sum(c * c for c in u.velocity)) for u in scenario.uavs)])
+        members = {u.id: Member(u.swarm, u.uav_type, vec3(u.target), vec3(u.position)) for u in scenario.uavs}
+        return cls(members, p.dt, 1.5 * fastest)
+
+
 class _Route(NamedTuple):
     """What a key allows (parsed once per distinct key): its message types, the one sender allowed
-    on it, and for state keys the swarm chunk. `allowed` None: the key is not this run's."""
+    on it, and for state keys the swarm chunk. `allowed` None: the key is not this run's (or its
+    role may not publish), and `reject` says why."""
 
     allowed: tuple[type[_Msg], ...] | None
     reject: str  # the drop reason when `allowed` is None
@@ -178,29 +230,104 @@ class _Route(NamedTuple):
     swarm: str | None
 
 
-class Inbox:
-    """Validates incoming payloads for one run; counts what it drops in `rejected[reason]`."""
+_CONTROL_OF: Final[dict[str, tuple[type[_Msg], ...]]] = {
+    "clock": (Start, Stop, Lost, Lagging),
+    "uav": (Joined, Left),
+}
+"""Which control messages each role may publish (on `control/{role}/{id}`); other roles none."""
+_DEPTH: Final = {"state": 3, "clock": 2, "control": 3, "metrics": 2, "stats": 2}
+"""Chunks after the run root of each key kind (`zenswarm.keys`)."""
 
-    MAX_ROUTES: Final = 100_000
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(x) for x in values)
+
+
+class Inbox:
+    """Validates incoming payloads for one run; counts what it drops in `rejected[reason]`.
+
+    Without a `roster`, only what a message says about itself is checked (decoding, run, version,
+    type and sender for its key, the role its key belongs to, finite floats). With the run's
+    roster (every service passes it), also:
+
+    * `unknown_sender`: a state, stats, `Joined`/`Left` or `Lost` of a UAV not in the roster (the
+      scenario's ids, narrowed to the `Start`'s list once it came); `wrong_member`: a state or
+      `Joined`/`Left` whose swarm (or a state whose type or goal) is not the scenario's;
+    * `tick_past` / `tick_future`: a state older than the current tick minus `PAST_TICKS`, or newer
+      than it plus `FUTURE_TICKS` (the current tick is the newest accepted `Tick`, or what the
+      owner says with `advance`); a `Tick` that is not the next one (`tick_window`);
+    * `duplicate`: a second state of one (tick, sender), a second `Start`, a second `Left`;
+    * `too_fast`: |vel| > `roster.v_bound`; `jump`: a position farther from the sender's previous
+      accepted state (or its start) than v_bound · dt · ticks elapsed + `JUMP_SLACK_M`;
+    * `not_started`: a `Tick` before the `Start`; `bad_start` / `bad_tick`: a `Start` listing UAVs
+      outside the scenario or of another dt, a `Tick` of another mode or with more states than UAVs.
+
+    Memory is bounded whatever arrives: per roster member a window of accepted ticks, and the
+    key-verdict cache is capped."""
+
+    MAX_ROUTES: Final = 10_000
     """Cached key verdicts; beyond this (a flood of distinct forged keys) keys are parsed anew."""
 
-    def __init__(self, run_id: str) -> None:
+    def __init__(self, run_id: str, roster: Roster | None = None) -> None:
         self.run_id = run_id
+        self.roster = roster
         self.rejected: Counter[str] = Counter()
         self._routes: dict[str, _Route] = {}
+        self.members: set[str] = set(roster.members) if roster else set()
+        self.mode: Mode | None = None  # from Start
+        self.now = 0  # the receiver's current tick
+        self._last_tick = 0  # of the newest accepted Tick
+        self._seen: dict[str, dict[int, Vec3]] = {}  # member -> accepted tick -> position (window)
+        self._anchor: dict[str, tuple[int, Vec3]] = {}  # member -> newest (tick, pos) pruned from it
+        self._left: set[str] = set()
+        if roster:
+            for uav_id, m in roster.members.items():
+                self._seen[uav_id] = {}
+                self._anchor[uav_id] = (0, m.start)
 
     @property
     def n_rejected(self) -> int:
         return sum(self.rejected.values())
+
+    def by_reason(self) -> str:
+        """`: reason n, ...` of what was dropped ("" if nothing), for a service's exit line."""
+        if not self.rejected:
+            return ""
+        return ": " + ", ".join(f"{reason} {n}" for reason, n in sorted(self.rejected.items()))
+
+    def advance(self, tick: int) -> None:
+        """The receiver is now at `tick` (for a receiver that does not hear the ticks: the clock)."""
+        self.now = max(self.now, tick)
+
+    def start(self, msg: Start) -> None:
+        """The run started with `msg` (the clock calls this for its own Start)."""
+        self.mode = msg.mode
+        if self.roster:
+            self.members = set(msg.uavs) & set(self.roster.members)
+
+    @property
+    def _root_depth(self) -> int:
+        return keys.run_root(self.run_id).count("/")
 
     def _route(self, key: str) -> _Route:
         route = self._routes.get(key)
         if route is None:
             kind = keys.kind(self.run_id, key)
             allowed = None if kind is None else _ALLOWED.get(kind)
+            if kind is not None and key.count("/") != _DEPTH.get(kind, -1) + self._root_depth:
+                allowed = None  # e.g. control/x/clock/clock posing as the clock's key
             reject = "wrong_run_key" if kind is None else "unknown_key"
+            sender = keys.sender_of(key)
+            if kind == "control":
+                role = keys.last_chunks(key, 2)[0] if allowed else ""
+                allowed = _CONTROL_OF.get(role)
+                if role == "clock" and sender != keys.CLOCK_ID:
+                    allowed = None
+                reject = "wrong_role"
+            elif kind == "metrics" and sender != "recorder":
+                allowed, reject = None, "wrong_role"
             swarm = keys.last_chunks(key, 2)[0] if kind == "state" else None
-            route = _Route(allowed, reject, keys.sender_of(key), swarm)
+            route = _Route(allowed, reject, sender, swarm)
             if len(self._routes) < self.MAX_ROUTES:
                 self._routes[key] = route
         return route
@@ -226,7 +353,104 @@ class Inbox:
             return self._dropped("sender_mismatch")
         if route.swarm is not None and msg.swarm != route.swarm:  # type: ignore[union-attr]
             return self._dropped("sender_mismatch")
+        if not math.isfinite(msg.t):
+            return self._dropped("nonfinite")
+        reason = self._state_reason(msg) if isinstance(msg, UavState) else self._other_reason(msg, key)
+        if reason is not None:
+            return self._dropped(reason)
         return msg
+
+    def _state_reason(self, s: UavState) -> str | None:
+        """Why state `s` is dropped, or None (then it is remembered as accepted)."""
+        if not _finite(*s.pos, *s.vel, *s.goal):
+            return "nonfinite"
+        r = self.roster
+        if r is None:
+            return None
+        if s.sender not in self.members:
+            return "unknown_sender"
+        m = r.members[s.sender]
+        if s.swarm != m.swarm or s.uav_type != m.uav_type or s.goal != m.goal:
+            return "wrong_member"
+        past = PAST_TICKS[self.mode or "realtime"]
+        if s.tick < self.now - past or s.tick < 0:
+            return "tick_past"
+        if s.tick > self.now + FUTURE_TICKS:
+            return "tick_future"
+        seen = self._seen[s.sender]
+        if s.tick in seen:
+            return "duplicate"
+        vx, vy, vz = s.vel
+        if vx * vx + vy * vy + vz * vz > r.v_bound * r.v_bound:
+            return "too_fast"
+        before = [t for t in seen if t < s.tick]
+        ref_tick, ref_pos = (t := max(before), seen[t]) if before else self._anchor[s.sender]
+        if ref_tick <= s.tick:  # (always: pruned ticks are older than the window)
+            reach = r.v_bound * r.dt * (s.tick - ref_tick) + JUMP_SLACK_M
+            d2 = sum((a - b) * (a - b) for a, b in zip(s.pos, ref_pos, strict=True))
+            if d2 > reach * reach:
+                return "jump"
+        seen[s.tick] = s.pos
+        if len(seen) > past + FUTURE_TICKS + 1:  # forget what the window left behind
+            old = sorted(t for t in seen if t < self.now - past)
+            if old:
+                self._anchor[s.sender] = (old[-1], seen[old[-1]])
+                for t in old:
+                    del seen[t]
+        return None
+
+    def _other_reason(self, msg: Message, key: str) -> str | None:
+        """Why a message other than a state is dropped, or None."""
+        r = self.roster
+        match msg:
+            case Start():
+                if self.mode is not None:
+                    return "duplicate"
+                if r is not None and (not set(msg.uavs) <= set(r.members) or msg.dt != r.dt):
+                    return "bad_start"
+                self.start(msg)
+            case Tick():
+                if r is None:
+                    return None
+                if self.mode is None:
+                    return "not_started"
+                if msg.mode != self.mode or not 0 <= msg.n_states <= len(self.members):
+                    return "bad_tick"
+                step = 1 if self.mode == "lockstep" else REALTIME_TICK_SKIP
+                if not self._last_tick < msg.tick <= self._last_tick + step:
+                    return "tick_window"
+                self._last_tick = msg.tick
+                self.advance(msg.tick)
+            case Joined() | Left():
+                if r is None:
+                    return None
+                if msg.sender not in self.members:
+                    return "unknown_sender"
+                if msg.swarm != r.members[msg.sender].swarm:
+                    return "wrong_member"
+                if isinstance(msg, Left):
+                    if msg.sender in self._left:
+                        return "duplicate"
+                    if (
+                        not self.now - PAST_TICKS[self.mode or "realtime"]
+                        <= msg.tick
+                        <= self.now + FUTURE_TICKS
+                    ):
+                        return "tick_window"
+                    self._left.add(msg.sender)
+            case Lost():
+                if r is not None and msg.uav_id not in self.members:
+                    return "unknown_sender"
+            case UavStats():
+                if r is not None and msg.sender not in self.members:
+                    return "unknown_sender"
+            case Metrics():
+                vals = [x for x in (msg.min_inter_swarm_m, msg.min_intra_swarm_m) if x is not None]
+                if not _finite(*vals):
+                    return "nonfinite"
+            case _:
+                pass
+        return None
 
     def _dropped(self, reason: str) -> Message | None:
         """Count a rejected message; always None (what `accept` returns for it)."""

@@ -264,9 +264,9 @@ async def _supervise(
 
     from zenswarm import keys
     from zenswarm.bus import Bus, BusError
-    from zenswarm.messages import Inbox, Metrics, Start, Stop
+    from zenswarm.messages import Inbox, Metrics, Roster, Start, Stop
 
-    inbox = Inbox(run_id)
+    inbox = Inbox(run_id, Roster.of(scenario))
     total = scenario.params.max_steps
     try:
         async with Bus(endpoint) as bus:
