@@ -318,13 +318,13 @@ class Inbox:
                 allowed = None  # e.g. control/x/clock/clock posing as the clock's key
             reject = "wrong_run_key" if kind is None else "unknown_key"
             sender = keys.sender_of(key)
-            if kind == "control":
+            if kind == "control" and allowed is not None:
                 role = keys.last_chunks(key, 2)[0] if allowed else ""
                 allowed = _CONTROL_OF.get(role)
                 if role == "clock" and sender != keys.CLOCK_ID:
                     allowed = None
                 reject = "wrong_role"
-            elif kind == "metrics" and sender != "recorder":
+            elif kind == "metrics" and allowed is not None and sender != "recorder":
                 allowed, reject = None, "wrong_role"
             swarm = keys.last_chunks(key, 2)[0] if kind == "state" else None
             route = _Route(allowed, reject, sender, swarm)
