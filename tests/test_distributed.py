@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
 import os
 import re
 import signal
@@ -23,6 +24,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -420,3 +422,68 @@ def test_a_service_whose_session_closes_says_so_in_one_line(
 
     assert asyncio.run(run_service("recorder", body)) == 1
     assert capsys.readouterr().err == "recorder: error: the subscription closed (session lost)\n"
+
+
+def test_a_forger_on_the_bus_changes_nothing_and_its_messages_are_counted(tmp_path: Path) -> None:
+    """During a lockstep launch a plain bus client publishes NaN states of a phantom, states of past
+    and far-future ticks, a copy of a real UAV's state elsewhere, a Stop on a UAV's control key and
+    forged ticks: nothing crashes, the run equals the engine bit for bit, metrics.json counts them."""
+    from zenswarm.messages import Stop, Tick
+
+    scenario = load_scenario(ROOT / "scenarios" / "t1.toml")
+    out = tmp_path / "run"
+    with launching("t1", out) as proc:
+        assert proc.stdout is not None
+        run_id = re.search(r"run id (\S+),", proc.stdout.readline())[1]  # type: ignore[index]
+        endpoint = re.search(r"router (\S+);", proc.stdout.readline())[1]  # type: ignore[index]
+
+        async def forge() -> int:
+            sent = 0
+            async with Bus(endpoint) as bus:
+                sub = bus.subscribe(keys.all_states(run_id), remote_only=True)
+                while True:
+                    sample = await sub.next(60)
+                    s = msgspec.msgpack.decode(sample.payload, type=UavState)
+                    if s.tick >= 5:
+                        break
+                head = {"v": SCHEMA_VERSION, "run_id": run_id, "seq": 0}
+                forged = [
+                    (
+                        keys.state(run_id, "Z", "ghost"),
+                        msgspec.structs.replace(s, sender="ghost", swarm="Z", pos=(math.nan,) * 3),
+                    ),
+                    (sample.key, msgspec.structs.replace(s, tick=s.tick - 2, pos=(0.0, 0.0, 0.0))),
+                    (sample.key, msgspec.structs.replace(s, tick=10**9)),
+                    (sample.key, msgspec.structs.replace(s, tick=-1)),
+                    (sample.key, msgspec.structs.replace(s, pos=(s.pos[0] + 2.0, s.pos[1], s.pos[2]))),
+                    (
+                        keys.control(run_id, "uav", s.sender),
+                        Stop(**head, sender=s.sender, tick=s.tick, t=s.t, reason="t_max"),
+                    ),  # type: ignore[arg-type]
+                    (
+                        keys.tick(run_id),
+                        Tick(**head, sender="clock", tick=s.tick, t=s.t, mode="lockstep", n_states=1),
+                    ),  # type: ignore[arg-type]
+                    (
+                        keys.tick(run_id),
+                        Tick(**head, sender="clock", tick=10**6, t=1e5, mode="lockstep", n_states=1),
+                    ),  # type: ignore[arg-type]
+                ]
+                for key, msg in forged:
+                    bus.publish(key, encode(msg))
+                    sent += 1
+                await asyncio.sleep(0.5)
+            return sent
+
+        assert asyncio.run(forge()) == 8
+        _, err = proc.communicate(timeout=150)
+        assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    engine = simulate(scenario)
+    got = read_trajectory(out / "trajectory.npz")
+    assert np.array_equal(got.position, engine.position, equal_nan=True)
+    assert np.array_equal(got.velocity, engine.velocity, equal_nan=True)
+    rejected = json.loads((out / "metrics.json").read_text())["rejected"]
+    assert sum(rejected.values()) >= 7, rejected
+    for reason in ("nonfinite", "tick_future", "tick_past", "duplicate", "wrong_type", "tick_window"):
+        assert rejected.get(reason, 0) >= 1, rejected
