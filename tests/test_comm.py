@@ -272,15 +272,16 @@ velocity = [5.0, 0.0, 0.0]
 @pytest.mark.parametrize(
     ("table", "message"),
     [
-        ("[comm]\ndelay = -1.0", "x.toml: field `comm.delay`: Expected `float` >= 0.0"),
-        ("[comm]\nloss = 1.5", "x.toml: field `comm.loss`: Expected `float` <= 1.0"),
+        ("[comm]\ndelay = -1.0", "x.toml: field `comm.delay`: Expected a finite `float` >= 0.0"),
+        ("[comm]\nloss = 1.5", "x.toml: field `comm.loss`: Expected a finite `float` <= 1.0"),
         ("[comm]\nperiod = 0", "x.toml: field `comm.period`: Expected `int` >= 1"),
         ("[comm]\nprediction = 'kalman'", "x.toml: field `comm.prediction`: Invalid enum value 'kalman'"),
         (
             "[comm]\nloss_ratio = 0.5",
             "x.toml: field `comm`: `loss_distance` is required when `loss_ratio` > 0",
         ),
-        ("[comm]\ndelay = inf", "x.toml: field `comm`: `delay` must be a finite number, got inf"),
+        ("[comm]\ndelay = inf", "x.toml: field `comm.delay`: Expected a finite `float` <= 1000000.0"),
+        ("[comm]\nnoise = 1e308", "x.toml: field `comm.noise`: Expected a finite `float` <= 1000000.0"),
     ],
 )
 def test_bad_conditions_in_a_scenario_file_are_one_line_errors(table: str, message: str) -> None:
@@ -304,9 +305,9 @@ def test_flags_win_over_the_file_bad_flags_are_one_line_errors_and_metrics_say_t
     assert metrics["comm"]["loss"] == 0.25
     assert "links delay=1.0, loss=0.25" in capsys.readouterr().out
     assert cli_main(["simulate", str(scene), "--no-plots", "--out", str(out), "--loss", "1.5"]) == 2
-    assert capsys.readouterr().err == "zenswarm: error: --loss: Expected `float` <= 1.0\n"
+    assert capsys.readouterr().err == "zenswarm: error: --loss: Expected a finite `float` <= 1.0\n"
     assert cli_main(["simulate", str(scene), "--no-plots", "--out", str(out), "--delay", "-1"]) == 2
-    assert capsys.readouterr().err == "zenswarm: error: --delay: Expected `float` >= 0.0\n"
+    assert capsys.readouterr().err == "zenswarm: error: --delay: Expected a finite `float` >= 0.0\n"
 
 
 @pytest.mark.zenoh

@@ -72,7 +72,11 @@ def test_params_file_overrides_the_scenario(tmp_path: Path):
         (lambda s: s.replace("[0.0, 0.0, 0.0]", "[0.0, 0.0]", 1), "swarm[0].uav[0].position", "length 3"),
         (lambda s: s.replace('id = "uav2"', 'id = "uav1"'), "swarm[1].uav[0].id", "duplicate UAV id"),
         (lambda s: s.replace('label = "B"', 'label = "A"'), "swarm[1].label", "duplicate swarm label"),
-        (lambda s: s.replace("[400.0, 0.0, 0.0]", "[nan, 0.0, 0.0]"), "swarm[1].uav[0].position", "finite"),
+        (
+            lambda s: s.replace("[400.0, 0.0, 0.0]", "[nan, 0.0, 0.0]"),
+            "swarm[1].uav[0].position[0]",
+            "finite",
+        ),
         (lambda s: s.replace("[-4.0, 0.0, 0.0]", "[0.0, 0.0, 0.0]"), "swarm[1].uav[0].velocity", "zero"),
         (lambda s: s.replace('"quadrotor"', '"blimp"'), "swarm[1].uav_type", "Invalid enum value 'blimp'"),
         (lambda s: s.replace('name = "two"\n', ""), "", "missing required field `name`"),

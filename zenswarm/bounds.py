@@ -1,19 +1,85 @@
-"""The vocabulary for declaring parameters: constrained numbers and the search bounds of `optimize`.
+"""The vocabulary for declaring parameters: constrained numbers and names, and the search bounds of
+`optimize`.
 
-`Params` and every avoidance rule's parameter struct declare their fields with these, so a rule
-needs nothing from `zenswarm.params` at run time.
+`Params`, every avoidance rule's parameter struct, `CommParams` and the scenario and sweep files
+declare their fields with these, so a rule needs nothing from `zenswarm.params` at run time. Every
+number read from a file or a flag is finite (NaN and ±inf are refused) and within `LIMIT`; fields
+where a large value would make a run absurd declare a tighter upper bound of their own.
 """
 
 from __future__ import annotations
 
+import math
+import re
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
 import msgspec
 
-Positive = Annotated[float, msgspec.Meta(gt=0)]
-NonNegative = Annotated[float, msgspec.Meta(ge=0)]
+LIMIT = 1e9
+"""No number of a scenario, parameter, link-condition or sweep file is larger in magnitude: it
+refuses NaN and ±inf (which JSON cannot carry, `null` in a recording's header) and 1e308."""
+
+MAX_STEPS = 10_000_000
+"""The most steps a run may take (t_max / dt): 10⁷ steps of the engine are hours; beyond that a
+run (dt = 1e-300) would never end."""
+
+MAX_COORDINATE = 1e7
+"""Largest |coordinate| of a position or target [m] (10 000 km)."""
+
+MAX_DISTANCE = 1e6
+"""Largest distance parameter (d0, ranges, radii) [m]."""
+
+MAX_SPEED = 1e3
+"""Largest speed parameter [m/s]."""
+
+MAX_DURATION = 1e6
+"""Largest duration parameter (t_max, horizons, delays) [s]; `MAX_STEPS` bounds t_max / dt too."""
+
+MAX_DT = 10.0
+"""Largest time step [s]."""
+
+MAX_SEED = 2**63 - 1
+"""Seeds are in [0, 2⁶³ − 1] (numpy's generators refuse negative seeds)."""
+
+MAX_RATE = 1e6
+"""Largest realtime rate (sim seconds per wall second)."""
+
+Finite = Annotated[float, msgspec.Meta(ge=-LIMIT, le=LIMIT)]
+"""A finite float of magnitude ≤ `LIMIT`."""
+Positive = Annotated[float, msgspec.Meta(gt=0, le=LIMIT)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0, le=LIMIT)]
+Coordinate = Annotated[float, msgspec.Meta(ge=-MAX_COORDINATE, le=MAX_COORDINATE)]
+Distance = Annotated[float, msgspec.Meta(gt=0, le=MAX_DISTANCE)]
+Speed = Annotated[float, msgspec.Meta(gt=0, le=MAX_SPEED)]
+Duration = Annotated[float, msgspec.Meta(gt=0, le=MAX_DURATION)]
+NonNegativeDuration = Annotated[float, msgspec.Meta(ge=0, le=MAX_DURATION)]
+TimeStep = Annotated[float, msgspec.Meta(gt=0, le=MAX_DT)]
+Angle = Annotated[float, msgspec.Meta(gt=0, le=math.pi)]
+Seed = Annotated[int, msgspec.Meta(ge=0, le=MAX_SEED)]
+
+NAME_PATTERN = r"^[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}$"
+"""Names (scenario `name`, UAV ids, swarm labels, run ids): 1–64 of A–Z a–z 0–9 . _ -, not
+starting with `.`; so a name is one path component that never leaves its folder (no `/`, `..`,
+NUL) and one zenoh key chunk."""
+Name = Annotated[str, msgspec.Meta(pattern=NAME_PATTERN)]
+
 Scale = Literal["log", "linear"]
+
+
+def name_problem(value: str) -> str | None:
+    """Why `value` is not a safe name (`NAME_PATTERN`), or None if it is one."""
+    if re.fullmatch(NAME_PATTERN.strip("^$"), value):
+        return None
+    shown = value if len(value) <= 40 else value[:40] + "…"
+    return f"{shown!r} is not a safe name: 1-64 of A-Z a-z 0-9 . _ -, not starting with '.'"
+
+
+def finite_problem(value: float, lo: float, hi: float) -> str | None:
+    """Why `value` is not a finite number in [lo, hi], or None."""
+    if not math.isfinite(value) or not lo <= value <= hi:
+        return f"must be a finite number in [{lo:g}, {hi:g}], got {value!r}"
+    return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,3 +92,12 @@ class Bound:
     scale: Scale
     unit: str
     why: str
+
+
+_BOUND_MESSAGE = re.compile(r"Expected `float` (>=|<=|>|<) ")
+
+
+def explain(message: str) -> str:
+    """msgspec's message of a failed bound, saying that the number must be finite too
+    ("Expected `float` <= 1e9" → "Expected a finite `float` <= 1e9": NaN and inf fail every bound)."""
+    return _BOUND_MESSAGE.sub(lambda m: f"Expected a finite `float` {m.group(1)} ", message)

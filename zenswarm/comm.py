@@ -43,6 +43,7 @@ import msgspec
 import numpy as np
 from numpy.typing import NDArray
 
+from zenswarm.bounds import MAX_DISTANCE, MAX_SPEED, MAX_STEPS, Distance, NonNegativeDuration, explain
 from zenswarm.vectors import F64, I64, Bool
 
 Prediction = Literal["none", "constant_velocity"]
@@ -52,9 +53,9 @@ class CommParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """Link conditions of a run (the `[comm]` table of a scenario; SI units). The defaults are
     perfect links: every state reaches every peer at once and exactly."""
 
-    delay: Annotated[float, msgspec.Meta(ge=0)] = 0.0
+    delay: NonNegativeDuration = 0.0
     """Mean delay of a message [s] (≥ 0); it arrives rint(delay/dt) ticks after it was sent."""
-    delay_jitter: Annotated[float, msgspec.Meta(ge=0)] = 0.0
+    delay_jitter: NonNegativeDuration = 0.0
     """Half-width [s] (≥ 0) of the per-message delay, uniform in [delay − jitter, delay + jitter],
     clipped at 0."""
     loss: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
@@ -62,22 +63,22 @@ class CommParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     loss_ratio: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
     """Distance-dependent loss (Vásárhelyi): a message over d metres is lost with probability
     min(1, loss_ratio·(d/loss_distance)²); in [0, 1]."""
-    loss_distance: Annotated[float, msgspec.Meta(gt=0)] | None = None
+    loss_distance: Distance | None = None
     """The distance scale d_loss [m] (> 0) of `loss_ratio`; required when loss_ratio > 0."""
-    range: Annotated[float, msgspec.Meta(gt=0)] | None = None
+    range: Distance | None = None
     """Communication range [m] (> 0): a message over a longer distance is never received; None:
     unlimited."""
-    noise: Annotated[float, msgspec.Meta(ge=0)] = 0.0
+    noise: Annotated[float, msgspec.Meta(ge=0, le=MAX_DISTANCE)] = 0.0
     """Standard deviation [m] (≥ 0) of the Gaussian noise on each position component of a
     received state (GPS noise)."""
-    velocity_noise: Annotated[float, msgspec.Meta(ge=0)] = 0.0
+    velocity_noise: Annotated[float, msgspec.Meta(ge=0, le=MAX_SPEED)] = 0.0
     """Standard deviation [m/s] (≥ 0) of the Gaussian noise on each velocity component of a
     received state."""
-    period: Annotated[int, msgspec.Meta(ge=1)] = 1
+    period: Annotated[int, msgspec.Meta(ge=1, le=MAX_STEPS)] = 1
     """Broadcast period [ticks] (≥ 1): a UAV broadcasts its state at the ticks k ≡ 0 (mod period)."""
     prediction: Prediction = "none"
     """How a held peer state of age a ticks is used: "none" as is, "constant_velocity" moved by v·a·dt."""
-    timeout: Annotated[float, msgspec.Meta(ge=0)] | None = None
+    timeout: NonNegativeDuration | None = None
     """Age [s] beyond which a peer's freshest state is ignored (the peer is forgotten until a
     fresher one arrives); None: never."""
 
@@ -121,7 +122,7 @@ def comm_with(base: CommParams, changes: dict[str, object], source: str = "") ->
     try:
         return msgspec.convert(table, CommParams)
     except msgspec.ValidationError as exc:
-        text = str(exc)
+        text = explain(str(exc))
         field = ""
         if " - at `$." in text:
             text, field = text.rsplit(" - at `$.", 1)

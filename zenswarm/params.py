@@ -18,7 +18,19 @@ import msgspec
 
 from zenswarm.avoidance import BUILTIN, DEFAULT_RULE, AvoidanceRule, resolve, rule_params
 from zenswarm.avoidance import params_table as avoidance_table
-from zenswarm.bounds import NonNegative, Positive
+from zenswarm.bounds import (
+    MAX_STEPS,
+    Angle,
+    Distance,
+    Duration,
+    Finite,
+    NonNegative,
+    NonNegativeDuration,
+    Positive,
+    Speed,
+    TimeStep,
+    explain,
+)
 from zenswarm.files import read_input
 
 AlignmentMode = Literal["friction", "plain"]
@@ -49,19 +61,19 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     """All tunables of the flight model (docs/spec/model.md §7). Immutable; use `with_overrides` to vary."""
 
     # run
-    dt: Positive = 0.1
+    dt: TimeStep = 0.1
     """Time step [s]."""
-    t_max: Positive = 250.0
+    t_max: Duration = 250.0
     """Hard cap on the run length [s]; reaching it counts as a failure. A run that reaches it ends
     after `max_steps` steps: the first k with k·dt ≥ t_max."""
-    d0: Positive = 15.0
+    d0: Distance = 15.0
     """Safe separation distance between UAVs of different swarms [m]."""
-    goal_radius: Positive = 30.0
+    goal_radius: Distance = 30.0
     """A swarm has arrived when its centroid is this close to its end point [m]."""
     # flight envelope
-    v0: Positive = 5.0
+    v0: Speed = 5.0
     """Cruise speed of fixed-wing UAVs and speed cap v_max of quadrotors [m/s]."""
-    theta_max: Positive = 0.05
+    theta_max: Angle = 0.05
     """Maximum turn between two consecutive velocities [rad/step]."""
     a_max: Positive = 2.5
     """Quadrotor acceleration cap [m/s²]."""
@@ -69,7 +81,7 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     """Upper flight-path-angle bound A [rad]."""
     pitch_min: Annotated[float, msgspec.Meta(lt=0, gt=-math.pi / 2)] = -0.74
     """Lower flight-path-angle bound B [rad]."""
-    tau_c: NonNegative = 0.0
+    tau_c: NonNegativeDuration = 0.0
     """Velocity-command lag [s]; 0 applies eq 13 literally, 1.0 is the recommended smoothing."""
     # weights (eq 15)
     w1: NonNegative = 427.0
@@ -79,11 +91,11 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     # repulsion (eq 5-6)
     k: NonNegative = 20.0
     """Repulsion gain [m^½·m/s]."""
-    d_sep: Positive = 25.0
+    d_sep: Distance = 25.0
     """Intra-swarm repulsion range [m]."""
-    r_min: Positive = 0.1
+    r_min: Distance = 0.1
     """Distance floor of the 1/√r law [m]."""
-    D_safe1: Positive = 80.0
+    D_safe1: Distance = 80.0
     """Flocking-neighbour range [m]."""
     # alignment (eq 7-10)
     alignment_mode: AlignmentMode = "friction"
@@ -91,13 +103,13 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     v_tor: NonNegative = 0.6
     k_tor: Positive = 3.2
     a_tor: Positive = 4.0
-    r0_tor: float = 30.0
+    r0_tor: Finite = 30.0
     # target (eq 12)
     target_mode: TargetMode = "unit"
     # inter-swarm interaction, shared by every avoidance rule
-    D_safe2: Positive = 150.0
+    D_safe2: Distance = 150.0
     """Inter-swarm interaction range: other-swarm UAVs closer than this reach the avoidance rule [m]."""
-    tau_h: Positive = 30.0
+    tau_h: Duration = 30.0
     """Look-ahead horizon of the avoidance rules [s]."""
     combine: Combine = "additive"
     """'exclusive': while a UAV has threats, only repulsion and what its rule keeps (Algorithm 1)."""
@@ -108,12 +120,17 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
     name ("vo", the default; "paper"; or "package.module:name") or a table `{rule = …, …}`, held
     as that rule's validated `AvoidanceParams`."""
     # fitness (eq 16-24)
-    d_col: Positive = 15.0
+    d_col: Distance = 15.0
     a_up: Positive = 1e-4
-    v_flock: Positive = 5.0
-    v_up: Positive = 1.5
+    v_flock: Speed = 5.0
+    v_up: Speed = 1.5
 
     def __post_init__(self) -> None:
+        if self.t_max / self.dt > MAX_STEPS:
+            raise ValueError(
+                f"t_max / dt = {self.t_max:g} / {self.dt:g} is more than {MAX_STEPS:.0e} steps"
+                " (zenswarm.bounds.MAX_STEPS)"
+            )
         msgspec.structs.force_setattr(self, "avoidance", rule_params(self.avoidance))
 
     @property
@@ -226,5 +243,7 @@ def load_params(path: str | Path) -> ParamOverrides:
 def _describe(exc: Exception) -> str:
     """msgspec's message with its JSON path (`$.k`) spelled as a TOML key (`k`)."""
     return re.sub(
-        r" - at `\$\.?([^`]*)`", lambda m: f" (at key `{m.group(1)}`)" if m.group(1) else "", str(exc)
+        r" - at `\$\.?([^`]*)`",
+        lambda m: f" (at key `{m.group(1)}`)" if m.group(1) else "",
+        explain(str(exc)),
     )

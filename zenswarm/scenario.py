@@ -30,11 +30,12 @@ import math
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import msgspec
 import numpy as np
 
+from zenswarm.bounds import Coordinate, Distance, Duration, Finite, Name, Seed, TimeStep, explain
 from zenswarm.comm import CommParams
 from zenswarm.files import read_input
 from zenswarm.model import Fleet, canonical_order
@@ -42,6 +43,8 @@ from zenswarm.params import ParamOverrides, Params, ParamsError, load_params, pa
 
 UavType = Literal["fixed_wing", "quadrotor"]
 Vec3 = tuple[float, float, float]
+Point3 = tuple[Coordinate, Coordinate, Coordinate]
+Velocity3 = tuple[Finite, Finite, Finite]
 
 # Run-level keys that belong at the scenario's top level, not in its [params] table.
 _TOP_LEVEL_ONLY = {"dt": "dt", "t_max": "t_max", "d0": "safe_distance"}
@@ -52,26 +55,26 @@ class ScenarioError(ValueError):
 
 
 class UavSpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    id: str
-    position: Vec3
-    velocity: Vec3
+    id: Name
+    position: Point3
+    velocity: Velocity3
 
 
 class SwarmSpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    label: str
-    target: Vec3
+    label: Name
+    target: Point3
     uav: list[UavSpec]
     uav_type: UavType = "fixed_wing"
 
 
 class ScenarioFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    name: str
+    name: Name
     swarm: list[SwarmSpec]
-    description: str = ""
-    dt: float = 0.1
-    t_max: float = 250.0
-    safe_distance: float = 15.0
-    seed: int | None = None
+    description: Annotated[str, msgspec.Meta(max_length=10_000)] = ""
+    dt: TimeStep = 0.1
+    t_max: Duration = 250.0
+    safe_distance: Distance = 15.0
+    seed: Seed | None = None
     params: dict[str, Any] = msgspec.field(default_factory=dict)
     comm: CommParams = CommParams()
 
@@ -185,7 +188,7 @@ def parse_scenario(
 
 
 def _field_message(exc: msgspec.ValidationError) -> str:
-    text = str(exc)
+    text = explain(str(exc))
     if " - at `$" in text:
         what, where = text.rsplit(" - at `$", 1)
         field = where.rstrip("`").lstrip(".")

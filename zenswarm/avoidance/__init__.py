@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 import msgspec
 import numpy as np
 
-from zenswarm.bounds import Bound, NonNegative, Positive
+from zenswarm.bounds import Bound, NonNegative, Positive, explain
 from zenswarm.vectors import F64, I64, Bool, dot
 
 if TYPE_CHECKING:
@@ -195,7 +195,7 @@ def rule_params(value: object) -> AvoidanceParams:
     try:
         return msgspec.convert(table, rule.params, strict=False)
     except msgspec.ValidationError as exc:
-        text = str(exc)
+        text = explain(str(exc))
         if " - at `$." in text:
             what, where = text.rsplit(" - at `$.", 1)
             raise ValueError(f"avoidance.{where.rstrip('`')}: {what}") from None

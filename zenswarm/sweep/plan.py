@@ -46,6 +46,7 @@ import msgspec
 
 from zenswarm.avoidance import RuleError, resolve
 from zenswarm.battery import generate_battery
+from zenswarm.bounds import MAX_RATE, Seed, explain
 from zenswarm.comm import CommParams
 from zenswarm.files import read_input
 from zenswarm.params import PARAM_NAMES, Params, ParamsError, merge_tables
@@ -56,27 +57,33 @@ Mode = Literal["lockstep", "realtime"]
 Value = str | int | float | bool
 
 
+MAX_BATTERY = 100_000
+"""The most encounters a sweep's `[battery]` may generate."""
+MAX_RUNS = 1_000_000
+"""The most runs a sweep may plan (scenes × grid points × seeds): beyond that it would never end."""
+
+
 class SweepError(ValueError):
     """A sweep file is malformed or names something that does not exist (a one-line message)."""
 
 
 class BatterySpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    count: Annotated[int, msgspec.Meta(ge=1)]
-    seed: Annotated[int, msgspec.Meta(ge=0)]
+    count: Annotated[int, msgspec.Meta(ge=1, le=MAX_BATTERY)]
+    seed: Seed
 
 
 class SweepFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     grid: dict[str, Any]
-    scenarios: list[str] = msgspec.field(default_factory=list)
+    scenarios: Annotated[list[str], msgspec.Meta(max_length=MAX_RUNS)] = msgspec.field(default_factory=list)
     battery: BatterySpec | None = None
-    seeds: Annotated[list[Annotated[int, msgspec.Meta(ge=0)]], msgspec.Meta(min_length=1)] = msgspec.field(
+    seeds: Annotated[list[Seed], msgspec.Meta(min_length=1, max_length=MAX_RUNS)] = msgspec.field(
         default_factory=lambda: [0]
     )
     runtime: Runtime = "engine"
     mode: Mode | None = None
-    rate: Annotated[float, msgspec.Meta(gt=0)] | None = None
+    rate: Annotated[float, msgspec.Meta(gt=0, le=MAX_RATE)] | None = None
     params: dict[str, Any] = msgspec.field(default_factory=dict)
-    description: str = ""
+    description: Annotated[str, msgspec.Meta(max_length=10_000)] = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,7 +204,7 @@ def apply_comm(scenario: Scenario | None, table: dict[str, Any], source: str) ->
     try:
         comm = msgspec.convert({**msgspec.structs.asdict(own), **table}, CommParams, strict=False)
     except (msgspec.ValidationError, ValueError) as exc:
-        raise SweepError(f"{source}: comm: {exc}") from None
+        raise SweepError(f"{source}: comm: {explain(_one_line(exc))}") from None
     return None if scenario is None else dataclasses.replace(scenario, comm=comm)
 
 
@@ -240,6 +247,13 @@ def resolve_plan(doc: SweepFile, path: Path) -> Plan:
     keys = tuple(grid)
     runs: list[Run] = []
     seen: set[tuple[str, ...]] = set()
+    n_points = math.prod(len(grid[k]) for k in keys)
+    if len(scenes) * n_points * len(doc.seeds) > MAX_RUNS:
+        raise fail(
+            "grid",
+            f"{len(scenes)} scenes x {n_points} grid points x {len(doc.seeds)} seeds is more than"
+            f" {MAX_RUNS} runs",
+        )
     points = _product([grid[k] for k in keys])
     comm = COMM_KEYS
     for scene in scenes:
@@ -434,7 +448,7 @@ def _product(lists: list[list[Value]]) -> list[tuple[Value, ...]]:
 
 
 def _field_message(exc: msgspec.ValidationError) -> str:
-    text = _one_line(exc)
+    text = explain(_one_line(exc))
     what, where = text.rsplit(" - at `$", 1) if " - at `$" in text else (text, "")
     field = where.rstrip("`").lstrip(".")
     unknown = re.fullmatch(r"Object contains unknown field `([^`]+)`", what)
