@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
 import msgspec
 
+from zenswarm.bounds import MAX_SEED
 from zenswarm.comm import CommError, CommParams, comm_with
 from zenswarm.params import ParamsError
 from zenswarm.scenario import Scenario, ScenarioError, load_run_scenario
@@ -18,6 +21,44 @@ def bad_input(message: str) -> int:
     """Print `zenswarm: error: message` to stderr; the exit code of bad input (2)."""
     print(f"zenswarm: error: {message}", file=sys.stderr)
     return 2
+
+
+def number_problem(
+    flag: str, value: float | None, lo: float, hi: float, *, open_lo: bool = False
+) -> str | None:
+    """Why the flag's `value` is not a finite number in [lo, hi] (or (lo, hi] with `open_lo`), or None."""
+    if value is None:
+        return None
+    low_ok = value > lo if open_lo else value >= lo
+    if not math.isfinite(value) or not low_ok or value > hi:
+        return f"{flag} must be a finite number in {'(' if open_lo else '['}{lo:g}, {hi:g}], got {value!r}"
+    return None
+
+
+def prepare_out(out: Path) -> bool:
+    """Create the output folder `out` and check that a file can be written in it; False after
+    printing `zenswarm: error: …` (an existing file, a read-only or unreachable folder)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        bad_input(f"--out {out}: exists and is not a folder")
+        return False
+    except NotADirectoryError:
+        bad_input(f"--out {out}: a parent is a file, not a folder")
+        return False
+    except (OSError, ValueError) as exc:
+        bad_input(f"--out {out}: cannot create the folder ({getattr(exc, 'strerror', None) or exc})")
+        return False
+    if not out.is_dir():
+        bad_input(f"--out {out}: exists and is not a folder")
+        return False
+    try:
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        bad_input(f"--out {out}: cannot write in this folder ({exc.strerror})")
+        return False
+    return True
 
 
 def load_or_report(path: Path, params_path: Path | None) -> Scenario | None:
@@ -70,6 +111,9 @@ def apply_comm_arguments(scenario: Scenario, args: argparse.Namespace) -> Scenar
     """`scenario` with the link-condition flags and `--seed` applied, or None after printing
     `zenswarm: error: --delay: …` to stderr."""
     changes = {name: getattr(args, name) for name in [*COMM_FLAGS, "prediction"]}
+    if args.seed is not None and not 0 <= args.seed <= MAX_SEED:
+        bad_input(f"--seed must be in [0, {MAX_SEED}], got {args.seed}")
+        return None
     try:
         comm = comm_with(scenario.comm, changes)
     except CommError as exc:

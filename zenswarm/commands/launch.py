@@ -77,6 +77,21 @@ def free_loopback_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
+_ENDPOINT = re.compile(r"tcp/(\[[0-9A-Fa-f:.]{2,45}\]|[A-Za-z0-9.-]{1,253}):([0-9]{1,5})")
+
+
+def endpoint_problem(endpoint: str) -> str | None:
+    """Why `endpoint` is not a `tcp/HOST:PORT` endpoint (HOST a name, an IPv4 or a [IPv6]
+    address; PORT in 1..65535), or None."""
+    m = _ENDPOINT.fullmatch(endpoint)
+    shown = endpoint if len(endpoint) <= 60 else endpoint[:60] + "…"
+    if m is None:
+        return f"expected tcp/HOST:PORT (e.g. tcp/127.0.0.1:7447), got {shown!r}"
+    if not 1 <= int(m.group(2)) <= 65535:
+        return f"port {m.group(2)} is not in 1..65535"
+    return None
+
+
 def _host_port(endpoint: str) -> tuple[str, int]:
     m = re.fullmatch(r"tcp/\[?([^\]]+?)\]?:(\d+)", endpoint.split("#")[0].split("?")[0])
     if m is None:
@@ -100,7 +115,14 @@ class Progress:
 
 
 def run(args: argparse.Namespace) -> int:
-    from zenswarm.commands.common import apply_comm_arguments, load_or_report
+    from zenswarm.bounds import MAX_RATE, name_problem
+    from zenswarm.commands.common import (
+        apply_comm_arguments,
+        bad_input,
+        load_or_report,
+        number_problem,
+        prepare_out,
+    )
 
     loaded = load_or_report(args.scenario, args.params)
     scenario = None if loaded is None else apply_comm_arguments(loaded, args)
@@ -112,19 +134,27 @@ def run(args: argparse.Namespace) -> int:
     if args.strict and args.mode != "realtime":
         print("zenswarm: --strict applies to --mode realtime only", file=sys.stderr)
         return 2
-    if args.rate is not None and args.rate <= 0:
-        print(f"zenswarm: --rate must be > 0, got {args.rate}", file=sys.stderr)
-        return 2
+    problem = number_problem("--rate", args.rate, 0.0, MAX_RATE, open_lo=True)
+    if problem is not None:
+        return bad_input(problem)
     if args.listen and args.connect:
         print("zenswarm: give --listen or --connect, not both", file=sys.stderr)
         return 2
+    for flag, endpoint in (("--listen", args.listen), ("--connect", args.connect)):
+        if endpoint is not None:
+            problem = endpoint_problem(endpoint)
+            if problem is not None:
+                return bad_input(f"{flag}: {problem}")
     if args.cpu_binding == "round-robin" and not usable_cpus():
         print("zenswarm: --cpu-binding round-robin needs Linux (sched_setaffinity)", file=sys.stderr)
         return 2
     from zenswarm import keys
 
-    slug = re.sub(r"[^A-Za-z0-9_-]+", "-", scenario.name).strip("-") or "run"
+    slug = re.sub(r"[^A-Za-z0-9_-]+", "-", scenario.name).strip("-")[:57] or "run"
     run_id = args.run_id or f"{slug}-{secrets.token_hex(3)}"
+    problem = name_problem(run_id)
+    if problem is not None:
+        return bad_input(f"--run-id: {problem}")
     try:
         keys.check_chunk(run_id, "run id")
         for u in scenario.uavs:
@@ -133,7 +163,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"zenswarm: error: {exc}", file=sys.stderr)
         return 2
     out = args.out or Path("runs") / scenario.name
-    out.mkdir(parents=True, exist_ok=True)
+    if not prepare_out(out):
+        return 2
     (out / "states.log").unlink(missing_ok=True)
     return asyncio.run(_launch(args, scenario, run_id, out))
 

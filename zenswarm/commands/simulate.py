@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 HELP = "run a scenario in-process (vectorised engine)"
@@ -38,19 +37,30 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from zenswarm.commands.common import apply_comm_arguments, comm_summary, load_or_report, run_info
+    from zenswarm.bounds import MAX_DISTANCE
+    from zenswarm.commands.common import (
+        apply_comm_arguments,
+        bad_input,
+        comm_summary,
+        load_or_report,
+        number_problem,
+        prepare_out,
+        run_info,
+    )
 
     loaded = load_or_report(args.scenario, args.params)
     scenario = None if loaded is None else apply_comm_arguments(loaded, args)
     if scenario is None:
         return 2
-    if args.jitter < 0:
-        print(f"zenswarm: --jitter must be >= 0, got {args.jitter}", file=sys.stderr)
-        return 2
+    problem = number_problem("--jitter", args.jitter, 0.0, MAX_DISTANCE)
+    if problem is not None:
+        return bad_input(problem)
     seed = scenario.seed
     if args.jitter > 0:
         scenario = scenario.jittered(args.jitter, 0 if seed is None else seed)
     out = args.out or Path("runs") / scenario.name
+    if not prepare_out(out):
+        return 2
 
     from tqdm import tqdm
 
