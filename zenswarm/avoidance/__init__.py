@@ -154,7 +154,7 @@ def resolve(spec: str) -> AvoidanceRule:
         sys.path.append(os.getcwd())
     try:
         module = importlib.import_module(module_name)
-    except ImportError as exc:
+    except (ImportError, TypeError, ValueError) as exc:  # TypeError: a relative name (".x")
         raise RuleError(f'avoidance rule "{spec}": cannot import {module_name} ({exc})') from None
     rule = getattr(module, attr, None)
     if rule is None:
