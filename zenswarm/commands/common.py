@@ -107,6 +107,13 @@ def add_comm_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def load_run_or_report(args: argparse.Namespace) -> Scenario | None:
+    """The scenario of `simulate`/`launch`: `args.scenario` with `--params`, then the link-condition
+    flags and `--seed` applied; or None after printing the one-line error."""
+    loaded = load_or_report(args.scenario, args.params)
+    return None if loaded is None else apply_comm_arguments(loaded, args)
+
+
 def apply_comm_arguments(scenario: Scenario, args: argparse.Namespace) -> Scenario | None:
     """`scenario` with the link-condition flags and `--seed` applied, or None after printing
     `zenswarm: error: --delay: …` to stderr."""

@@ -117,15 +117,13 @@ class Progress:
 def run(args: argparse.Namespace) -> int:
     from zenswarm.bounds import MAX_RATE, name_problem
     from zenswarm.commands.common import (
-        apply_comm_arguments,
         bad_input,
-        load_or_report,
+        load_run_or_report,
         number_problem,
         prepare_out,
     )
 
-    loaded = load_or_report(args.scenario, args.params)
-    scenario = None if loaded is None else apply_comm_arguments(loaded, args)
+    scenario = load_run_or_report(args)
     if scenario is None:
         return 2
     if args.rate is not None and args.mode != "realtime":

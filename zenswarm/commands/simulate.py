@@ -39,17 +39,15 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from zenswarm.bounds import MAX_DISTANCE
     from zenswarm.commands.common import (
-        apply_comm_arguments,
         bad_input,
         comm_summary,
-        load_or_report,
+        load_run_or_report,
         number_problem,
         prepare_out,
         run_info,
     )
 
-    loaded = load_or_report(args.scenario, args.params)
-    scenario = None if loaded is None else apply_comm_arguments(loaded, args)
+    scenario = load_run_or_report(args)
     if scenario is None:
         return 2
     problem = number_problem("--jitter", args.jitter, 0.0, MAX_DISTANCE)
