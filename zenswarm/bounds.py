@@ -101,3 +101,11 @@ def explain(message: str) -> str:
     """msgspec's message of a failed bound, saying that the number must be finite too
     ("Expected `float` <= 1e9" → "Expected a finite `float` <= 1e9": NaN and inf fail every bound)."""
     return _BOUND_MESSAGE.sub(lambda m: f"Expected a finite `float` {m.group(1)} ", message)
+
+
+def where_and_what(message: str) -> tuple[str, str]:
+    """A msgspec validation message split into the TOML field it names (`swarm[0].id`; "" for the
+    document itself) and the problem, `explain`ed."""
+    text = explain(message)
+    what, where = text.rsplit(" - at `$", 1) if " - at `$" in text else (text, "")
+    return where.rstrip("`").lstrip("."), what

@@ -35,7 +35,16 @@ from typing import Annotated, Any, Literal
 import msgspec
 import numpy as np
 
-from zenswarm.bounds import Coordinate, Distance, Duration, Finite, Name, Seed, TimeStep, explain
+from zenswarm.bounds import (
+    Coordinate,
+    Distance,
+    Duration,
+    Finite,
+    Name,
+    Seed,
+    TimeStep,
+    where_and_what,
+)
 from zenswarm.comm import CommParams
 from zenswarm.files import read_input
 from zenswarm.model import Fleet, canonical_order
@@ -188,12 +197,8 @@ def parse_scenario(
 
 
 def _field_message(exc: msgspec.ValidationError) -> str:
-    text = explain(str(exc))
-    if " - at `$" in text:
-        what, where = text.rsplit(" - at `$", 1)
-        field = where.rstrip("`").lstrip(".")
-        return f"field `{field}`: {what}" if field else what
-    return text
+    field, what = where_and_what(str(exc))
+    return f"field `{field}`: {what}" if field else what
 
 
 def _validate(doc: ScenarioFile, source: str, overrides: ParamOverrides | None) -> Scenario:

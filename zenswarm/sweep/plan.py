@@ -46,7 +46,7 @@ import msgspec
 
 from zenswarm.avoidance import RuleError, resolve
 from zenswarm.battery import generate_battery
-from zenswarm.bounds import MAX_RATE, Seed, explain
+from zenswarm.bounds import MAX_RATE, Seed, explain, where_and_what
 from zenswarm.comm import CommParams
 from zenswarm.files import read_input
 from zenswarm.params import PARAM_NAMES, Params, ParamsError, merge_tables
@@ -448,9 +448,7 @@ def _product(lists: list[list[Value]]) -> list[tuple[Value, ...]]:
 
 
 def _field_message(exc: msgspec.ValidationError) -> str:
-    text = explain(_one_line(exc))
-    what, where = text.rsplit(" - at `$", 1) if " - at `$" in text else (text, "")
-    field = where.rstrip("`").lstrip(".")
+    field, what = where_and_what(_one_line(exc))
     unknown = re.fullmatch(r"Object contains unknown field `([^`]+)`", what)
     if unknown is not None:
         inside = SweepFile if not field else BatterySpec if field == "battery" else None
