@@ -1,7 +1,9 @@
 """`python -m zenswarm.analysis record ...`: the recorder service; `... report DIR`: re-render.
 
 record: subscribes to every message of a run, appends them to DIR/states.log, publishes running
-metrics, and at the clock's Stop writes metrics.json, trajectory.npz and the figures.
+metrics, and at the clock's Stop writes metrics.json, trajectory.npz and the figures. Restarted
+with the same arguments it continues DIR/states.log (the gap marked); it refuses (exit 2) a
+states.log of another run or a file that is not a recording.
 """
 
 from __future__ import annotations
@@ -52,8 +54,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ScenarioError, ParamsError) as exc:
         print(f"recorder: error: {exc}", file=sys.stderr)
         return 2
-    from zenswarm.analysis.recorder import RecorderConfig, run_recorder
+    from zenswarm.analysis.recorder import (
+        LOG_FILE,
+        LogRefused,
+        RecorderConfig,
+        header_of,
+        resumable,
+        run_recorder,
+    )
 
+    try:  # another run's log (or a foreign file) is bad input; the same run's is continued
+        resumable(args.out / LOG_FILE, header_of(scenario, args.run_id, args.mode))
+    except LogRefused as exc:
+        print(f"recorder: error: {exc}", file=sys.stderr)
+        return 2
     cfg = RecorderConfig(scenario, args.run_id, args.connect, args.out, args.mode, plots=not args.no_plots)
     try:
         return asyncio.run(run_recorder(cfg, watch_parent=args.watch_parent))

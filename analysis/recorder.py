@@ -3,21 +3,32 @@ at the end the same outputs as `zenswarm simulate` (metrics.json, trajectory.npz
 
 Recording format (`states.log`, append-only, crash-consistent)::
 
-    b"ZSWLOG1\\n"                                   magic, once
-    repeat: u32 length (LE) | u32 crc32 (LE) | payload   one record per message
+    b"ZSWLOG2\\n"                                        magic, once
+    repeat: SYNC | u32 length (LE) | u32 crc32 (LE) | payload   one record per message
 
-The first record's payload is a `LogHeader` (scenario facts and params); the others are the wire
+`SYNC` is the 4 bytes `c1 5a 53 52` (0xc1 is the one byte msgpack never uses as a type). The first
+record's payload is a `LogHeader` (run id, scenario facts and params); the others are the wire
 messages exactly as received (msgpack, after validation), each batch of them preceded by a
 `Received` record (the recorder's monotonic wall time when it took the batch: the arrival times
-behind the realtime figures). Records are only ever appended. The
-recorder takes what arrived every `BATCH_PERIOD_S` (at once for a control message) and flushes each
-batch to the OS, so a crash (even kill -9) loses at most the messages of the last 20 ms; a torn
-or corrupt last record (short length or bad CRC) is detected and ignored on read, and everything
-before it is kept.
+behind the realtime figures). A recorder restarted with the same run id and scenario appends to
+the same file, first a `Restarted` record; one given a log of another run or a foreign file
+refuses it (`LogRefused`). The recorder takes what arrived every `BATCH_PERIOD_S` (at once for a
+control message) and flushes each batch to the OS, so a crash (even kill -9) loses at most the
+messages of the last 20 ms. A write that fails (a full disk: ENOSPC) stops the recorder with an
+error naming the file and the cause; what was written before stays readable.
+
+Reading never stops at a bad record: a record whose sync marker, length (> `MAX_RECORD` or past the
+end), CRC or payload is wrong is skipped by scanning forward for the next `SYNC` that starts a whole
+record with a matching CRC and a payload that decodes; the skipped bytes, and the records in them
+(1 + the markers among them), are reported (`Loss`). A torn last record (kill -9) is one such loss
+at the end. The former format `ZSWLOG1` (no marker) is still read, resynchronising byte by byte.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import itertools
 import math
 import os
 import struct
@@ -25,9 +36,10 @@ import sys
 import time
 import zlib
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Final
+from typing import Any, BinaryIO, Final, NamedTuple
 
 import msgspec
 import numpy as np
@@ -35,7 +47,7 @@ import numpy as np
 from zenswarm import keys
 from zenswarm.analysis.running_metrics import RunningMetrics
 from zenswarm.bus import Bus
-from zenswarm.lifecycle import run_service
+from zenswarm.lifecycle import ServiceError, run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
     Inbox,
@@ -55,7 +67,12 @@ from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
 
-MAGIC: Final = b"ZSWLOG1\n"
+MAGIC: Final = b"ZSWLOG2\n"
+MAGIC_V1: Final = b"ZSWLOG1\n"
+"""The former format: records without `SYNC` (read, never written)."""
+SYNC: Final = b"\xc1ZSR"
+MAX_RECORD: Final = 1 << 24
+"""Bytes; a longer length field is corrupt (a header of 10 000 UAVs is about 1 MB)."""
 LOG_FILE: Final = "states.log"
 _FRAME: Final = struct.Struct("<II")
 RECORDER_ID: Final = "recorder"
@@ -97,7 +114,24 @@ class Rejected(msgspec.Struct, frozen=True, array_like=True, tag="rejected"):
     counts: dict[str, int]
 
 
-_LOG_DECODER: Final = msgspec.msgpack.Decoder(LogHeader | Received | Rejected | Message)
+class Restarted(msgspec.Struct, frozen=True, array_like=True, tag="restarted"):
+    """A recorder restarted with the same run appends from here; `wall` [s, monotonic clock of the
+    recorder's host] when. What the bus carried meanwhile is not in the recording."""
+
+    wall: float
+
+
+_LOG_DECODER: Final = msgspec.msgpack.Decoder(LogHeader | Received | Rejected | Restarted | Message)
+_Record = LogHeader | Received | Rejected | Restarted | Message
+
+
+class LogRefused(ServiceError):
+    """`states.log` exists and is not this run's recording (another run id or scenario, a foreign
+    file): the recorder does not append to it."""
+
+
+class LogWriteError(ServiceError):
+    """A write to `states.log` failed (a full disk, an I/O error): the message names file and cause."""
 
 
 def header_of(scenario: Scenario, run_id: str, mode: str) -> LogHeader:
@@ -124,112 +158,182 @@ def run_info(header: LogHeader | None) -> dict[str, Any]:
     return {"comm": msgspec.json.decode(header.comm_json), "seed": header.seed}
 
 
-def read_header(path: Path) -> LogHeader | None:
-    """The header record of a `states.log` (the first record), without reading the rest."""
-    with open(path, "rb") as fh:
-        if fh.read(len(MAGIC)) != MAGIC:
-            raise ValueError(f"{path}: not a zenswarm recording (bad magic)")
-        frame = fh.read(_FRAME.size)
-        if len(frame) < _FRAME.size:
-            return None
-        length, crc = _FRAME.unpack(frame)
-        payload = fh.read(length)
-    if len(payload) < length or zlib.crc32(payload) != crc:
-        return None
-    try:
-        rec = _LOG_DECODER.decode(payload)
-    except (msgspec.DecodeError, msgspec.ValidationError):
-        return None
-    return rec if isinstance(rec, LogHeader) else None
+def _write_failed(path: Path, exc: OSError) -> LogWriteError:
+    code = errno.errorcode.get(exc.errno or 0)
+    return LogWriteError(f"{path}: write failed: {exc.strerror or exc}" + (f" ({code})" if code else ""))
 
 
 class LogWriter:
-    """Appends framed records; `flush()` hands them to the OS (survives a process crash)."""
+    """Appends framed records; `flush()` hands them to the OS (survives a process crash). A failed
+    write raises `LogWriteError`; after one, nothing more is written."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        fresh = not path.exists() or path.stat().st_size == 0
-        self._fh: BinaryIO = open(path, "ab")  # noqa: SIM115 (closed in close())
-        if fresh:
-            self._fh.write(MAGIC)
+        self.fresh = not path.exists() or path.stat().st_size == 0
         self.records = 0
+        self.failed = False
+        try:
+            self._fh: BinaryIO = open(path, "ab")  # noqa: SIM115 (closed in close())
+            if self.fresh:
+                self._fh.write(MAGIC)
+        except OSError as exc:
+            raise _write_failed(path, exc) from None
 
     def append(self, payload: bytes) -> None:
-        self._fh.write(_FRAME.pack(len(payload), zlib.crc32(payload)) + payload)
+        self._guard(lambda: self._fh.write(SYNC + _FRAME.pack(len(payload), zlib.crc32(payload)) + payload))
         self.records += 1
 
     def flush(self) -> None:
-        self._fh.flush()
+        self._guard(self._fh.flush)
+
+    def _guard(self, write: Callable[[], object]) -> None:
+        if self.failed:
+            raise LogWriteError(f"{self.path}: not writable since a failed write")
+        try:
+            write()
+        except OSError as exc:
+            self.failed = True
+            raise _write_failed(self.path, exc) from None
 
     def close(self) -> None:
-        if not self._fh.closed:
+        if self._fh.closed:
+            return
+        if self.failed:  # what is buffered would fail again: drop it (the file holds what it holds)
+            with contextlib.suppress(OSError):
+                self._fh.close()
+            return
+        try:
             self._fh.flush()
             os.fsync(self._fh.fileno())
-            self._fh.close()
+        except OSError as exc:
+            self.failed = True
+            raise _write_failed(self.path, exc) from None
+        finally:
+            with contextlib.suppress(OSError):
+                self._fh.close()
+
+
+class Loss(NamedTuple):
+    """Bytes of a recording that held no readable record: from `offset` [bytes into the file],
+    `size` bytes, about `records` records (1 + the sync markers among them)."""
+
+    offset: int
+    size: int
+    records: int
 
 
 @dataclass
 class LogContents:
     header: LogHeader | None
     messages: list[Message]
-    torn: bool  # the last record was incomplete or corrupt (ignored)
     received: list[float] = field(default_factory=list)  # per message: its batch's wall time, or NaN
     rejected: dict[str, int] | None = None  # what the recorder dropped, by reason (None: not said)
+    losses: list[Loss] = field(default_factory=list)  # unreadable spans, in file order
+    restarts: list[int] = field(default_factory=list)  # per `Restarted`: how many messages came before it
+    size: int = 0  # bytes of the file
+
+    @property
+    def torn(self) -> bool:
+        """The file ends in an unreadable span (a torn last record: a crash during a write)."""
+        return bool(self.losses) and self.losses[-1].offset + self.losses[-1].size == self.size
+
+
+def _record_at(data: bytes, pos: int, sync: bytes) -> tuple[_Record, int] | None:
+    """The record framed at `pos` and the offset after it, or None if it is not a whole, intact one."""
+    if sync and not data.startswith(sync, pos):
+        return None
+    start = pos + len(sync)
+    if start + _FRAME.size > len(data):
+        return None
+    length, crc = _FRAME.unpack_from(data, start)
+    end = start + _FRAME.size + length
+    if length > MAX_RECORD or end > len(data):
+        return None
+    payload = data[start + _FRAME.size : end]
+    if zlib.crc32(payload) != crc:
+        return None
+    try:
+        return _LOG_DECODER.decode(payload), end
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return None
+
+
+def _resync(data: bytes, pos: int, sync: bytes) -> Loss:
+    """The unreadable span from `pos` (where a record should start) to the next intact record."""
+    nxt = pos + 1
+    while nxt < len(data):
+        if sync:
+            nxt = data.find(sync, nxt)
+            if nxt < 0:
+                nxt = len(data)
+                break
+        if _record_at(data, nxt, sync) is not None:
+            break
+        nxt += 1
+    records = 1 + (data.count(sync, pos + 1, nxt) if sync else 0)
+    return Loss(pos, nxt - pos, records)
 
 
 def read_log(path: Path) -> LogContents:
-    """All intact records of a `states.log`; a torn tail is reported, not raised."""
+    """Every intact record of a `states.log`; unreadable spans are skipped and listed
+    (`LogContents.losses`), never raised. ValueError if the file is not a recording."""
     data = Path(path).read_bytes()
-    if not data.startswith(MAGIC):
+    if data.startswith(MAGIC):
+        sync, pos = SYNC, len(MAGIC)
+    elif data.startswith(MAGIC_V1):
+        sync, pos = b"", len(MAGIC_V1)
+    else:
         raise ValueError(f"{path}: not a zenswarm recording (bad magic)")
-    pos, header, messages, torn = len(MAGIC), None, [], False
-    received: list[float] = []
-    rejected: dict[str, int] | None = None
+    log = LogContents(None, [], size=len(data))
     wall = math.nan
     while pos < len(data):
-        if pos + _FRAME.size > len(data):
-            torn = True
-            break
-        length, crc = _FRAME.unpack_from(data, pos)
-        start, end = pos + _FRAME.size, pos + _FRAME.size + length
-        payload = data[start:end]
-        if end > len(data) or zlib.crc32(payload) != crc:
-            torn = True
-            break
-        try:
-            rec = _LOG_DECODER.decode(payload)
-        except (msgspec.DecodeError, msgspec.ValidationError):
-            torn = True
-            break
+        got = _record_at(data, pos, sync)
+        if got is None:
+            loss = _resync(data, pos, sync)
+            log.losses.append(loss)
+            pos += loss.size
+            continue
+        rec, pos = got
         if isinstance(rec, LogHeader):
-            header = rec
+            if log.header is None:
+                log.header = rec
         elif isinstance(rec, Received):
             wall = rec.wall
         elif isinstance(rec, Rejected):
-            rejected = dict(rec.counts)
+            log.rejected = dict(rec.counts)
+        elif isinstance(rec, Restarted):
+            log.restarts.append(len(log.messages))
+            wall = math.nan
         else:
-            messages.append(rec)
-            received.append(wall)
-        pos = end
-    return LogContents(header, messages, torn, received, rejected)
+            log.messages.append(rec)
+            log.received.append(wall)
+    return log
 
 
 def trajectory_from_log(path: Path | LogContents) -> Trajectory:
-    """Rebuild the run's `Trajectory` from a recording (rows NaN where a UAV had no state)."""
+    """Rebuild the run's `Trajectory` from a recording (rows NaN where a UAV had no state). A state
+    counts if its sender and swarm are the header's and its tick within the run (0..max_steps);
+    the first state of a (tick, UAV) wins, as in the recorder's `Inbox`."""
     log = read_log(path) if isinstance(path, Path) else path
     h = log.header
     if h is None:
         raise ValueError(f"{path}: no header record")
     params = msgspec.json.decode(h.params_json.encode(), type=Params)
     row = {u: n for n, u in enumerate(h.ids)}
-    states = [m for m in log.messages if isinstance(m, UavState) and m.sender in row and m.tick >= 0]
+    swarm_of = dict(zip(h.ids, h.swarm, strict=True))
+    last = params.max_steps
+    states = [
+        m
+        for m in log.messages
+        if isinstance(m, UavState) and swarm_of.get(m.sender) == m.swarm and 0 <= m.tick <= last
+    ]
     steps = max((s.tick for s in states), default=0)
     n = len(h.ids)
     position = np.full((steps + 1, n, 3), np.nan)
     velocity = np.full((steps + 1, n, 3), np.nan)
     seen: set[tuple[int, str]] = set()
-    for s in states:  # the first state of a (tick, UAV) wins, as in the Inbox
-        if s.tick < 0 or (s.tick, s.sender) in seen:
+    for s in states:
+        if (s.tick, s.sender) in seen:
             continue
         seen.add((s.tick, s.sender))
         position[s.tick, row[s.sender]] = s.pos
@@ -253,9 +357,65 @@ def trajectory_from_log(path: Path | LogContents) -> Trajectory:
     )
 
 
+def recording_section(log: LogContents, traj: Trajectory) -> dict[str, Any]:
+    """What metrics.json says about the recording itself (`recording`): `corrupt_bytes` and
+    `skipped_records` (unreadable spans, each in `losses` as {offset, bytes, records}), `torn_tail`,
+    `restarts` (each {after_tick}: the newest state recorded before it) and `gaps` (each {ticks:
+    [first, last], t_s: [first, last]}: ticks between the first and last state with no state at all)."""
+    dt = traj.params.dt
+    newest, restarts, i = -1, [], 0
+    for n in log.restarts:
+        for m in log.messages[i:n]:
+            if isinstance(m, UavState):
+                newest = max(newest, m.tick)
+        restarts.append({"after_tick": newest})
+        i = n
+    present = [int(k) for k in np.flatnonzero(np.isfinite(traj.position[:, :, 0]).any(axis=1))]
+    gaps = [
+        {"ticks": [a + 1, b - 1], "t_s": [round((a + 1) * dt, 6), round((b - 1) * dt, 6)]}
+        for a, b in itertools.pairwise(present)
+        if b > a + 1
+    ]
+    return {
+        "corrupt_bytes": sum(loss.size for loss in log.losses),
+        "skipped_records": sum(loss.records for loss in log.losses),
+        "losses": [
+            {"offset": loss.offset, "bytes": loss.size, "records": loss.records} for loss in log.losses
+        ],
+        "torn_tail": log.torn,
+        "restarts": restarts,
+        "gaps": gaps,
+    }
+
+
+def recording_warning(metrics: dict[str, object]) -> str | None:
+    """The warning line of a recording with unreadable spans, restarts or gaps (None if whole)."""
+    rec = metrics.get("recording")
+    if not isinstance(rec, dict):
+        return None
+    parts = []
+    if rec["losses"]:
+        where = ", ".join(f"{x['bytes']} at byte {x['offset']}" for x in rec["losses"][:3])
+        more = f", … ({len(rec['losses'])} spans)" if len(rec["losses"]) > 3 else ""
+        parts.append(
+            f"{rec['corrupt_bytes']} unreadable bytes skipped, about {rec['skipped_records']} records lost"
+            f" ({where}{more})"
+        )
+    if rec["restarts"]:
+        after = ", ".join(str(r["after_tick"]) for r in rec["restarts"])
+        parts.append(f"{len(rec['restarts'])} recorder restart(s) (after tick {after})")
+    if rec["gaps"]:
+        spans = ", ".join(f"{g['ticks'][0]}-{g['ticks'][1]}" for g in rec["gaps"][:5])
+        parts.append(f"no states in ticks {spans}")
+    if not parts:
+        return None
+    return "warning: recording " + "; ".join(parts) + " (metrics.json 'recording')"
+
+
 def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
-    """Write metrics.json, trajectory.npz (and figures) from `out_dir/states.log`; a realtime run's
-    metrics get a `realtime` section and its figures `realtime.png` (`analysis.realtime`)."""
+    """Write metrics.json, trajectory.npz (and figures) from `out_dir/states.log`; metrics get a
+    `recording` section (`recording_section`), a realtime run's a `realtime` section and its
+    figures `realtime.png` (`analysis.realtime`)."""
     from zenswarm.analysis.outputs import write_outputs
     from zenswarm.analysis.realtime import realtime_section
 
@@ -267,25 +427,52 @@ def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     info = run_info(log.header)
     if log.rejected is not None:
         info["rejected"] = dict(sorted(log.rejected.items()))
+    info["recording"] = recording_section(log, traj)
     return write_outputs(traj, Path(out_dir), plots=plots, run_info=info, realtime=realtime)
 
 
-def report_dir(out_dir: Path, *, plots: bool = True) -> tuple[dict[str, Any], bool]:
+def report_dir(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     """Rebuild `out_dir`'s metrics.json, trajectory.npz and figures from its recording.
 
     A folder written by `zenswarm launch` holds `states.log` (every message as recorded); the
     outputs are rebuilt from it, so this also completes the outputs of a run that crashed. A folder
     with only a trajectory.npz (from `zenswarm simulate`) is re-rendered from that. Returns the
-    metrics and whether the log ended in a torn record (ignored); raises FileNotFoundError or
-    ValueError for a folder that is not a run folder.
+    metrics (with what the recording lost in `recording`); raises FileNotFoundError or ValueError
+    for a folder that is not a run folder.
     """
     log = Path(out_dir) / LOG_FILE
     if log.is_file():
-        torn = read_log(log).torn
-        return finalize(out_dir, plots=plots), torn
+        return finalize(out_dir, plots=plots)
     from zenswarm.analysis.outputs import render_report
 
-    return render_report(out_dir, plots=plots), False
+    return render_report(out_dir, plots=plots)
+
+
+def resumable(path: Path, header: LogHeader) -> LogContents | None:
+    """What `path` already holds if a recorder of the run of `header` continues it (same run id
+    and scenario: a restart), None if there is nothing to continue. Raises `LogRefused` naming the
+    file for a foreign file or another run's recording."""
+    if path.exists() and (not path.is_file() or path.stat().st_size > 0):
+        try:
+            log = read_log(path)
+        except ValueError:
+            raise LogRefused(f"{path}: not a zenswarm recording; refusing to append to it") from None
+        if not path.read_bytes().startswith(MAGIC):
+            raise LogRefused(f"{path}: a recording of the former format; refusing to append to it")
+        h = log.header
+        if h is None:
+            raise LogRefused(f"{path}: a recording without a readable header; refusing to append to it")
+        if h.run_id != header.run_id:
+            raise LogRefused(
+                f"{path}: the recording of run {h.run_id!r}, not {header.run_id!r}; refusing to append to it"
+            )
+        other = [f for f in header.__struct_fields__ if getattr(h, f) != getattr(header, f)]
+        if other:
+            raise LogRefused(
+                f"{path}: run {h.run_id!r} was recorded with another {other[0]}; refusing to append to it"
+            )
+        return log
+    return None
 
 
 @dataclass
@@ -298,12 +485,17 @@ class Recording:
     tick order on one link, so a newer state means it will never send one of k (realtime: it
     coasted through k). The running metrics thus see exactly the states the log holds, and the
     live figures agree with metrics.json, which is rebuilt from the log; `end()` completes the
-    rest when the run is over."""
+    rest when the run is over.
+
+    Given `resumed` (what the log of this run already holds, `open_log`), it takes those messages
+    as recorded, so the live metrics cover the whole run, and appends a `Restarted` record instead
+    of the header."""
 
     writer: LogWriter
     scenario: Scenario
     run_id: str
     mode: Mode
+    resumed: LogContents | None = None
     metrics: RunningMetrics = field(init=False)
     gaps: int = 0
     completed: int = -1  # last complete tick (fed to `metrics` by `flush_metrics`)
@@ -327,7 +519,13 @@ class Recording:
             targets={u.id: u.target for u in sc.uavs},
             labels=sc.labels,
         )
-        self.writer.append(encode_header(header_of(sc, self.run_id, self.mode)))
+        if self.resumed is None:
+            self.writer.append(encode_header(header_of(sc, self.run_id, self.mode)))
+            return
+        for msg in self.resumed.messages:
+            self._track(msg)
+        self._complete()
+        self.writer.append(msgspec.msgpack.encode(Restarted(time.monotonic())))
 
     def _rank(self, state: UavState) -> tuple[tuple[int, int | str], ...]:
         key = self._ranks.get(state.sender)
@@ -343,6 +541,10 @@ class Recording:
             self.gaps += 1
             print(f"recorder: sequence gap on {key}: expected {expected}, got {msg.seq}", file=sys.stderr)
         self._seq[key] = msg.seq + 1
+        self._track(msg)
+        return self._complete()
+
+    def _track(self, msg: Message) -> None:
         match msg:
             case UavState():
                 if msg.tick <= self.completed:
@@ -363,7 +565,6 @@ class Recording:
                 self.stop_at = time.monotonic()
             case _:
                 pass
-        return self._complete()
 
     def received(self, wall: float) -> None:
         """The messages added next were taken at `wall` [s, monotonic] (a `Received` record)."""
@@ -443,9 +644,20 @@ class RecorderConfig:
 async def record_run(cfg: RecorderConfig) -> int:
     """Record until the clock's `Stop`, then write the outputs; exit code 0."""
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
-    writer = LogWriter(cfg.out_dir / LOG_FILE)
-    rec = Recording(writer, cfg.scenario, cfg.run_id, cfg.mode)
+    path = cfg.out_dir / LOG_FILE
+    resumed = resumable(path, header_of(cfg.scenario, cfg.run_id, cfg.mode))
+    writer = LogWriter(path)
     inbox = Inbox(cfg.run_id, Roster.of(cfg.scenario))
+    try:
+        rec = Recording(writer, cfg.scenario, cfg.run_id, cfg.mode, resumed)
+    except BaseException:
+        writer.close()
+        raise
+    if resumed is not None:
+        inbox.resume(resumed.messages)
+        print(
+            f"recorder: continuing the recording {path} ({len(resumed.messages)} messages)", file=sys.stderr
+        )
     metrics_key = keys.metrics(cfg.run_id, RECORDER_ID)
     seq = 0
     last_pub = -1e9
@@ -488,7 +700,10 @@ async def record_run(cfg: RecorderConfig) -> int:
     finally:
         writer.close()
     assert rec.stop is not None
-    summary = finalize(cfg.out_dir, plots=cfg.plots)
+    try:
+        summary = finalize(cfg.out_dir, plots=cfg.plots)
+    except OSError as exc:
+        raise ServiceError(f"{cfg.out_dir}: cannot write the outputs: {exc.strerror or exc}") from None
     d = summary.get("min_inter_swarm_distance_m")
     behind = f", {rec.behind} states after their tick was complete" if rec.behind else ""
     ended = "" if rec.all_ended else f"; not every UAV ended within {END_GRACE_S:.0f} s of the Stop"
@@ -536,12 +751,13 @@ def print_report(out_dir: Path, *, plots: bool, prog: str) -> int:
     from zenswarm.analysis.outputs import summary_line
 
     try:
-        metrics, torn = report_dir(out_dir, plots=plots)
+        metrics = report_dir(out_dir, plots=plots)
     except (FileNotFoundError, ValueError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
-    if torn:
-        print(f"{prog}: note: {out_dir / LOG_FILE} ends in a torn record (ignored)", file=sys.stderr)
+    warning = recording_warning(metrics)
+    if warning is not None:
+        print(f"{prog}: {warning}", file=sys.stderr)
     print(summary_line(metrics))
     print(f"wrote {out_dir}/")
     return 0

@@ -200,11 +200,13 @@ JUMP_SLACK_M: Final = 1.0
 @dataclass(frozen=True)
 class Roster:
     """The run as every process knows it before any message: the scenario's UAVs (`members`), the
-    step `dt` [s] and the highest speed any UAV may report, `v_bound` [m/s]."""
+    step `dt` [s], the highest speed any UAV may report, `v_bound` [m/s], and the run's last tick
+    `max_tick` (None: unbounded)."""
 
     members: Mapping[str, Member]
     dt: float
     v_bound: float
+    max_tick: int | None = None
 
     @classmethod
     def of(cls, scenario: object) -> Roster:
@@ -216,7 +218,7 @@ class Roster:
         p = scenario.params
         fastest = max([p.v0, *(math.sqrt(sum(c * c for c in u.velocity)) for u in scenario.uavs)])
         members = {u.id: Member(u.swarm, u.uav_type, vec3(u.target), vec3(u.position)) for u in scenario.uavs}
-        return cls(members, p.dt, 1.5 * fastest)
+        return cls(members, p.dt, 1.5 * fastest, p.max_steps)
 
 
 class _Route(NamedTuple):
@@ -254,8 +256,9 @@ class Inbox:
       scenario's ids, narrowed to the `Start`'s list once it came); `wrong_member`: a state or
       `Joined`/`Left` whose swarm (or a state whose type or goal) is not the scenario's;
     * `tick_past` / `tick_future`: a state older than the current tick minus `PAST_TICKS`, or newer
-      than it plus `FUTURE_TICKS` (the current tick is the newest accepted `Tick`, or what the
-      owner says with `advance`); a `Tick` that is not the next one (`tick_window`);
+      than it plus `FUTURE_TICKS` or than the run's last tick (the current tick is the newest
+      accepted `Tick`, or what the owner says with `advance`); a `Tick` that is not the next one,
+      or after the run's last tick (`tick_window`); after `resume`, `resync` (see there);
     * `duplicate`: a second state of one (tick, sender), a second `Start`, a second `Left`;
     * `too_fast`: |vel| > `roster.v_bound`; `jump`: a position farther from the sender's previous
       accepted state (or its start) than v_bound · dt · ticks elapsed + `JUMP_SLACK_M`;
@@ -280,6 +283,7 @@ class Inbox:
         self._seen: dict[str, dict[int, Vec3]] = {}  # member -> accepted tick -> position (window)
         self._anchor: dict[str, tuple[int, Vec3]] = {}  # member -> newest (tick, pos) pruned from it
         self._left: set[str] = set()
+        self._resync = False  # resumed: the next Tick may jump over missed ones
         if roster:
             for uav_id, m in roster.members.items():
                 self._seen[uav_id] = {}
@@ -298,6 +302,18 @@ class Inbox:
     def advance(self, tick: int) -> None:
         """The receiver is now at `tick` (for a receiver that does not hear the ticks: the clock)."""
         self.now = max(self.now, tick)
+
+    def resume(self, accepted: Sequence[Message]) -> None:
+        """Continue after a restart of the receiver: `accepted` (what this run's Inbox accepted
+        before, in order: a recording) is taken as accepted again. Until the next `Tick` (any tick
+        after the newest, the missed ones skipped), states beyond the window are dropped as
+        `resync`, not as `tick_future`."""
+        for msg in accepted:
+            if isinstance(msg, UavState):
+                self._state_reason(msg)
+            else:
+                self._other_reason(msg)
+        self._resync = True
 
     def start(self, msg: Start) -> None:
         """The run started with `msg` (the clock calls this for its own Start)."""
@@ -355,7 +371,7 @@ class Inbox:
             return self._dropped("sender_mismatch")
         if not math.isfinite(msg.t):
             return self._dropped("nonfinite")
-        reason = self._state_reason(msg) if isinstance(msg, UavState) else self._other_reason(msg, key)
+        reason = self._state_reason(msg) if isinstance(msg, UavState) else self._other_reason(msg)
         if reason is not None:
             return self._dropped(reason)
         return msg
@@ -375,8 +391,8 @@ class Inbox:
         past = PAST_TICKS[self.mode or "realtime"]
         if s.tick < self.now - past or s.tick < 0:
             return "tick_past"
-        if s.tick > self.now + FUTURE_TICKS:
-            return "tick_future"
+        if s.tick > self.now + FUTURE_TICKS or (r.max_tick is not None and s.tick > r.max_tick):
+            return "resync" if self._resync else "tick_future"
         seen = self._seen[s.sender]
         if s.tick in seen:
             return "duplicate"
@@ -399,7 +415,7 @@ class Inbox:
                     del seen[t]
         return None
 
-    def _other_reason(self, msg: Message, key: str) -> str | None:
+    def _other_reason(self, msg: Message) -> str | None:
         """Why a message other than a state is dropped, or None."""
         r = self.roster
         match msg:
@@ -417,9 +433,13 @@ class Inbox:
                 if msg.mode != self.mode or not 0 <= msg.n_states <= len(self.members):
                     return "bad_tick"
                 step = 1 if self.mode == "lockstep" else REALTIME_TICK_SKIP
-                if not self._last_tick < msg.tick <= self._last_tick + step:
+                if not self._last_tick < msg.tick <= self._last_tick + step and not (
+                    self._resync and msg.tick > self._last_tick
+                ):
                     return "tick_window"
-                self._last_tick = msg.tick
+                if r.max_tick is not None and msg.tick > r.max_tick:
+                    return "tick_window"
+                self._last_tick, self._resync = msg.tick, False
                 self.advance(msg.tick)
             case Joined() | Left():
                 if r is None:
