@@ -46,7 +46,7 @@ import numpy as np
 
 from zenswarm import keys
 from zenswarm.analysis.running_metrics import RunningMetrics
-from zenswarm.bus import Bus
+from zenswarm.bus import Bus, Sample
 from zenswarm.lifecycle import ServiceError, run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
@@ -655,9 +655,7 @@ async def record_run(cfg: RecorderConfig) -> int:
         raise
     if resumed is not None:
         inbox.resume(resumed.messages)
-        print(
-            f"recorder: continuing the recording {path} ({len(resumed.messages)} messages)", file=sys.stderr
-        )
+        print(f"recorder: continuing {path} ({len(resumed.messages)} messages recorded)", file=sys.stderr)
     metrics_key = keys.metrics(cfg.run_id, RECORDER_ID)
     seq = 0
     last_pub = -1e9
@@ -676,26 +674,17 @@ async def record_run(cfg: RecorderConfig) -> int:
                     batch = await sub.batch(BATCH_PERIOD_S)
                 except TimeoutError:
                     batch = sub.pending()
-                if batch:
-                    rec.received(time.monotonic())
-                for sample in batch:
-                    if sample.key.startswith(ours):
-                        continue
-                    msg = inbox.accept(sample.key, sample.payload)
-                    if msg is None:
-                        continue
-                    rec.add(sample.key, sample.payload, msg)
-                if batch:
-                    writer.flush()
+                try:
+                    finished = _take(rec, inbox, batch, ours)
+                except LogWriteError as exc:  # say it on the bus too: its log may be on the full disk
+                    stopped = msgspec.structs.replace(metrics_message(rec, inbox, seq), stopped=str(exc))
+                    bus.publish(metrics_key, encode(stopped))
+                    raise
                 now = time.monotonic()
-                finished = rec.finished(now)
-                if finished:
-                    rec.end()
                 if rec.completed >= 0 and (now - last_pub >= METRICS_PERIOD_S or finished):
                     bus.publish(metrics_key, encode(metrics_message(rec, inbox, seq)))
                     seq, last_pub = seq + 1, now
                 if finished:
-                    writer.append(msgspec.msgpack.encode(Rejected(dict(inbox.rejected))))
                     break
     finally:
         writer.close()
@@ -714,6 +703,27 @@ async def record_run(cfg: RecorderConfig) -> int:
         file=sys.stderr,
     )
     return 0
+
+
+def _take(rec: Recording, inbox: Inbox, batch: list[Sample], ours: str) -> bool:
+    """Record what arrived (`batch`, not our own metrics), flush it; whether the run is over (then
+    the last record, `Rejected`, is written too). Raises `LogWriteError`."""
+    if batch:
+        rec.received(time.monotonic())
+    for sample in batch:
+        if sample.key.startswith(ours):
+            continue
+        msg = inbox.accept(sample.key, sample.payload)
+        if msg is not None:
+            rec.add(sample.key, sample.payload, msg)
+    if batch:
+        rec.writer.flush()
+    finished = rec.finished(time.monotonic())
+    if finished:
+        rec.end()
+        rec.writer.append(msgspec.msgpack.encode(Rejected(dict(inbox.rejected))))
+        rec.writer.flush()
+    return finished
 
 
 def metrics_message(rec: Recording, inbox: Inbox, seq: int) -> Metrics:

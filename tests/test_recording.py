@@ -8,19 +8,53 @@ from a synthetic recording.
 
 from __future__ import annotations
 
+import contextlib
+import json
+import struct
+import subprocess
+import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 import pytest
 
+from tests.conftest import child_env
 from tests.helpers import PAPER
 from zenswarm import keys
 from zenswarm.analysis.metrics import run_metrics
 from zenswarm.analysis.realtime import realtime_section
-from zenswarm.analysis.recorder import LOG_FILE, LogWriter, Recording, read_log, trajectory_from_log
-from zenswarm.messages import SCHEMA_VERSION, Lagging, Message, Start, Stop, Tick, UavState, UavStats, encode
+from zenswarm.analysis.recorder import (
+    LOG_FILE,
+    MAGIC,
+    MAGIC_V1,
+    LogWriteError,
+    LogWriter,
+    Loss,
+    Recording,
+    header_of,
+    print_report,
+    read_log,
+    recording_section,
+    resumable,
+    trajectory_from_log,
+)
+from zenswarm.messages import (
+    SCHEMA_VERSION,
+    Inbox,
+    Lagging,
+    Message,
+    Roster,
+    Start,
+    Stop,
+    Tick,
+    UavState,
+    UavStats,
+    encode,
+)
 from zenswarm.scenario import Scenario, load_scenario
 from zenswarm.trajectory import Trajectory
 
@@ -100,17 +134,18 @@ def test_a_recording_reads_back_the_facts_of_its_scenario(tmp_path: Path) -> Non
     assert np.array_equal(traj.target, built.target) and np.array_equal(traj.t, built.t)
 
 
-@pytest.mark.parametrize("where", ["length", "crc", "payload"])
+@pytest.mark.parametrize("where", ["sync", "length", "crc", "payload"])
 def test_a_torn_last_record_is_reported_and_the_rest_kept(tmp_path: Path, where: str) -> None:
     path, _, _ = record(tmp_path, 5)
     whole = read_log(path).messages
     data = path.read_bytes()
-    payload = len(encode(whole[-1]))  # the last record: u32 length, u32 crc, payload
-    cut = {"length": 2, "crc": 6, "payload": 8 + payload // 2}[where]
-    path.write_bytes(data[: len(data) - (8 + payload) + cut])
+    payload = len(encode(whole[-1]))  # the last record: sync (4), u32 length, u32 crc, payload
+    cut = {"sync": 2, "length": 6, "crc": 10, "payload": 12 + payload // 2}[where]
+    path.write_bytes(data[: len(data) - (12 + payload) + cut])
     log = read_log(path)
     assert log.torn
     assert log.messages == whole[:-1]
+    assert log.losses == [Loss(len(data) - (12 + payload), cut, 1)]
 
 
 def test_a_corrupt_last_record_fails_its_crc_and_the_rest_is_kept(tmp_path: Path) -> None:
@@ -247,3 +282,230 @@ def test_the_realtime_section_of_a_synthetic_recording() -> None:
     assert rt["overloaded"] is True  # the 2 s stall: achieved 8.3 of 10
     assert rt["overload_reasons"] == [f"achieved rate {rt['achieved_rate']:.3g} < 90% of the requested 10"]
     assert series.overloaded and len(series.rate) == len(series.t_rate) - 1
+
+
+def frames(data: bytes) -> list[tuple[int, int]]:
+    """(offset, size) of each record of a format-2 recording, walked by the documented layout."""
+    pos, out = len(MAGIC), []
+    while pos < len(data):
+        size = 12 + struct.unpack_from("<I", data, pos + 4)[0]
+        out.append((pos, size))
+        pos += size
+    return out
+
+
+@pytest.mark.parametrize("where", ["sync", "length", "crc", "payload"])
+def test_a_byte_flipped_mid_log_loses_that_record_only_and_report_names_the_loss(
+    tmp_path: Path, where: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """One flipped byte in record 40 of 91 (sync marker, length, CRC or payload): the reader skips
+    to the next record; the other 89 messages are kept; report prints and stores the loss."""
+    path, _, sc = record(tmp_path, 10)
+    whole = read_log(path).messages
+    data = bytearray(path.read_bytes())
+    offset, size = frames(bytes(data))[41]  # record 41 = message 40 (record 0 is the header)
+    data[offset + {"sync": 1, "length": 5, "crc": 9, "payload": 12 + (size - 12) // 2}[where]] ^= 0x20
+    path.write_bytes(bytes(data))
+    log = read_log(path)
+    assert log.messages == whole[:40] + whole[41:]
+    assert log.losses == [Loss(offset, size, 1)] and not log.torn
+    assert print_report(tmp_path, plots=False, prog="zenswarm") == 0
+    err = capsys.readouterr().err
+    assert f"{size} unreadable bytes skipped, about 1 records lost ({size} at byte {offset})" in err
+    rec = json.loads((tmp_path / "metrics.json").read_text())["recording"]
+    assert (rec["corrupt_bytes"], rec["skipped_records"], rec["torn_tail"]) == (size, 1, False)
+    assert rec["losses"] == [{"offset": offset, "bytes": size, "records": 1}]
+    traj = trajectory_from_log(path)
+    lost = whole[40]
+    assert isinstance(lost, UavState)
+    assert np.isnan(traj.position[lost.tick, sc.ids.index(lost.sender)]).all()
+    assert np.isfinite(traj.position).all(axis=2).sum() == 10 * len(sc.uavs) - 1  # all the others
+
+
+def test_a_garbage_span_mid_log_is_counted_by_its_markers(tmp_path: Path) -> None:
+    """Records 20-29 overwritten by zeros but their markers: 10 records lost, the rest kept."""
+    path, _, _ = record(tmp_path, 10)
+    whole = read_log(path).messages
+    data = bytearray(path.read_bytes())
+    spans = frames(bytes(data))[20:30]
+    for off, size in spans:
+        data[off + 4 : off + size] = bytes(size - 4)
+    path.write_bytes(bytes(data))
+    log = read_log(path)
+    start, end = spans[0][0], spans[-1][0] + spans[-1][1]
+    assert log.losses == [Loss(start, end - start, 10)]
+    assert log.messages == whole[:19] + whole[29:]
+
+
+def test_a_format_1_recording_still_reads_and_resynchronises_byte_by_byte(tmp_path: Path) -> None:
+    path, _, _ = record(tmp_path, 4)
+    whole = read_log(path).messages
+    data = path.read_bytes()
+    old = bytearray(MAGIC_V1)
+    for off, size in frames(data):
+        old += data[off + 4 : off + size]  # the same records without their sync marker
+    old[len(old) // 2] ^= 0xFF
+    (tmp_path / "old.log").write_bytes(bytes(old))
+    log = read_log(tmp_path / "old.log")
+    assert len(log.losses) == 1 and log.losses[0].records == 1
+    assert len(log.messages) == len(whole) - 1
+    assert [m for m in whole if m in log.messages] == log.messages
+
+
+def test_states_of_ticks_outside_the_run_are_not_rebuilt(tmp_path: Path) -> None:
+    """A recording holding a state of tick max_steps + 1 (and a duplicate of tick 1, another
+    position): the rebuilt run ends at the recording's last tick in the run, the first state wins."""
+    sc = load_scenario(PAPER[3])
+    path = tmp_path / LOG_FILE
+    rec = Recording(LogWriter(path), sc, RUN, "lockstep")
+    for k in (0, 1):
+        feed(rec, state(sc, 0, k, seq=k))
+    feed(rec, msgspec.structs.replace(state(sc, 0, 1, seq=2), pos=(9.0, 9.0, 9.0)))
+    feed(rec, state(sc, 0, sc.params.max_steps + 1, seq=3))
+    rec.writer.close()
+    traj = trajectory_from_log(path)
+    assert traj.steps == 1
+    assert traj.position[1, 0].tolist() == [1.0, 0.0, 0.0]
+
+
+def test_a_restarted_recording_continues_the_log_and_names_the_gap(tmp_path: Path) -> None:
+    """Ticks 0-4 recorded, the recorder killed mid-record (a torn tail), restarted: the ticks 5-9
+    it missed are the gap; ticks 10-14 follow in the same file; live metrics = rebuilt ones."""
+    sc = load_scenario(PAPER[3])
+    path = tmp_path / LOG_FILE
+    header = header_of(sc, RUN, "lockstep")
+    start = Start(
+        v=SCHEMA_VERSION, run_id=RUN, sender="clock", seq=0, tick=0, t=0.0, mode="lockstep",
+        dt=sc.params.dt, t_max=sc.params.t_max, uavs=sc.ids, period=0.0,
+    )  # fmt: skip
+
+    def through_inbox(rec: Recording, inbox: Inbox, ticks: range) -> None:
+        for k in ticks:
+            for n, u in enumerate(sc.uavs):
+                x, y, z = u.position  # a state the Inbox believes: near the start
+                msg = msgspec.structs.replace(state(sc, n, k, seq=k), pos=(x + 0.1 * k, y, z))
+                key = keys.state(RUN, u.swarm, u.id)
+                if inbox.accept(key, encode(msg)) is not None:
+                    rec.add(key, encode(msg), msg)
+            tk = tick_msg(k + 1, len(sc.uavs))
+            if inbox.accept(keys.tick(RUN), encode(tk)) is not None:
+                rec.add(keys.tick(RUN), encode(tk), tk)
+
+    assert resumable(path, header) is None
+    first, inbox = Recording(LogWriter(path), sc, RUN, "lockstep"), Inbox(RUN, Roster.of(sc))
+    key = keys.control(RUN, "clock", "clock")
+    assert inbox.accept(key, encode(start)) is not None
+    first.add(key, encode(start), start)
+    through_inbox(first, inbox, range(5))
+    first.writer.close()
+    assert first.completed == 4, inbox.rejected
+    with open(path, "ab") as fh:  # killed while writing a record
+        fh.write(b"\xc1ZSR\x40\x00")
+    before = read_log(path).messages
+
+    resumed = resumable(path, header)
+    assert resumed is not None and resumed.messages == before and resumed.torn
+    rec, inbox = Recording(LogWriter(path), sc, RUN, "lockstep", resumed), Inbox(RUN, Roster.of(sc))
+    inbox.resume(resumed.messages)
+    assert rec.completed == 4
+    msg = state(sc, 0, 12, seq=12)  # before the first tick heard: beyond the window (now 5, + 4)
+    assert inbox.accept(keys.state(RUN, sc.uavs[0].swarm, sc.ids[0]), encode(msg)) is None
+    assert inbox.rejected == {"resync": 1}
+    tk = tick_msg(10, len(sc.uavs))  # the missed ticks are skipped once
+    assert inbox.accept(keys.tick(RUN), encode(tk)) is not None
+    rec.add(keys.tick(RUN), encode(tk), tk)
+    through_inbox(rec, inbox, range(10, 15))
+    assert inbox.rejected == {"resync": 1}  # nothing else dropped
+    rec.end()
+    rec.flush_metrics()
+    rec.writer.close()
+
+    log = read_log(path)
+    assert log.header == header and log.restarts == [len(before)]
+    assert log.messages[: len(before)] == before and len(log.messages) == len(before) + 1 + 5 * 10
+    traj = trajectory_from_log(log)
+    assert np.isfinite(traj.position[[0, 1, 2, 3, 4, 10, 11, 12, 13, 14]]).all()
+    assert np.isnan(traj.position[5:10]).all()
+    section = recording_section(log, traj)
+    assert section["gaps"] == [{"ticks": [5, 9], "t_s": [0.5, 0.9]}]
+    assert section["restarts"] == [{"after_tick": 4}]
+    assert (section["skipped_records"], section["corrupt_bytes"], section["torn_tail"]) == (1, 6, False)
+    assert rec.metrics.snapshot() == run_metrics(traj)
+
+
+@pytest.mark.parametrize("other", ["run_id", "scenario", "foreign", "old_format"])
+def test_a_log_of_another_run_or_a_foreign_file_is_refused(tmp_path: Path, other: str) -> None:
+    """The recorder service refuses it before connecting (exit 2, one line naming the file), and
+    leaves it as it was."""
+    out = tmp_path / "run"
+    out.mkdir()
+    log = out / LOG_FILE
+    if other in ("run_id", "scenario"):
+        sc = load_scenario(PAPER[0] if other == "scenario" else PAPER[3])
+        Recording(LogWriter(log), sc, "r0" if other == "run_id" else RUN, "lockstep").writer.close()
+    elif other == "foreign":
+        log.write_text("not a recording\n")
+    else:
+        log.write_bytes(MAGIC_V1)
+    before = log.read_bytes()
+    cmd = [sys.executable, "-m", "zenswarm.analysis", "record", "--scenario", str(PAPER[3])]
+    cmd += ["--run-id", RUN, "--connect", "tcp/127.0.0.1:9", "--out", str(out), "--no-plots"]
+    result = subprocess.run(cmd, env=child_env(), capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stderr
+    why = {
+        "run_id": f"the recording of run 'r0', not '{RUN}'",
+        "scenario": f"run '{RUN}' was recorded with another scenario",
+        "foreign": "not a zenswarm recording",
+        "old_format": "a recording of the former format",
+    }[other]
+    assert result.stderr == f"recorder: error: {log}: {why}; refusing to append to it\n"
+    assert log.read_bytes() == before
+
+
+def test_a_write_to_a_full_device_names_the_file_and_the_cause() -> None:
+    writer = LogWriter(Path("/dev/full"))
+    writer.append(b"x")
+    with pytest.raises(LogWriteError) as err:
+        writer.flush()
+    assert str(err.value) == "/dev/full: write failed: No space left on device (ENOSPC)"
+    with pytest.raises(LogWriteError):
+        writer.append(b"y")  # nothing more after a failure
+    writer.close()  # does not raise again
+
+
+@contextlib.contextmanager
+def small_disk(folder: Path, size: str) -> Iterator[Path]:
+    """A tmpfs of `size` mounted on `folder` (skips the test where mounting is not permitted)."""
+    folder.mkdir()
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)], capture_output=True, text=True
+    )
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs: {mounted.stderr.strip()}")
+    try:
+        yield folder
+    finally:
+        subprocess.run(["umount", str(folder)], check=True)
+
+
+def test_a_full_disk_stops_the_writer_and_what_was_written_stays_readable(tmp_path: Path) -> None:
+    sc = load_scenario(PAPER[3])
+    with small_disk(tmp_path / "disk", "64k") as disk:
+        rec = Recording(LogWriter(disk / LOG_FILE), sc, RUN, "lockstep")
+        sent: list[Message] = []
+
+        def fill() -> None:
+            for k in range(10_000):
+                for n in range(len(sc.uavs)):
+                    msg = state(sc, n, k, seq=k)
+                    feed(rec, msg)
+                    sent.append(msg)
+                rec.writer.flush()
+
+        with pytest.raises(LogWriteError) as err:
+            fill()
+        rec.writer.close()
+        assert str(err.value) == f"{disk / LOG_FILE}: write failed: No space left on device (ENOSPC)"
+        log = read_log(disk / LOG_FILE)
+    assert len(log.messages) > 100 and log.messages == sent[: len(log.messages)]
+    assert len(log.losses) <= 1  # at most a torn last record

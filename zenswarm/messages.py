@@ -127,6 +127,7 @@ class Metrics(_Msg, frozen=True, array_like=True, tag="metrics"):
     gaps: int
     rejected: int
     values: dict[str, float | int | None] = msgspec.field(default_factory=dict)
+    stopped: str = ""  # why the recorder stopped recording, e.g. a full disk ("" while it records)
 
 
 class UavStats(_Msg, frozen=True, array_like=True, tag="uav_stats"):

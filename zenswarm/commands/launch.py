@@ -112,6 +112,7 @@ class Progress:
     stop_reason: str | None = None
     started_at: float | None = None
     stop_at: float | None = None
+    recorder_stopped: str = ""  # why the recorder stopped recording, as it said on the bus
 
 
 def run(args: argparse.Namespace) -> int:
@@ -231,12 +232,21 @@ async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out
         f" in {time.monotonic() - started:.1f} s{ticks_s}{live}"
     )
     print(f"wrote {out}/")
+    _warn_recording(metrics)
     warning = realtime_warning(metrics)
     if warning is not None:
         print(f"zenswarm: {warning}", file=sys.stderr)
         if args.strict:
             return EXIT_OVERLOADED
     return 0
+
+
+def _warn_recording(metrics: dict[str, object]) -> None:
+    from zenswarm.analysis.recorder import recording_warning
+
+    warning = recording_warning(metrics)
+    if warning is not None:
+        print(f"zenswarm: {warning}", file=sys.stderr)
 
 
 def _read_json(path: Path) -> dict[str, object]:
@@ -253,7 +263,7 @@ def _salvage(out: Path, args: argparse.Namespace) -> None:
     if not (out / LOG_FILE).is_file():
         return
     try:
-        finalize(out, plots=False)
+        _warn_recording(finalize(out, plots=False))
     except (ValueError, OSError) as exc:
         print(f"zenswarm: note: could not rebuild outputs from the recording: {exc}", file=sys.stderr)
 
@@ -315,6 +325,7 @@ async def _supervise(
                         match msg:
                             case Metrics():
                                 progress.min_inter = msg.min_inter_swarm_m
+                                progress.recorder_stopped = msg.stopped or progress.recorder_stopped
                                 if msg.tick > progress.tick:
                                     progress.tick, progress.t = msg.tick, msg.t
                             case Start():
@@ -363,7 +374,9 @@ def _check_exit(child: Child, progress: Progress) -> None:
     if child.role == "uav":
         uav_id = child.name.removeprefix("uav-")
         raise LaunchFailed(f"UAV {uav_id} (pid {child.pid}) {child.describe_exit()}{where}{_why(child)}")
-    raise LaunchFailed(f"{child.name} (pid {child.pid}) {child.describe_exit()}{where}{_why(child)}")
+    said = progress.recorder_stopped if child.role == "recorder" else ""  # its log may be on a full disk
+    why = f": {said}" if said else _why(child)
+    raise LaunchFailed(f"{child.name} (pid {child.pid}) {child.describe_exit()}{where}{why}")
 
 
 def _why(child: Child) -> str:
