@@ -457,8 +457,12 @@ def resumable(path: Path, header: LogHeader) -> LogContents | None:
             log = read_log(path)
         except ValueError:
             raise LogRefused(f"{path}: not a zenswarm recording; refusing to append to it") from None
-        if not path.read_bytes().startswith(MAGIC):
-            raise LogRefused(f"{path}: a recording of the former format; refusing to append to it")
+        except OSError as exc:
+            why = f"cannot read it ({exc.strerror or exc})"
+            raise LogRefused(f"{path}: {why}; refusing to append to it") from None
+        with open(path, "rb") as fh:
+            if fh.read(len(MAGIC)) != MAGIC:
+                raise LogRefused(f"{path}: a recording of the former format; refusing to append to it")
         h = log.header
         if h is None:
             raise LogRefused(f"{path}: a recording without a readable header; refusing to append to it")

@@ -1,7 +1,11 @@
-"""The recording (`states.log`) without a bus: what a crash leaves behind is read back intact.
+"""The recording (`states.log`) without a bus: what a crash or a bad disk leaves behind is read
+back, and what is lost is named.
 
-A kill -9 can cut the last record anywhere (torn length, torn payload) and a disk can corrupt it
-(bad CRC): `read_log` keeps every record before it and reports the tail as torn. Sequence gaps are
+A kill -9 can cut the last record anywhere (torn marker, length, payload) and a disk can corrupt any
+record: `read_log` skips it to the next intact record, keeps every other one and reports the loss
+(offset, bytes, records), and `report` prints and stores it. A restarted recorder continues the
+log, the gap named; one given another run's log or a foreign file refuses it; a full disk stops
+the writer with the file and the cause, and what was written stays readable. Sequence gaps are
 counted, and a tick completes once no state of it can still come. The realtime section is computed
 from a synthetic recording.
 """
