@@ -406,6 +406,7 @@ def recording_warning(metrics: dict[str, object]) -> str | None:
         parts.append(f"{len(rec['restarts'])} recorder restart(s) (after tick {after})")
     if rec["gaps"]:
         spans = ", ".join(f"{g['ticks'][0]}-{g['ticks'][1]}" for g in rec["gaps"][:5])
+        spans += f", … ({len(rec['gaps'])} gaps)" if len(rec["gaps"]) > 5 else ""
         parts.append(f"no states in ticks {spans}")
     if not parts:
         return None

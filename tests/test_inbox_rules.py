@@ -3,6 +3,7 @@ counted by reason, and memory bounded whatever arrives."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -17,6 +18,7 @@ from zenswarm.messages import (
     Left,
     Lost,
     Member,
+    Message,
     Metrics,
     Roster,
     Start,
@@ -192,6 +194,35 @@ def test_states_within_the_window_only() -> None:
     drops(inbox, skey(), state("uav1", 10**9), "tick_future")
     drops(inbox, skey(), state("uav1", 10 + FUTURE_TICKS + 1), "tick_future")
     assert inbox.accept(skey(), encode(state("uav1", 10 + FUTURE_TICKS))) is not None
+
+
+def test_nothing_after_the_runs_last_tick() -> None:
+    """A roster that knows the run's last tick (t_max 0.5 s: tick 5) drops states and ticks beyond it."""
+    inbox = Inbox(RUN, dataclasses.replace(ROSTER, max_tick=5))
+    assert inbox.accept(CLOCK_CONTROL, encode(START)) is not None
+    for k in range(1, 4):
+        assert inbox.accept(keys.tick(RUN), encode(tick(k))) is not None
+    drops(inbox, skey(), state("uav1", 6), "tick_future")  # within the window, beyond the run
+    assert inbox.accept(skey(), encode(state("uav1", 5))) is not None
+    assert inbox.accept(keys.tick(RUN), encode(tick(4))) is not None
+    assert inbox.accept(keys.tick(RUN), encode(tick(5))) is not None
+    drops(inbox, keys.tick(RUN), tick(6), "tick_window")
+
+
+def test_a_resumed_inbox_takes_what_was_accepted_and_skips_the_missed_ticks_once() -> None:
+    before = started(3)
+    accepted: list[Message] = [START]
+    for k in range(4):  # what `started(3)` accepted, in order
+        accepted += ([tick(k)] if k else []) + [state("uav1", k), state("uav2", k)]
+    inbox = Inbox(RUN, ROSTER)
+    inbox.resume(accepted)
+    assert inbox.now == before.now == 3 and inbox.n_rejected == 0
+    drops(inbox, skey(), state("uav1", 3), "duplicate")  # recorded before the restart
+    drops(inbox, skey(), state("uav1", 20), "resync")  # the missed ticks: not a forgery
+    assert inbox.accept(keys.tick(RUN), encode(tick(20))) is not None  # the jump, once
+    drops(inbox, keys.tick(RUN), tick(30), "tick_window")
+    assert inbox.accept(skey(), encode(state("uav1", 20))) is not None
+    drops(inbox, skey(), state("uav1", 30), "tick_future")
 
 
 def test_one_state_per_tick_and_sender_the_first() -> None:

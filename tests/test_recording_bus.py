@@ -89,7 +89,7 @@ def test_a_recorder_killed_and_restarted_mid_run_continues_one_recording(router:
     recorded = np.flatnonzero(present)
     assert recorded[0] == 0 and recorded[-1] == engine.steps
     missing = np.flatnonzero(~present)
-    assert len(missing) > 0 and missing[0] > killed_at - 2
+    assert len(missing) > 0 and missing[0] == killed_at + 1  # the gap starts after the last state kept
     assert np.array_equal(traj.position[present], engine.position[present], equal_nan=True)
 
     metrics = json.loads((out / "metrics.json").read_text())
