@@ -647,7 +647,9 @@ class RecorderConfig:
 
 
 async def record_run(cfg: RecorderConfig) -> int:
-    """Record until the clock's `Stop`, then write the outputs; exit code 0."""
+    """Record until the clock's `Stop`, then write the outputs; exit code 0. An existing log of
+    this run is continued (`resumable`); a failed write ends the recording (`LogWriteError`, also
+    said on the bus as `Metrics.stopped`)."""
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     path = cfg.out_dir / LOG_FILE
     resumed = resumable(path, header_of(cfg.scenario, cfg.run_id, cfg.mode))
