@@ -392,7 +392,9 @@ class Inbox:
         past = PAST_TICKS[self.mode or "realtime"]
         if s.tick < self.now - past or s.tick < 0:
             return "tick_past"
-        if s.tick > self.now + FUTURE_TICKS or (r.max_tick is not None and s.tick > r.max_tick):
+        if r.max_tick is not None and s.tick > r.max_tick:
+            return "tick_future"
+        if s.tick > self.now + FUTURE_TICKS:
             return "resync" if self._resync else "tick_future"
         seen = self._seen[s.sender]
         if s.tick in seen:
