@@ -3,8 +3,11 @@
 Lifecycle: open a client session → subscribe to the run's keys → declare the liveliness token
 `alive/uav/{id}` → publish `Joined` → on the clock's `Start` publish the tick-0 state → for every
 `Tick(k+1)`: wait (bounded) for the tick-k snapshot, decide, publish the tick-(k+1) state, or
-publish `Left` and exit when our swarm arrived. Exits on `Stop`, SIGTERM/SIGINT, a silent clock,
-or (with `--watch-parent`) when the launcher that started it is gone. Realtime: every
+publish `Left` and exit when our swarm arrived. Exits on `Stop`, SIGTERM/SIGINT, or (with
+`--watch-parent`) when the launcher that started it is gone; and with a one-line error (exit 1)
+`CLOCK_GONE_TIMEOUT_S` after the clock's liveliness token vanished (it died, or stopped for longer
+than zenoh's lease), or after the session lost the router for as long, or after
+`SILENCE_TIMEOUT_S` without any message. Realtime: every
 `STATS_EVERY` ticks it publishes its health counters (`UavStats`); in both modes a final
 `UavStats` precedes `Left` or the exit on `Stop` (the recorder's sign that no state follows).
 
@@ -24,7 +27,8 @@ from dataclasses import dataclass
 
 from zenswarm import keys
 from zenswarm.agents.logic import UavLogic
-from zenswarm.bus import Bus, Sample, Subscription
+from zenswarm.bus import Bus, Presence, Sample, Subscription
+from zenswarm.keys import CLOCK_ID
 from zenswarm.lifecycle import ServiceError, run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
@@ -45,6 +49,11 @@ from zenswarm.scenario import Scenario, Uav
 
 SILENCE_TIMEOUT_S = 60.0
 """No message at all for this long means the clock (or the router) is gone."""
+CLOCK_GONE_TIMEOUT_S = 5.0
+"""How long after the clock's liveliness token vanished (or the router link broke) a UAV gives up;
+the wait lets a `Stop` that raced the token's removal arrive."""
+IDLE_CHECK_S = 1.0
+"""While idle, how often a UAV looks at the clock's token and the router link [s]."""
 SNAPSHOT_TIMEOUT_S = 20.0
 """Lockstep: the longest wait for the peer states a tick announced."""
 REALTIME_GRACE = 0.3
@@ -79,6 +88,9 @@ class UavProcess:
         self._ticks: collections.deque[Tick] = collections.deque()
         self._period = 0.0
         self.skipped = 0  # realtime: ticks coasted through because this process was late
+        self._clock_seen = False
+        self._clock_gone_at: float | None = None  # loop time the clock's token vanished
+        self._router_gone_at: float | None = None  # loop time the session was first seen without a router
 
     async def run(self) -> Outcome:
         async with Bus(self.connect) as bus:
@@ -87,9 +99,10 @@ class UavProcess:
             sub = bus.subscribe(
                 f"{keys.run_root(self.run_id)}/**", remote_only=True, wake_on=keys.wake_prefixes(self.run_id)
             )
+            clock = bus.watch_liveliness(keys.alive(self.run_id, "clock", CLOCK_ID))
             bus.declare_token(keys.alive(self.run_id, "uav", self.me.id))
             self._control(bus, Joined, tick=0, t=0.0, swarm=self.me.swarm)
-            return await self._loop(bus, sub)
+            return await self._loop(bus, sub, clock)
 
     def _control(self, bus: Bus, cls: type[Joined] | type[Left], **fields: object) -> None:
         msg = cls(v=SCHEMA_VERSION, run_id=self.run_id, sender=self.me.id, seq=self._control_seq, **fields)  # type: ignore[arg-type]
@@ -115,11 +128,43 @@ class UavProcess:
         self._stats_seq += 1
         bus.publish(self.stats_key, encode(msg))
 
-    async def _loop(self, bus: Bus, sub: Subscription[Sample]) -> Outcome:
+    def _check_clock(self, bus: Bus, clock: Subscription[Presence], now: float) -> None:
+        """Raise AgentError once the clock's token (after we saw it) or the router link has been
+        gone for `CLOCK_GONE_TIMEOUT_S`."""
+        for ev in clock.pending():
+            self._clock_seen |= ev.alive
+            self._clock_gone_at = None if ev.alive else now
+        tick = self.logic.state.tick
+        if not bus.connected():  # (every token vanishes with the router: blame the router)
+            if self._router_gone_at is None:
+                self._router_gone_at = now
+            if now - self._router_gone_at >= CLOCK_GONE_TIMEOUT_S:
+                raise AgentError(
+                    f"lost the router at {self.connect} for {CLOCK_GONE_TIMEOUT_S:.0f} s at tick {tick};"
+                    " stopping"
+                )
+            return
+        self._router_gone_at = None
+        if (
+            self._clock_seen
+            and self._clock_gone_at is not None
+            and now - self._clock_gone_at >= CLOCK_GONE_TIMEOUT_S
+        ):
+            raise AgentError(
+                f"the clock is gone (its liveliness token vanished {CLOCK_GONE_TIMEOUT_S:.0f} s ago,"
+                f" at tick {tick}); stopping"
+            )
+
+    async def _loop(self, bus: Bus, sub: Subscription[Sample], clock: Subscription[Presence]) -> Outcome:
         loop = asyncio.get_running_loop()
         waiting_since: float | None = None
+        heard_at = checked_at = loop.time()
         while True:
-            timeout = SILENCE_TIMEOUT_S
+            now = loop.time()
+            if now - checked_at >= IDLE_CHECK_S:  # (not per tick: a router query costs)
+                self._check_clock(bus, clock, now)
+                checked_at = now
+            timeout = min(IDLE_CHECK_S, max(0.0, heard_at + SILENCE_TIMEOUT_S - now))
             if self._ticks:
                 limit = (
                     SNAPSHOT_TIMEOUT_S if self._ticks[0].mode == "lockstep" else REALTIME_GRACE * self._period
@@ -133,6 +178,8 @@ class UavProcess:
             except TimeoutError:
                 batch = []
                 if not self._ticks:
+                    if loop.time() - heard_at < SILENCE_TIMEOUT_S:
+                        continue
                     raise AgentError(
                         f"no message for {SILENCE_TIMEOUT_S:.0f} s: is the clock running?"
                     ) from None
@@ -142,6 +189,8 @@ class UavProcess:
                         f"tick {tick.tick}: only {len(self.logic.peers.at(tick.tick - 1)) + 1} of "
                         f"{tick.n_states} states of tick {tick.tick - 1} after {SNAPSHOT_TIMEOUT_S:.0f} s"
                     ) from None
+            if batch:
+                heard_at = loop.time()
             for sample in batch:
                 stop = self._handle(bus, sample)
                 if stop is not None:

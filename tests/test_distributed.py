@@ -1,8 +1,9 @@
 """The distributed runtime for real: a zenoh router, a clock, a recorder and one OS process per UAV.
 
 * lockstep launches of the paper scenarios equal the in-process engine (bit for bit);
-* nothing is left running after success, Ctrl-C (SIGINT to the launcher), a kill -9'd UAV or a
-  kill -9'd recorder, and the recorded data survives;
+* nothing is left running after success, Ctrl-C (SIGINT to the launcher) or a kill -9 of a UAV,
+  the recorder, the router or the clock; the part is named and the recorded data survives
+  (more faults: tests/test_faults.py);
 * realtime at 10× keeps every inter-swarm pair at ≥ d0; a realtime run far beyond what the host
   sustains is flagged overloaded (and `--strict` exits 3), a modest one is not, and in both the
   live minimum the launcher prints is the final one of metrics.json;
@@ -199,8 +200,10 @@ def test_sigint_stops_every_process_and_keeps_the_recording(tmp_path: Path) -> N
     [
         ("uav-uav4", r"UAV uav4 \(pid {pid}\) died with signal KILL \(9\) at tick \d+"),
         ("recorder", r"recorder \(pid {pid}\) died with signal KILL \(9\)"),
+        ("router", r"error: router \(pid {pid}\) died with signal KILL \(9\) at tick \d+"),
+        ("clock", r"error: clock \(pid {pid}\) died with signal KILL \(9\) at tick \d+"),
     ],
-    ids=["uav", "recorder"],
+    ids=["uav", "recorder", "router", "clock"],
 )
 def test_a_killed_part_is_named_everything_stops_and_the_recording_survives(
     tmp_path: Path, victim: str, named: str

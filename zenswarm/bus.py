@@ -374,6 +374,11 @@ class Bus:
             raise BusError("the bus is not open")
         return self._session
 
+    def connected(self) -> bool:
+        """Whether the session holds a link to a router now (a client whose router died or stopped
+        answering for a lease, 10 s, has none)."""
+        return self._session is not None and bool(self._session.info.routers_zid())
+
     def publish(self, key: str, payload: bytes) -> None:
         """Put `payload` on `key` through a declared publisher (reliable: congestion BLOCK; batched)."""
         pub = self._publishers.get(key)

@@ -3,19 +3,38 @@
 `run_service(name, body)` runs the coroutine `body` under structured concurrency: SIGTERM/SIGINT
 cancel it (so every `async with` closes its zenoh session cleanly: an open session hangs exit),
 and with `watch_parent` it also stops when the process that started it has died, so a killed
-launcher leaves no orphans. A `ServiceError` or a `BusError` (router unreachable, session lost)
-is printed as one line and gives exit code 1.
+launcher leaves no orphans: on Linux the kernel sends it SIGTERM at once (`die_with_parent`,
+prctl PR_SET_PDEATHSIG), elsewhere a poll of the parent's pid notices within `PARENT_POLL_S`. A
+`ServiceError` or a `BusError` (router unreachable, session lost) is printed as one line and gives
+exit code 1.
 """
 
 from __future__ import annotations
 
 import asyncio
+import ctypes
 import os
 import signal
 import sys
 from collections.abc import Awaitable, Callable
 
 PARENT_POLL_S = 0.5
+PARENT_ENV = "ZENSWARM_PARENT_PID"
+"""Set by the launcher to its pid: a child that finds another parent was orphaned before it looked."""
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent() -> int:
+    """Have the kernel send this process SIGTERM when its parent dies (Linux; elsewhere nothing) and
+    return the parent's pid, for a poll. Raises ServiceError if the parent the launcher named in
+    `PARENT_ENV` is already gone."""
+    parent = os.getppid()
+    if sys.platform == "linux":
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+    expected = os.environ.get(PARENT_ENV, "")
+    if expected.isdigit() and int(expected) != os.getppid():
+        raise ServiceError(f"parent process {expected} is gone")
+    return parent
 
 
 class ServiceError(RuntimeError):
@@ -35,9 +54,13 @@ async def run_service(name: str, body: Callable[[], Awaitable[int]], *, watch_pa
             signalled.append(sig)
             main.cancel()
 
+    try:
+        parent = die_with_parent() if watch_parent else os.getppid()
+    except ServiceError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 1
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, on_signal, sig)
-    parent = os.getppid()
 
     async def work() -> int:
         try:

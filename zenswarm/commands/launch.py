@@ -2,10 +2,12 @@
 
 Starts the embedded router (unless --connect), the recorder, the clock and one process per UAV,
 waits for every UAV to join, shows progress, and writes the same outputs as `simulate` (plus the
-recording states.log, logs/ and pids.json). On a crash of any part, Ctrl-C or SIGTERM it stops
-every process it started and exits non-zero, naming what failed; recorded data is kept. A realtime
-run that did not keep up (metrics.json `realtime.overloaded`) prints a warning, and with --strict
-exits 3.
+recording states.log, logs/ and pids.json). On a crash of any part, Ctrl-C or SIGTERM (also while
+it is still starting them) it stops every process it started and exits non-zero, naming what
+failed: the router first when it is gone, stopped or unreachable (the others fail because of it),
+then a stopped part, then the part that exited, then a UAV the clock lost. Recorded data is kept.
+Every child dies with the launcher (`--watch-parent`). A realtime run that did not keep up
+(metrics.json `realtime.overloaded`) prints a warning, and with --strict exits 3.
 """
 
 from __future__ import annotations
@@ -20,15 +22,19 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import get_args
+from typing import TYPE_CHECKING, get_args
 
 from zenswarm.launch.supervisor import Binding, Child, Supervisor, binding_cpus, usable_cpus
 from zenswarm.scenario import Scenario
 
+if TYPE_CHECKING:
+    from zenswarm.bus import Bus
+
 HELP = "run a scenario distributed: router, clock, recorder and one process per UAV"
 EPILOG = """exit codes: 0 ok; 1 the run failed (a process died, ...); 2 bad input; 3 (--strict) the
 realtime run was overloaded (achieved < 90 % of --rate, or > 5 % of decisions stale, or > 5 % of
-UAV-ticks coasted: metrics.json "realtime"); 130 interrupted"""
+UAV-ticks coasted: metrics.json "realtime"); 130 interrupted (SIGINT, Ctrl-C), 143 terminated
+(SIGTERM)"""
 EXIT_OVERLOADED = 3
 JOIN_TIMEOUT_S = 120.0
 FINISH_TIMEOUT_S = 120.0
@@ -170,14 +176,14 @@ def run(args: argparse.Namespace) -> int:
 async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path) -> int:
     n_processes = len(scenario.uavs) + 2 + int(not args.connect)  # UAVs, clock, recorder (, router)
     sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes))
-    interrupted: list[str] = []
+    interrupted: list[signal.Signals] = []
     loop = asyncio.get_running_loop()
     main = asyncio.current_task()
     assert main is not None
 
     def on_signal(sig: signal.Signals) -> None:
         if not interrupted:
-            interrupted.append(sig.name)
+            interrupted.append(sig)
             main.cancel()
 
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -198,13 +204,13 @@ async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out
     except asyncio.CancelledError:
         sup.stop_all()
         _salvage(out, args)
+        when = f"at tick {progress.tick}" if progress.started_at is not None else "while starting"
         print(
-            f"zenswarm: interrupted ({interrupted[0] if interrupted else 'cancelled'})"
-            f" at tick {progress.tick}; "
+            f"zenswarm: interrupted ({interrupted[0].name if interrupted else 'cancelled'}) {when}; "
             f"all {len(sup.children)} processes stopped; recorded data kept in {out}/",
             file=sys.stderr,
         )
-        return 130
+        return 128 + (interrupted[0] if interrupted else signal.SIGINT)
     except LaunchFailed as exc:
         sup.stop_all()
         _salvage(out, args)
@@ -272,7 +278,7 @@ async def _supervise(
         endpoint = args.connect
     else:
         endpoint = args.listen or free_loopback_endpoint()
-        router = sup.start("router", "router", "zenswarm.router", ["--listen", endpoint])
+        router = sup.start("router", "router", "zenswarm.router", ["--listen", endpoint, "--watch-parent"])
         await _wait_router(endpoint, router)
     joined = [*common, "--connect", endpoint, "--watch-parent"]
     rec_args = [*joined, *comm, "--out", str(out), "--mode", args.mode] + (
@@ -282,10 +288,10 @@ async def _supervise(
     rate = [] if args.rate is None else ["--rate", str(args.rate)]
     clock_args = [*joined, "--mode", args.mode, *rate, "--wait-for", "recorder/recorder"]
     clock = sup.start("clock", "clock", "zenswarm.sim_clock", clock_args)
-    uavs = {
-        u.id: sup.start("uav", f"uav-{u.id}", "zenswarm.agents", [*joined, *comm, "--uav-id", u.id])
-        for u in scenario.uavs
-    }
+    uavs: dict[str, Child] = {}
+    for u in scenario.uavs:
+        await asyncio.sleep(0)  # a signal's handler runs here: stop spawning at once
+        uavs[u.id] = sup.start("uav", f"uav-{u.id}", "zenswarm.agents", [*joined, *comm, "--uav-id", u.id])
     print(f"router {endpoint}; pids in {out / 'pids.json'}", flush=True)
 
     # only now (every child exec'd) open our own session: never fork after zenoh.open
@@ -293,7 +299,7 @@ async def _supervise(
 
     from zenswarm import keys
     from zenswarm.bus import Bus, BusError
-    from zenswarm.messages import Inbox, Metrics, Roster, Start, Stop
+    from zenswarm.messages import Inbox, Lost, Metrics, Roster, Start, Stop
 
     inbox = Inbox(run_id, Roster.of(scenario))
     total = scenario.params.max_steps
@@ -303,6 +309,7 @@ async def _supervise(
             subs = [bus.subscribe(k) for k in (keys.all_control(run_id), keys.all_metrics(run_id))]
             alive = bus.watch_liveliness(keys.all_alive(run_id, "uav"))
             present: set[str] = set()
+            lost: dict[str, int] = {}
             started = False
             join_deadline = time.monotonic() + JOIN_TIMEOUT_S
             finish_deadline: float | None = None
@@ -325,6 +332,8 @@ async def _supervise(
                                 progress.tick, progress.t = msg.tick, msg.t
                                 progress.stop_reason = msg.reason
                                 progress.stop_at = time.monotonic()
+                            case Lost():
+                                lost.setdefault(msg.uav_id, msg.tick)
                             case _:
                                 pass
                     if not started:
@@ -334,8 +343,9 @@ async def _supervise(
                         bar.set_postfix_str(f"t={progress.t:.1f} s, min inter-swarm {d}", refresh=False)
                     bar.update(progress.tick - bar.n)
 
-                    for child in sup.poll():
-                        _check_exit(child, progress)
+                    failed = [c for c in sup.poll() if c.exit_code != 0]
+                    if failed or lost:
+                        raise _failure(sup, bus, progress, failed, lost, uavs)
                     if not started and time.monotonic() > join_deadline:
                         missing = sorted(set(uavs) - present)
                         raise LaunchFailed(
@@ -355,15 +365,39 @@ async def _supervise(
         raise LaunchFailed(f"launcher: {exc}") from None
 
 
-def _check_exit(child: Child, progress: Progress) -> None:
-    code = child.exit_code
-    if code == 0:
-        return
+def _failure(
+    sup: Supervisor,
+    bus: Bus,
+    progress: Progress,
+    failed: list[Child],
+    lost: dict[str, int],
+    uavs: dict[str, Child],
+) -> LaunchFailed:
+    """What failed, root cause first: the router (gone, stopped or unreachable: every other part
+    fails because of it), then a stopped part, then the first part that exited, then a lost UAV."""
     where = f" at tick {progress.tick}"
-    if child.role == "uav":
-        uav_id = child.name.removeprefix("uav-")
-        raise LaunchFailed(f"UAV {uav_id} (pid {child.pid}) {child.describe_exit()}{where}{_why(child)}")
-    raise LaunchFailed(f"{child.name} (pid {child.pid}) {child.describe_exit()}{where}{_why(child)}")
+    routers = [c for c in sup.children if c.role == "router"]
+    for router in routers:
+        if router.exit_code is not None:
+            return LaunchFailed(f"router (pid {router.pid}) {router.describe_exit()}{where}{_why(router)}")
+        if router.stopped():
+            return LaunchFailed(f"router (pid {router.pid}) is stopped (SIGSTOP){where}")
+    if not bus.connected():
+        router_ = f"router (pid {routers[0].pid})" if routers else f"router at {bus.connect}"
+        return LaunchFailed(f"{router_} is not answering (the launcher lost its session){where}")
+    for child in sup.running():
+        if child.stopped():
+            return LaunchFailed(f"{_named(child)} (pid {child.pid}) is stopped (SIGSTOP){where}")
+    if failed:
+        child = failed[0]
+        return LaunchFailed(f"{_named(child)} (pid {child.pid}) {child.describe_exit()}{where}{_why(child)}")
+    uav_id, tick = min(lost.items(), key=lambda item: item[1])
+    pid = f" (pid {uavs[uav_id].pid})" if uav_id in uavs else ""
+    return LaunchFailed(f"UAV {uav_id}{pid} lost at tick {tick} (its liveliness token is gone)")
+
+
+def _named(child: Child) -> str:
+    return f"UAV {child.name.removeprefix('uav-')}" if child.role == "uav" else child.name
 
 
 def _why(child: Child) -> str:

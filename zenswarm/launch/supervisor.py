@@ -4,8 +4,10 @@ Every child runs in its own session (process group), so a Ctrl-C in the terminal
 launcher, which then stops the children in order: UAVs and clock, then the recorder (so it can
 flush), then the router. Stopping is SIGTERM, then SIGKILL after a timeout; nothing is left
 behind. The children's pids are written to `pids.json` in the run folder; their stderr goes to
-`logs/<name>.log`. With `cpus`, each child is bound to one of them, round-robin in start order
-(`bind`), right after exec and before it starts any thread, so all its threads inherit the binding.
+`logs/<name>.log`. Each child is told the launcher's pid (`lifecycle.PARENT_ENV`) and, started
+with `--watch-parent`, dies with it (a `kill -9` of the launcher leaves nothing running). With
+`cpus`, each child is bound to one of them, round-robin in start order (`bind`), right after exec
+and before it starts any thread, so all its threads inherit the binding.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pathlib import Path
 from typing import IO, Literal
 
 from zenswarm.files import atomic_write
+from zenswarm.lifecycle import PARENT_ENV
 
 Role = Literal["router", "recorder", "clock", "uav"]
 STOP_ORDER: tuple[Role, ...] = ("uav", "clock", "recorder", "router")
@@ -51,6 +54,16 @@ class Child:
             except ValueError:
                 return f"died with signal {-code}"
         return f"exited with code {code}"
+
+    def stopped(self) -> bool:
+        """Whether the child is running but stopped (SIGSTOP, a debugger; Linux /proc)."""
+        if self.exit_code is not None:
+            return False
+        try:
+            stat = Path(f"/proc/{self.pid}/stat").read_text()
+        except OSError:
+            return False
+        return stat.rsplit(")", 1)[-1].split()[:1] in (["T"], ["t"])
 
     def last_error(self) -> str:
         """The last non-empty line of the child's log (usually its error message)."""
@@ -119,6 +132,7 @@ class Supervisor:
         path = env.get("PYTHONPATH", "")
         env["PYTHONPATH"] = str(PROJECT_ROOT) + (os.pathsep + path if path else "")
         env.setdefault("PYTHONUNBUFFERED", "1")
+        env[PARENT_ENV] = str(os.getpid())
         return env
 
     def start(self, role: Role, name: str, module: str, args: list[str]) -> Child:

@@ -1,0 +1,240 @@
+"""Faults of a distributed run, for real (router, clock, recorder and UAV processes):
+
+* a kill -9 of the launcher leaves no process of the run alive (the router included);
+* SIGTERM or SIGINT while the launcher is still starting its children stops those started and
+  exits 143 or 130;
+* a router stopped (SIGSTOP) beyond zenoh's lease is named as the router;
+* a clock that dies makes standalone UAVs exit with a one-line error after a timeout;
+* a UAV stopped for a few seconds: a lockstep run waits and still equals the engine bit for bit;
+  a realtime run goes on and the UAV's coasted and lagging ticks show in metrics.json.
+
+(kill -9 of the router, clock, recorder and a UAV in a launch: tests/test_distributed.py.)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import ROOT, child_env
+from tests.helpers import with_t_max
+from tests.test_distributed import (
+    assert_nothing_left,
+    launch_cmd,
+    launching,
+    pids_of,
+    recorded_ticks,
+    wait_for,
+)
+from zenswarm.analysis.outputs import read_trajectory
+from zenswarm.engine import simulate
+from zenswarm.scenario import load_scenario
+
+pytestmark = pytest.mark.zenoh
+
+
+def lanes_toml(n: int, t_max: float) -> str:
+    """`n` fixed-wing UAVs in swarms of 10 on lanes 3 km apart, flying +x (no inter-swarm contact)."""
+    lines = ['name = "lanes"', "dt = 0.1", f"t_max = {t_max}", ""]
+    for s in range((n + 9) // 10):
+        lines += [
+            "[[swarm]]",
+            f'label = "S{s}"',
+            'uav_type = "fixed_wing"',
+            f"target = [20000.0, {3000.0 * s}, 0.0]",
+        ]
+        for m in range(min(10, n - 10 * s)):
+            pos = f"[{30.0 * (m % 5)}, {3000.0 * s + 30.0 * (m // 5)}, 0.0]"
+            lines += [
+                "[[swarm.uav]]",
+                f'id = "u{10 * s + m + 1}"',
+                f"position = {pos}",
+                "velocity = [5.0, 0.0, 0.0]",
+            ]
+    return "\n".join(lines) + "\n"
+
+
+def gone(pids: dict[str, int]) -> bool:
+    try:
+        assert_nothing_left(pids)
+    except AssertionError:
+        return False
+    return True
+
+
+@pytest.mark.slow
+def test_kill_9_of_the_launcher_leaves_no_process_of_the_run(tmp_path: Path) -> None:
+    with launching("paper-4", tmp_path) as proc:
+        wait_for(lambda: recorded_ticks(tmp_path) >= 30, 60, "30 recorded ticks")
+        pids = pids_of(tmp_path)
+        assert {"router", "recorder", "clock"} <= set(pids)
+        os.kill(pids["launcher"], signal.SIGKILL)
+        proc.wait(10)
+        wait_for(lambda: gone(pids), 5, "every process of the run to exit")
+    assert recorded_ticks(tmp_path) >= 30  # the recording the recorder flushed reads back
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_while_spawning_stops_the_children_started_so_far(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
+    n = 100
+    scenario = tmp_path / "lanes.toml"
+    scenario.write_text(lanes_toml(n, 10.0))
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        launch_cmd(scenario, out), env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+
+        def uavs_started() -> int:
+            try:
+                return sum(name.startswith("uav-") for name in pids_of(out))
+            except (OSError, ValueError):
+                return 0
+
+        deadline = time.monotonic() + 60
+        while uavs_started() < 1 and time.monotonic() < deadline:
+            time.sleep(0.002)  # polling pids.json: the spawn loop moves fast
+        proc.send_signal(sig)
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 128 + sig, err
+    assert f"interrupted ({sig.name}) while starting" in err, err
+    pids = pids_of(out)
+    assert 1 <= sum(name.startswith("uav-") for name in pids) < n  # it stopped spawning
+    assert_nothing_left(pids)
+
+
+@pytest.mark.slow
+def test_a_stopped_router_is_named_as_the_router(tmp_path: Path) -> None:
+    """SIGSTOP of the router: after zenoh's lease (10 s) every client loses it and the clock loses
+    every UAV; the launcher names the router, not the clock."""
+    with launching("paper-4", tmp_path, "--mode", "realtime") as proc:
+        wait_for(lambda: recorded_ticks(tmp_path) >= 20, 60, "20 recorded ticks")
+        pid = pids_of(tmp_path)["router"]
+        os.kill(pid, signal.SIGSTOP)
+        _out, err = proc.communicate(timeout=90)
+    assert proc.returncode == 1, err
+    assert re.search(rf"error: router \(pid {pid}\) is stopped \(SIGSTOP\) at tick \d+", err), err
+    assert_nothing_left(pids_of(tmp_path))
+    assert read_trajectory(tmp_path / "trajectory.npz").steps >= 20
+
+
+def test_standalone_uavs_exit_with_one_line_when_the_clock_dies(router: str, tmp_path: Path) -> None:
+    scenario = ROOT / "scenarios" / "t1.toml"
+    common = ["--scenario", str(scenario), "--run-id", "clockless", "--connect", router]
+
+    def start(module: str, *args: str, stderr: int = subprocess.PIPE) -> subprocess.Popen[str]:
+        return subprocess.Popen(
+            [sys.executable, "-m", module, *common, *args],
+            env=child_env(),
+            stdout=subprocess.DEVNULL,
+            stderr=stderr,
+            text=True,
+        )
+
+    uavs = [start("zenswarm.agents", "--uav-id", u) for u in load_scenario(scenario).ids]
+    clock = start("zenswarm.sim_clock", "--mode", "realtime", "--rate", "1", stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(8.0)  # joined and flying (t1 lasts 120 s at rate 1)
+        assert clock.poll() is None and all(u.poll() is None for u in uavs)
+        clock.kill()
+        killed_at = time.monotonic()
+        errs = [u.communicate(timeout=30)[1] for u in uavs]
+        waited = time.monotonic() - killed_at
+    finally:
+        for p in [*uavs, clock]:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    assert [u.returncode for u in uavs] == [1, 1], errs
+    for err in errs:
+        lines = err.strip().splitlines()
+        assert len(lines) == 1, err
+        assert re.fullmatch(
+            r"uav \w+: error: the clock is gone \(its liveliness token vanished 5 s ago,"
+            r" at tick \d+\); stopping",
+            lines[0],
+        ), err
+    assert 5.0 <= waited < 15.0
+
+
+def test_a_uav_stopped_for_seconds_in_lockstep_delays_the_run_which_still_equals_the_engine(
+    tmp_path: Path,
+) -> None:
+    """Shorter than zenoh's lease (10 s), a stop only delays every tick: the clock waits."""
+    with launching("paper-1", tmp_path) as proc:
+        wait_for(lambda: recorded_ticks(tmp_path) >= 50, 60, "50 recorded ticks")
+        pid = pids_of(tmp_path)["uav-uav2"]
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            time.sleep(4.0)
+            frozen = recorded_ticks(tmp_path)
+            time.sleep(1.0)
+            assert recorded_ticks(tmp_path) <= frozen + 1  # the run waits for uav2
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        _out, err = proc.communicate(timeout=150)
+    assert proc.returncode == 0, err
+    assert_nothing_left(pids_of(tmp_path))
+    engine = simulate(load_scenario(ROOT / "scenarios" / "paper-1.toml"))
+    got = read_trajectory(tmp_path / "trajectory.npz")
+    assert np.array_equal(got.position, engine.position, equal_nan=True)
+    assert np.array_equal(got.velocity, engine.velocity, equal_nan=True)
+
+
+@pytest.mark.slow
+def test_a_uav_stopped_beyond_the_lease_in_lockstep_is_named(tmp_path: Path) -> None:
+    with launching("paper-1", tmp_path) as proc:
+        wait_for(lambda: recorded_ticks(tmp_path) >= 50, 60, "50 recorded ticks")
+        pid = pids_of(tmp_path)["uav-uav2"]
+        os.kill(pid, signal.SIGSTOP)
+        _out, err = proc.communicate(timeout=90)
+    assert proc.returncode == 1, err
+    assert re.search(rf"error: UAV uav2 \(pid {pid}\) is stopped \(SIGSTOP\) at tick \d+", err), err
+    assert_nothing_left(pids_of(tmp_path))
+
+
+def test_a_uav_stopped_in_realtime_shows_as_coasted_and_lagging_and_the_run_goes_on(tmp_path: Path) -> None:
+    scenario = with_t_max(ROOT / "scenarios" / "paper-4.toml", 30.0, tmp_path)
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        launch_cmd(scenario, out, "--mode", "realtime", "--rate", "2"),
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        wait_for(lambda: recorded_ticks(out) >= 30, 60, "30 recorded ticks")
+        pid = pids_of(out)["uav-uav4"]
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(3.0)  # 60 ticks at rate 2
+        os.kill(pid, signal.SIGCONT)
+        _out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert_nothing_left(pids_of(out))
+    rt = json.loads((out / "metrics.json").read_text())["realtime"]
+    assert rt["ticks"] == 300  # the run went on to t_max
+    me = rt["per_uav"]["uav4"]
+    assert me["coasted_ticks"] >= 30 and me["lagging_ticks"] >= 30, rt["per_uav"]
+    others = [v["coasted_ticks"] for u, v in rt["per_uav"].items() if u != "uav4"]
+    assert max(others) < me["coasted_ticks"], rt["per_uav"]
+    assert rt["stale_decisions"] > 0  # the peers dead-reckoned uav4 meanwhile
