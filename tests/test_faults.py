@@ -78,7 +78,7 @@ def test_kill_9_of_the_launcher_leaves_no_process_of_the_run(tmp_path: Path) -> 
         pids = pids_of(tmp_path)
         assert {"router", "recorder", "clock"} <= set(pids)
         os.kill(pids["launcher"], signal.SIGKILL)
-        proc.wait(10)
+        proc.communicate(timeout=10)
         wait_for(lambda: gone(pids), 5, "every process of the run to exit")
     assert recorded_ticks(tmp_path) >= 30  # the recording the recorder flushed reads back
 

@@ -29,11 +29,13 @@ def die_with_parent() -> int:
     return the parent's pid, for a poll. Raises ServiceError if the parent the launcher named in
     `PARENT_ENV` is already gone."""
     parent = os.getppid()
+    expected = os.environ.get(PARENT_ENV, "")
+    if expected.isdigit() and int(expected) != parent:
+        raise ServiceError(f"parent process {expected} is gone")
     if sys.platform == "linux":
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
-    expected = os.environ.get(PARENT_ENV, "")
-    if expected.isdigit() and int(expected) != os.getppid():
-        raise ServiceError(f"parent process {expected} is gone")
+        if os.getppid() != parent:  # it died before the request: the kernel will not signal us
+            raise ServiceError(f"parent process {parent} is gone")
     return parent
 
 

@@ -259,7 +259,7 @@ def _salvage(out: Path, args: argparse.Namespace) -> None:
     if not (out / LOG_FILE).is_file():
         return
     try:
-        finalize(out, plots=False)
+        finalize(out, plots=not args.no_plots)
     except (ValueError, OSError) as exc:
         print(f"zenswarm: note: could not rebuild outputs from the recording: {exc}", file=sys.stderr)
 
