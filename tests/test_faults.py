@@ -81,6 +81,15 @@ def test_kill_9_of_the_launcher_leaves_no_process_of_the_run(tmp_path: Path) -> 
         proc.communicate(timeout=10)
         wait_for(lambda: gone(pids), 5, "every process of the run to exit")
     assert recorded_ticks(tmp_path) >= 30  # the recording the recorder flushed reads back
+    report = subprocess.run(
+        [sys.executable, "-m", "zenswarm.cli", "report", str(tmp_path), "--no-plots"],
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert report.returncode == 0, report.stderr
+    assert read_trajectory(tmp_path / "trajectory.npz").steps >= 30
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
