@@ -4,7 +4,8 @@
 * SIGTERM or SIGINT while the launcher is still starting its children stops those started and
   exits 143 or 130;
 * a router stopped (SIGSTOP) beyond zenoh's lease is named as the router;
-* a clock that dies makes standalone UAVs exit with a one-line error after a timeout;
+* a clock that dies, or a router, makes standalone UAVs exit with a one-line error naming it after a
+  timeout;
 * a UAV stopped for a few seconds: a lockstep run waits and still equals the engine bit for bit;
   a realtime run goes on and the UAV's coasted and lagging ticks show in metrics.json.
 
@@ -179,6 +180,54 @@ def test_standalone_uavs_exit_with_one_line_when_the_clock_dies(router: str, tmp
             lines[0],
         ), err
     assert 5.0 <= waited < 15.0
+
+
+def test_a_standalone_uav_that_loses_its_router_says_so_not_that_the_clock_is_gone(tmp_path: Path) -> None:
+    from tests.conftest import free_endpoint, wait_accepting
+
+    endpoint = free_endpoint()
+    router = subprocess.Popen(
+        [sys.executable, "-m", "zenswarm.router", "--listen", endpoint],
+        env=child_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    scenario = ROOT / "scenarios" / "t1.toml"
+    common = ["--scenario", str(scenario), "--run-id", "routerless", "--connect", endpoint]
+    procs: list[subprocess.Popen[str]] = []
+    try:
+        wait_accepting(endpoint, router)
+        procs = [
+            subprocess.Popen(
+                [sys.executable, "-m", module, *common, *args],
+                env=child_env(),
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.PIPE if module == "zenswarm.agents" else subprocess.DEVNULL,
+                text=True,
+            )
+            for module, args in [
+                ("zenswarm.sim_clock", ["--mode", "realtime", "--rate", "1"]),
+                *[("zenswarm.agents", ["--uav-id", u]) for u in load_scenario(scenario).ids],
+            ]
+        ]
+        time.sleep(8.0)  # joined and flying
+        assert all(p.poll() is None for p in procs)
+        router.kill()
+        router.wait()
+        errs = [p.communicate(timeout=30)[1] for p in procs[1:]]
+    finally:
+        for p in [*procs, router]:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    for p, err in zip(procs[1:], errs, strict=True):
+        assert p.returncode == 1, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1, err
+        assert re.fullmatch(
+            rf"uav \w+: error: lost the router at {re.escape(endpoint)} for 5 s at tick \d+; stopping",
+            lines[0],
+        ), err
 
 
 def test_a_uav_stopped_for_seconds_in_lockstep_delays_the_run_which_still_equals_the_engine(
