@@ -1,15 +1,15 @@
 """The UAV process: an asyncio shell around `agents.logic.UavLogic`.
 
-Lifecycle: open a client session → subscribe to the run's keys → declare the liveliness token
-`alive/uav/{id}` → publish `Joined` → on the clock's `Start` publish the tick-0 state → for every
-`Tick(k+1)`: wait (bounded) for the tick-k snapshot, decide, publish the tick-(k+1) state, or
-publish `Left` and exit when our swarm arrived. Exits on `Stop`, SIGTERM/SIGINT, or (with
-`--watch-parent`) when the launcher that started it is gone; and with a one-line error (exit 1)
-`CLOCK_GONE_TIMEOUT_S` after the clock's liveliness token vanished (it died, or stopped for longer
-than zenoh's lease), or after the session lost the router for as long, or after
-`SILENCE_TIMEOUT_S` without any message. Realtime: every
-`STATS_EVERY` ticks it publishes its health counters (`UavStats`); in both modes a final
-`UavStats` precedes `Left` or the exit on `Stop` (the recorder's sign that no state follows).
+Lifecycle: open a client session → refuse to go on if a UAV of this id is already live in the run
+(exit 2) → subscribe to the run's keys → declare the liveliness token `alive/uav/{id}` → publish
+`Joined` → on the clock's `Start` publish the tick-0 state → for every `Tick(k+1)`: wait (bounded)
+for the tick-k snapshot, decide, publish the tick-(k+1) state, or publish `Left` and exit when our
+swarm arrived. Exits on `Stop`, SIGTERM/SIGINT, or (with `--watch-parent`) when the launcher that
+started it is gone; and with a one-line error (exit 1) `CLOCK_GONE_TIMEOUT_S` after the clock's
+liveliness token vanished (it died, or stopped for longer than zenoh's lease), or after the session
+lost the router for as long, or after `SILENCE_TIMEOUT_S` without any message. Realtime: every
+`STATS_EVERY` ticks it publishes its health counters (`UavStats`); in both modes a final `UavStats`
+precedes `Left` or the exit on `Stop` (the recorder's sign that no state follows).
 
 One subscription covers the whole run (`zenswarm/v1/{run}/**`), so messages reach this process in
 the order the router forwarded them (a peer's tick-k state before the tick that follows it). It is
@@ -94,6 +94,7 @@ class UavProcess:
 
     async def run(self) -> Outcome:
         async with Bus(self.connect) as bus:
+            await bus.refuse_live_run(self.run_id, ("uav", self.me.id))
             # lazy: peer states only queue; the clock's tick (which follows them on the router's
             # link to us) or a control message wakes us, unless we are waiting for late states
             sub = bus.subscribe(

@@ -649,7 +649,10 @@ class RecorderConfig:
 async def record_run(cfg: RecorderConfig) -> int:
     """Record until the clock's `Stop`, then write the outputs; exit code 0. An existing log of
     this run is continued (`resumable`); a failed write ends the recording (`LogWriteError`, also
-    said on the bus as `Metrics.stopped`)."""
+    said on the bus as `Metrics.stopped`). Refuses a run that already has a live recorder
+    (`RunIdTaken`, exit 2) before it touches `out_dir`."""
+    async with Bus(cfg.connect) as bus:
+        await bus.refuse_live_run(cfg.run_id, ("recorder", RECORDER_ID))
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     path = cfg.out_dir / LOG_FILE
     resumed = resumable(path, header_of(cfg.scenario, cfg.run_id, cfg.mode))

@@ -1,7 +1,8 @@
 """The clock service: the asyncio shell around `sim_clock.clock`.
 
-It waits (bounded) until every UAV of the scenario (and, if asked, the recorder) holds a
-liveliness token, publishes `Start`, then drives the ticks:
+It refuses a run that already has a live clock (exit 2), waits (bounded) until every UAV of the
+scenario (and, if asked, the recorder) holds a liveliness token, publishes `Start`, then drives
+the ticks:
 
 * lockstep: `Tick(k+1)` as soon as every live UAV has published tick k or left;
 * realtime: `Tick(k+1)` every dt/rate wall seconds (monotonic schedule, no drift); UAVs that had
@@ -124,6 +125,8 @@ class ClockService:
         started = time.monotonic()
         cfg = self.cfg
         async with Bus(cfg.connect) as bus:
+            # first: a query made right after declaring the liveliness watcher found no tokens
+            await bus.refuse_live_run(cfg.run_id, ("clock", CLOCK_ID))
             sub = bus.subscribe(f"{keys.run_root(cfg.run_id)}/**", remote_only=True)
             alive = bus.watch_liveliness(keys.all_alive(cfg.run_id))
             bus.declare_token(keys.alive(cfg.run_id, "clock", CLOCK_ID))

@@ -27,8 +27,8 @@ from typing import Any, Generic, NamedTuple, Self, TypeVar
 
 import zenoh
 
-from zenswarm import broker_config
-from zenswarm.lifecycle import ServiceError
+from zenswarm import broker_config, keys
+from zenswarm.lifecycle import RunIdTaken, ServiceError, run_id_conflict
 
 T = TypeVar("T")
 OPEN_TIMEOUT_S = 10.0
@@ -482,6 +482,14 @@ class Bus:
         async with asyncio.timeout(timeout + 1.0):
             await done
         return sorted(found)
+
+    async def refuse_live_run(self, run_id: str, member: tuple[keys.Role, str] | None = None) -> None:
+        """Raise `RunIdTaken` if run `run_id` already has a live member that `member` (a joining
+        service's role and id; None: a launch, which tolerates none) conflicts with
+        (`zenswarm.lifecycle.run_id_conflict`)."""
+        problem = run_id_conflict(run_id, self.connect, await self.alive(keys.all_alive(run_id)), member)
+        if problem is not None:
+            raise RunIdTaken(problem)
 
     def _track(self, sub: Subscription[T]) -> Subscription[T]:
         self._closables.append(sub)

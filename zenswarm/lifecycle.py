@@ -6,7 +6,12 @@ and with `watch_parent` it also stops when the process that started it has died,
 launcher leaves no orphans: on Linux the kernel sends it SIGTERM at once (`die_with_parent`,
 prctl PR_SET_PDEATHSIG), elsewhere a poll of the parent's pid notices within `PARENT_POLL_S`. A
 `ServiceError` or a `BusError` (router unreachable, session lost) is printed as one line and gives
-exit code 1.
+exit code 1 (`RunIdTaken`: 2).
+
+`run_id_conflict` decides whether a process may join a run, given the liveliness tokens already
+live under its run id: a launch starts a run only if it has no live member at all; a standalone
+service joins one unless its own role and id are taken (a UAV may join a run whose clock is up;
+a second clock, a second recorder or a second UAV of one id may not).
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import ctypes
 import os
 import signal
 import sys
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Sequence
 
 PARENT_POLL_S = 0.5
 PARENT_ENV = "ZENSWARM_PARENT_PID"
@@ -37,10 +42,40 @@ def die_with_parent() -> int:
         if os.getppid() != parent:  # it died before the request: the kernel will not signal us
             raise ServiceError(f"parent process {parent} is gone")
     return parent
+_UNIQUE_ROLES = ("clock", "recorder")
+"""Roles of which a run has one member whatever its id."""
 
 
 class ServiceError(RuntimeError):
-    """The service cannot go on; the message says why (printed, exit code 1)."""
+    """The service cannot go on; the message says why (printed, exit code `exit_code`)."""
+
+    exit_code = 1
+
+
+class RunIdTaken(ServiceError):
+    """The run id (or this member's place in it) is already live on the router: bad input."""
+
+    exit_code = 2
+
+
+def run_id_conflict(
+    run_id: str, endpoint: str, alive: Sequence[str], member: tuple[str, str] | None = None
+) -> str | None:
+    """Why joining run `run_id` is refused, or None. `alive`: the keys of its live liveliness
+    tokens (`.../alive/{role}/{id}`); `member`: the (role, id) of a joining service, None for a
+    launch (which refuses any live member)."""
+    members = sorted("/".join(k.rsplit("/", 2)[-2:]) for k in alive)
+    if member is None:
+        taken = members
+    else:
+        role, member_id = member
+        unique = role in _UNIQUE_ROLES
+        taken = [m for m in members if m == f"{role}/{member_id}" or (unique and m.startswith(f"{role}/"))]
+    if not taken:
+        return None
+    shown = ", ".join(taken[:5]) + (", …" if len(taken) > 5 else "")
+    n = len(taken)
+    return f"run id {run_id} is already live on {endpoint}: {n} member{'s' * (n != 1)} ({shown})"
 
 
 async def run_service(name: str, body: Callable[[], Awaitable[int]], *, watch_parent: bool = False) -> int:
@@ -69,7 +104,7 @@ async def run_service(name: str, body: Callable[[], Awaitable[int]], *, watch_pa
             return await body()
         except ServiceError as exc:  # a BusError too (outside the task group it would come wrapped)
             failures.append(str(exc))
-            return 1
+            return exc.exit_code
 
     async def orphan_guard(task: asyncio.Task[int]) -> None:
         while os.getppid() == parent:

@@ -6,6 +6,7 @@ recording states.log, logs/ and pids.json). On a crash of any part, Ctrl-C or SI
 it is still starting them) it stops every process it started and exits non-zero, naming what
 failed: the router first when it is gone, stopped or unreachable (the others fail because of it),
 then a stopped part, then the part that exited, then a UAV the clock lost. Recorded data is kept.
+With --connect it first refuses (exit 2) a run id that already has a live member on that router.
 Every child dies with the launcher (`--watch-parent`). A realtime run that did not keep up
 (metrics.json `realtime.overloaded`) prints a warning, and with --strict exits 3.
 """
@@ -25,6 +26,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, get_args
 
 from zenswarm.launch.supervisor import Binding, Child, Supervisor, binding_cpus, usable_cpus
+from zenswarm.lifecycle import ServiceError
 from zenswarm.scenario import Scenario
 
 if TYPE_CHECKING:
@@ -167,11 +169,31 @@ def run(args: argparse.Namespace) -> int:
     except keys.KeyChunkError as exc:
         print(f"zenswarm: error: {exc}", file=sys.stderr)
         return 2
+    if args.connect:  # (a router we start has no member of any run)
+        refused = asyncio.run(_refuse_live_run(args.connect, run_id))
+        if refused is not None:
+            print(f"zenswarm: error: {refused}", file=sys.stderr)
+            return refused.exit_code
     out = args.out or Path("runs") / scenario.name
     if not prepare_out(out):
         return 2
     (out / "states.log").unlink(missing_ok=True)
     return asyncio.run(_launch(args, scenario, run_id, out))
+
+
+async def _refuse_live_run(endpoint: str, run_id: str) -> ServiceError | None:
+    """Why run `run_id` cannot start on the router at `endpoint`: it has live members
+    (`RunIdTaken`, exit 2) or the router does not answer (`BusError`, exit 1); None if it can.
+    Runs before any child starts, and its session is closed by then."""
+    from zenswarm.bus import Bus, BusError
+    from zenswarm.lifecycle import RunIdTaken
+
+    try:
+        async with Bus(endpoint) as bus:
+            await bus.refuse_live_run(run_id)
+    except (RunIdTaken, BusError) as exc:
+        return exc
+    return None
 
 
 async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path) -> int:
