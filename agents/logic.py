@@ -45,6 +45,9 @@ from zenswarm.scenario import Uav
 
 PRUNE_EVERY = 16
 """Ticks between prunes of the neighbour table (amortises its cost; answers are unaffected)."""
+MAX_ORDERS = 256
+"""Cached canonical orders (one per distinct arrival order of a snapshot's senders); beyond this
+the cache starts over, so a realtime run whose late peers vary tick by tick does not grow it."""
 
 
 class NeighbourTable:
@@ -285,6 +288,8 @@ class UavLogic:
         senders = tuple(s.sender for s in states)
         cached = self._order.get(senders)
         if cached is None:  # the membership rarely changes: sort once per distinct set
+            if len(self._order) >= MAX_ORDERS:
+                self._order.clear()
             order = canonical_order(list(senders))
             cached = self._order[senders] = (order, order.index(len(states) - 1))  # we come last
         order, row = cached

@@ -39,6 +39,9 @@ from zenswarm.trajectory import Trajectory
 
 _Members = tuple[list[int], list[str], I64, I64]
 """Per distinct (ids, labels) of an update: canonical order, ordered ids, label codes, slots."""
+MAX_MEMBERSHIPS = 256
+"""Cached memberships; beyond this the cache starts over (a realtime run whose missing states
+vary tick by tick must not grow it with the ticks)."""
 
 
 class RunningMetrics:
@@ -48,7 +51,8 @@ class RunningMetrics:
     missing from a tick is treated as a NaN row of a `Trajectory`: turns are only formed between
     consecutive ticks, path segments between a UAV's consecutive samples (the chord across a gap).
     Targets (per UAV id, m) are needed for the path overhead.
-    Cost per tick is O(M²) for M present UAVs; memory is O(number of UAVs seen).
+    Cost per tick is O(M²) for M present UAVs; memory is O(number of UAVs seen), whatever the
+    number of ticks.
     """
 
     def __init__(
@@ -140,6 +144,8 @@ class RunningMetrics:
         member = (tuple(ids), tuple(swarm))
         cached = self._members.get(member)
         if cached is None:  # the membership changes rarely: order and code it once per distinct set
+            if len(self._members) >= MAX_MEMBERSHIPS:
+                self._members.clear()
             order = canonical_order(list(ids))
             ordered = [ids[k] for k in order]
             labels = [swarm[k] for k in order]

@@ -174,7 +174,8 @@ class ClockService:
             async with asyncio.timeout(JOIN_TIMEOUT_S):
                 while not need <= present:
                     ev = await alive.next(JOIN_TIMEOUT_S)
-                    (present.add if ev.alive else present.discard)(ev.key)
+                    if ev.key in need:  # (tokens of anyone else do not grow the set)
+                        (present.add if ev.alive else present.discard)(ev.key)
         except TimeoutError:
             missing = sorted(k.rsplit("/", 2)[-2] + "/" + k.rsplit("/", 1)[-1] for k in need - present)
             raise ClockError(f"not joined after {JOIN_TIMEOUT_S:.0f} s: {', '.join(missing)}") from None
@@ -191,8 +192,8 @@ class ClockService:
 
     async def _on_presence(self, bus: Bus, ev: Presence) -> None:
         parts = ev.key.rsplit("/", 2)
-        if ev.alive or parts[-2] != "uav":
-            return
+        if ev.alive or parts[-2] != "uav" or parts[-1] not in self.machine.live:
+            return  # (a token of no live UAV costs no grace wait: the watcher handles them in turn)
         uav_id = parts[-1]
         # a UAV that left closes its session right after publishing `Left`; the token's removal
         # travels as a declaration and can overtake that message, so give it a moment to arrive

@@ -288,3 +288,15 @@ def test_memory_is_bounded_whatever_arrives() -> None:
         assert inbox.accept(keys.tick(RUN), encode(tick(k))) is not None
         assert inbox.accept(skey(), encode(state("uav1", k))) is not None
     assert len(inbox._seen["uav1"]) <= PAST_TICKS["lockstep"] + FUTURE_TICKS + 1
+
+
+def test_long_forged_keys_are_judged_but_never_cached() -> None:
+    """10,000 distinct 4 KB keys would have cached 40 MB of key text."""
+    inbox = Inbox(RUN, ROSTER)
+    payload = encode(state("uav1", 0))
+    for n in range(12_000):
+        assert inbox.accept(keys.state(RUN, "A" * 4000, f"uav{n}"), payload) is None
+    assert inbox.rejected["sender_mismatch"] == 12_000
+    assert sum(map(len, inbox._routes)) <= Inbox.MAX_ROUTES * Inbox.MAX_CACHED_KEY
+    assert inbox.accept(skey(), payload) is not None  # the run's own keys still are cached
+    assert skey() in inbox._routes

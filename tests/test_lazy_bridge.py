@@ -1,15 +1,19 @@
 """The lazy subscription's wake-up accounting, driven with an in-memory stand-in for zenoh's FIFO
-channel (the real-router behaviour is tested in test_distributed.py)."""
+channel, and the eager subscription's bound (the real-router behaviour is tested in
+test_distributed.py)."""
 
 from __future__ import annotations
 
 import asyncio
 import collections
+import threading
 from dataclasses import dataclass
 
+import pytest
 import zenoh
 
-from zenswarm.bus import _ChannelBridge
+from zenswarm import bus
+from zenswarm.bus import _Bridge, _ChannelBridge
 
 URGENT = "zenswarm/v1/r/clock/"
 
@@ -86,5 +90,32 @@ def test_a_sample_pulled_before_its_wake_up_ran_does_not_wake_twice() -> None:
         await asyncio.sleep(0.05)
         assert not ready.done()  # a state alone does not wake a lazy subscription
         ready.cancel()
+
+    asyncio.run(main())
+
+
+def test_a_full_eager_subscription_holds_the_callback_back_instead_of_growing(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(bus, "FIFO_CAPACITY", 4)
+
+    async def main() -> None:
+        bridge: _Bridge[int] = _Bridge(asyncio.get_running_loop())
+        flood = threading.Thread(target=lambda: [bridge.push(n) for n in range(10)])
+        flood.start()
+        await asyncio.to_thread(flood.join, 0.3)
+        assert flood.is_alive()  # the zenoh thread waits: nothing beyond the capacity is held
+        assert bridge.drain() == [0, 1, 2, 3]
+        got = []
+        while len(got) < 6:
+            got += [await bridge.get(), *bridge.drain()]
+        await asyncio.to_thread(flood.join, 5.0)
+        assert not flood.is_alive() and got == [4, 5, 6, 7, 8, 9]
+        bridge.push(10)
+        bridge.close()  # a closed subscription never holds the thread back
+        blocked = threading.Thread(target=lambda: [bridge.push(n) for n in range(10)])
+        blocked.start()
+        await asyncio.to_thread(blocked.join, 5.0)
+        assert not blocked.is_alive()
 
     asyncio.run(main())

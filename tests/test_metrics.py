@@ -307,3 +307,21 @@ def test_separation_equals_an_independent_oracle_in_any_blocking():
         assert sep.penalty == pytest.approx(((d0 - d_inter[below]) / d0).sum(), rel=1e-12)
         assert sep.intra_violations == below_intra.sum()
         assert sep.intra_penalty == pytest.approx(((d0 - d_intra[below_intra]) / d0).sum(), rel=1e-12)
+
+
+def test_running_metrics_memory_does_not_grow_with_the_memberships_of_the_ticks() -> None:
+    """A realtime recording whose missing states vary tick by tick: 1,000 distinct memberships."""
+    from zenswarm.analysis.running_metrics import MAX_MEMBERSHIPS
+
+    rng = np.random.default_rng(0)
+    ids = [f"uav{n}" for n in range(12)]
+    rm = RunningMetrics(Params(), labels=["A", "B"])
+    seen = set()
+    for k in range(1000):
+        present = [u for u in ids if rng.random() < 0.7]
+        seen.add(tuple(present))
+        pos = np.array([[100.0 * n, 0.0, 10.0 + 0.1 * k] for n in range(len(present))])
+        rm.update(0.1 * k, present, ["A" if int(u[3:]) < 6 else "B" for u in present], pos, pos * 0 + 5.0)
+    assert len(seen) > MAX_MEMBERSHIPS
+    assert len(rm._members) <= MAX_MEMBERSHIPS
+    assert rm.snapshot()["n_uavs"] == len(ids)

@@ -4,7 +4,8 @@
 `broker_config/client.json5`, endpoint given at run time). Zenoh has no asyncio API, so each
 subscription bridges zenoh's callback thread into the event loop with a deque and a coalesced
 wake-up (append, then test for "was empty", then `call_soon_threadsafe`): one wake per burst,
-not per message. Callbacks only append; they never call zenoh or block.
+not per message. Callbacks only append; they never call zenoh, and block only while the
+subscription holds `FIFO_CAPACITY` samples (back-pressure, as the lazy subscriptions' channel).
 
 Foreign types stop here: subscribers yield `Sample(key, payload: bytes)` and liveliness
 subscribers yield `Presence(key, alive)`; waiting on a subscription that has closed raises
@@ -22,6 +23,7 @@ import json
 import os
 import signal
 import threading
+import time
 from types import TracebackType
 from typing import Any, Generic, NamedTuple, Self, TypeVar
 
@@ -36,7 +38,10 @@ CLOSE_LINGER_S = 0.2
 """On a clean exit, how long a session that published stays open before it closes (so the last
 batched puts go out)."""
 FIFO_CAPACITY = 1 << 16
-"""Samples a lazy subscription holds before zenoh's RX thread waits for the consumer (back-pressure)."""
+"""Samples a subscription holds before zenoh's RX thread waits for the consumer (back-pressure):
+however fast a flood arrives, what waits in this process is bounded."""
+PUSH_WAIT_S = 0.001
+"""How often a callback blocked on a full subscription looks again."""
 
 
 class Sample(NamedTuple):
@@ -86,6 +91,8 @@ class _Bridge(Generic[T]):
         self.closed = False
 
     def push(self, item: T) -> None:  # zenoh thread
+        while len(self._items) >= FIFO_CAPACITY and not self.closed:  # as a full FIFO channel does
+            time.sleep(PUSH_WAIT_S)
         self._items.append(item)
         if len(self._items) == 1:  # append-then-test: testing before appending can lose a wake-up
             self._wake()
@@ -298,10 +305,10 @@ class Subscription(Generic[T]):
         return self._bridge.drain()
 
     def close(self) -> None:
+        self._bridge.close()  # first: it releases a callback waiting on a full subscription
         entities, self._entities = self._entities, []
         for entity in entities:
             entity.undeclare()
-        self._bridge.close()
 
     async def __aenter__(self) -> Self:
         return self

@@ -267,10 +267,13 @@ class Inbox:
       outside the scenario or of another dt, a `Tick` of another mode or with more states than UAVs.
 
     Memory is bounded whatever arrives: per roster member a window of accepted ticks, and the
-    key-verdict cache is capped."""
+    key-verdict cache is capped in entries and key length."""
 
     MAX_ROUTES: Final = 10_000
     """Cached key verdicts; beyond this (a flood of distinct forged keys) keys are parsed anew."""
+    MAX_CACHED_KEY: Final = 256
+    """Longest key whose verdict is cached (a run's own keys are shorter: three chunks of at most
+    64 characters under the root), so the cache holds at most MAX_ROUTES × this many characters."""
 
     def __init__(self, run_id: str, roster: Roster | None = None) -> None:
         self.run_id = run_id
@@ -345,7 +348,7 @@ class Inbox:
                 allowed, reject = None, "wrong_role"
             swarm = keys.last_chunks(key, 2)[0] if kind == "state" else None
             route = _Route(allowed, reject, sender, swarm)
-            if len(self._routes) < self.MAX_ROUTES:
+            if len(self._routes) < self.MAX_ROUTES and len(key) <= self.MAX_CACHED_KEY:
                 self._routes[key] = route
         return route
 

@@ -348,7 +348,8 @@ async def _supervise(
             with tqdm(total=total, unit="tick", disable=None, leave=False, desc="joining") as bar:
                 while True:
                     for ev in alive.pending():
-                        (present.add if ev.alive else present.discard)(ev.key.rsplit("/", 1)[-1])
+                        if (uav_id := ev.key.rsplit("/", 1)[-1]) in uavs:  # (not any token's id)
+                            (present.add if ev.alive else present.discard)(uav_id)
                     for sample in [s for sub in subs for s in sub.pending()]:
                         msg = inbox.accept(sample.key, sample.payload)
                         match msg:
