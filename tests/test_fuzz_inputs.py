@@ -1,9 +1,9 @@
 """File fuzzing of every input loader: scenario, `--params` and sweep files.
 
-Thousands of files mutated from the shipped ones with a seeded RNG (byte flips, truncations,
-values replaced by NaN, inf, -1, 1e308, huge strings, wrong types, deleted and doubled lines):
-each load succeeds or raises the loader's own error with a one-line message; nothing else
-escapes and nothing hangs (a per-case timer).
+Thousands of files of each (4,000 scenario, 3,000 params and 2,000 sweep files) mutated from the
+shipped ones with a seeded RNG (byte flips, truncations, values replaced by NaN, inf, -1, 1e308,
+huge strings, wrong types, deleted and doubled lines): each load succeeds or raises the loader's
+own error with a one-line message; nothing else escapes and nothing hangs (a per-case timer).
 """
 
 from __future__ import annotations
@@ -189,13 +189,15 @@ def test_fuzz_params_files(tmp_path: Path, rng: random.Random) -> None:
 
 
 def test_fuzz_sweep_files(tmp_path: Path, rng: random.Random) -> None:
-    # the shipped sweeps, their scenario paths made absolute (the mutants live in tmp_path), and
-    # the example's battery cut to 2 encounters so that a case loads in milliseconds
+    # the shipped sweeps, their scenario paths made absolute (the mutants live in tmp_path) and
+    # their batteries cut to 1 encounter; and each of them once more on the small t1 alone, so
+    # that most cases load in milliseconds (a case expands every scene of its plan)
     seeds = []
     for raw in _shipped("scenarios/sweeps/*.toml"):
-        text = raw.decode().replace('"../', f'"{ROOT}/scenarios/')
-        seeds.append(re.sub(r"count = \d+", "count = 2", text).encode())
+        text = re.sub(r"count = \d+", "count = 1", raw.decode().replace('"../', f'"{ROOT}/scenarios/'))
+        seeds.append(text.encode())
+        seeds += [text.replace(f"{ROOT}/scenarios/paper-?.toml", f"{ROOT}/scenarios/t1.toml").encode()] * 3
     start = time.perf_counter()
-    outcomes = fuzz(load_sweep, SweepError, seeds, 600, tmp_path, rng)
+    outcomes = fuzz(load_sweep, SweepError, seeds, 2000, tmp_path, rng)
     print(f"sweep files: {dict(outcomes)} in {time.perf_counter() - start:.1f} s")
     assert outcomes["error"] > 0 and outcomes["ok"] > 0
