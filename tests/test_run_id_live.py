@@ -30,13 +30,13 @@ def test_a_launch_refuses_any_live_member_and_a_service_only_its_own_place() -> 
     )
     assert run_id_conflict("R", "tcp/h:1", live, ("uav", "uav2")) is None  # joining a live clock
     assert run_id_conflict("R", "tcp/h:1", live, ("recorder", "recorder")) is None
-    assert run_id_conflict("R", "tcp/h:1", live, ("uav", "a1")) == (
+    assert run_id_conflict("R", "tcp/h:1", live, ("uav", "uav1")) == (
         "run id R is already live on tcp/h:1: 1 member (uav/uav1)"
     )
     assert run_id_conflict("R", "tcp/h:1", live, ("clock", "clock2")) is not None  # one clock per run
     many = [f"{ALIVE}/uav/uav{n}" for n in range(7)]
     assert run_id_conflict("R", "e", many, None) == (
-        "run id R is already live on e: 7 members (uav/uav0, uav/a1, uav/b2, uav/uav3, uav/uav4, …)"
+        "run id R is already live on e: 7 members (uav/uav0, uav/uav1, uav/uav2, uav/uav3, uav/uav4, …)"
     )
 
 

@@ -42,6 +42,9 @@ FIFO_CAPACITY = 1 << 16
 however fast a flood arrives, what waits in this process is bounded."""
 PUSH_WAIT_S = 0.001
 """How often a callback blocked on a full subscription looks again."""
+RUN_CHECK_PATIENCE_S = 2.0
+RUN_CHECK_RETRY_S = 0.25
+"""`Bus.refuse_live_run`: how long a conflicting member may take to vanish, how often to look."""
 
 
 class Sample(NamedTuple):
@@ -493,10 +496,17 @@ class Bus:
     async def refuse_live_run(self, run_id: str, member: tuple[keys.Role, str] | None = None) -> None:
         """Raise `RunIdTaken` if run `run_id` already has a live member that `member` (a joining
         service's role and id; None: a launch, which tolerates none) conflicts with
-        (`zenswarm.lifecycle.run_id_conflict`)."""
-        problem = run_id_conflict(run_id, self.connect, await self.alive(keys.all_alive(run_id)), member)
-        if problem is not None:
-            raise RunIdTaken(problem)
+        (`zenswarm.lifecycle.run_id_conflict`), still after `RUN_CHECK_PATIENCE_S` (the token of a
+        killed predecessor vanishes once the router sees its link close: a restart is no conflict)."""
+        deadline = asyncio.get_running_loop().time() + RUN_CHECK_PATIENCE_S
+        while True:
+            alive = await self.alive(keys.all_alive(run_id))
+            problem = run_id_conflict(run_id, self.connect, alive, member)
+            if problem is None:
+                return
+            if asyncio.get_running_loop().time() >= deadline:
+                raise RunIdTaken(problem)
+            await asyncio.sleep(RUN_CHECK_RETRY_S)
 
     def _track(self, sub: Subscription[T]) -> Subscription[T]:
         self._closables.append(sub)
