@@ -1,6 +1,7 @@
 """Hostile traffic on the bus: during a lockstep launch (real router on a free loopback port, real
-processes) a fuzzer process publishes more than 10,000 random and mutated payloads on the run's
-state, tick and control keys. Nothing crashes, the trajectory is `zenswarm simulate`'s bit for
+processes) a fuzzer process publishes 12,860 random and mutated payloads on the run's state,
+tick and control keys (100 of them on another run's keys, which reach none of this run's
+processes). Nothing crashes, the trajectory is `zenswarm simulate`'s bit for
 bit, the recorder's `rejected` counts account for the flood, and the UAVs' memory stays bounded.
 
 What the counts can say: every payload of the flood is built to be rejected (a mutation that a
@@ -8,7 +9,7 @@ receiver could accept, such as a bit flip that turns a state's tick into a later
 is not sent). For most of them the reason does not depend on when they reach the recorder
 (malformed, schema_version, wrong_run, wrong_type, sender_mismatch, nonfinite, unknown_sender,
 wrong_member, wrong_role, unknown_key, tick_past below 0, tick_future beyond the run, tick_window,
-a second Start); per reason the recorder counts at least those. The rest (replayed states, bit
+bad_tick, a second Start); per reason the recorder counts at least those. The rest (replayed states, bit
 flips, too fast or jumping states near the current tick) are dropped as duplicate, tick_past,
 tick_future, too_fast, jump or anything a flipped bit makes them, depending on the recorder's
 current tick when they arrive: they are counted only in the total, which is exact (a clean run
@@ -85,7 +86,7 @@ FLOOD: dict[str, int] = {
     "implausible": 400,
     "other_run": 100,
 }
-"""Payloads per kind (13,860 in all; the builders are `_Fuzzer.<kind>`), sent in four rounds:
+"""Payloads per kind (12,860 in all; the builders are `_Fuzzer.<kind>`), sent in four rounds:
 half of the small ones, the other half, then half of the huge ones (1 MiB each, 10 ms apart),
 the other half."""
 HUGE_PACE_S = 0.01
@@ -93,7 +94,7 @@ MAX_REPEAT_KB = 8 * 1024
 """A UAV's resident memory after the second round of huge payloads over after the first. The
 first raises the high-water mark of its buffers (zenoh's and the allocator's: 20-45 MiB); the
 second, 30 MiB more of them, must fit in what is there (a process that kept them would grow by
-30 MiB). Retention of the small payloads (13,800 × ~150 bytes), or of a few hundred bytes per
+30 MiB). Retention of the small payloads (12,800 × ~150 bytes), or of a few hundred bytes per
 distinct key, is below what RSS can tell from zenoh's own bookkeeping (a bare client grows by
 ~1.4 MiB per 3,000 new keys): the per-sender, per-key and per-tick tables are bounded by
 construction and tested directly (tests/test_inbox_rules.py and the like)."""
