@@ -42,6 +42,8 @@ def die_with_parent() -> int:
         if os.getppid() != parent:  # it died before the request: the kernel will not signal us
             raise ServiceError(f"parent process {parent} is gone")
     return parent
+
+
 _UNIQUE_ROLES = ("clock", "recorder")
 """Roles of which a run has one member whatever its id."""
 
