@@ -63,8 +63,10 @@ pytestmark = pytest.mark.zenoh
 LAUNCH_ARGS = ("--mode", "lockstep", "--no-plots")
 """Every flag of the fuzzed launch (with authentication on by default, `--insecure` goes here:
 the fuzzer is a plain client that the router's ACL would otherwise keep off most keys)."""
-T_MAX_S = 300.0
-"""The run of t1 (two swarms head-on, one UAV each) until both arrive at 154 s: 1,542 ticks."""
+T_MAX_S = 400.0
+"""The fuzzed run: t1 (two swarms head-on, one UAV each) with end points 800 m farther out, until
+both arrive at 314 s: 3,142 ticks, long enough for the flood on a loaded host (t1 itself, 1,542
+ticks, once ended before the recorder had counted all of it)."""
 FLOOD: dict[str, int] = {
     "random_bytes": 2000,
     "truncated": 1000,
@@ -100,6 +102,14 @@ distinct key, is below what RSS can tell from zenoh's own bookkeeping (a bare cl
 construction and tested directly (tests/test_inbox_rules.py and the like)."""
 MAX_GROWTH_KB = 96 * 1024
 """... and after the whole flood over before it."""
+
+
+def fuzz_scenario(folder: Path) -> Path:
+    """The fuzzed run's scenario file, in `folder`."""
+    path = with_t_max(ROOT / "scenarios" / "t1.toml", T_MAX_S, folder)
+    text = path.read_text().replace("[800.0, 0.0, 0.0]", "[1600.0, 0.0, 0.0]")
+    path.write_text(text.replace("[-400.0, 0.0, 0.0]", "[-1200.0, 0.0, 0.0]"))
+    return path
 
 
 def launch_command(scenario: Path, out: Path, *extra: str) -> list[str]:
@@ -445,7 +455,7 @@ async def fuzz(endpoint: str, run_id: str, scenario: Path, out: Path, report: Pa
 def test_a_flood_of_hostile_payloads_changes_nothing_is_counted_and_costs_no_memory(
     tmp_path: Path, router: str
 ) -> None:
-    scenario = with_t_max(ROOT / "scenarios" / "t1.toml", T_MAX_S, tmp_path)
+    scenario = fuzz_scenario(tmp_path)
     out, report, run_id = tmp_path / "run", tmp_path / "fuzz.json", "fuzzed"
     fuzzer = subprocess.Popen(
         [sys.executable, "-m", "tests.test_bus_fuzz", router, run_id, str(scenario), str(out), str(report)],
