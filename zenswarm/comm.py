@@ -177,10 +177,11 @@ def _as_u64(x: int | I64) -> U64:
     return np.atleast_1d(np.asarray(x, dtype=np.int64)).astype(np.uint64)
 
 
-def message_keys(seed: int, sender: I64, receiver: I64, tick: I64) -> U64:
+def message_keys(seed: int | I64, sender: I64, receiver: I64, tick: I64) -> U64:
     """The hash of each message's keys, mix(mix(mix(mix(seed) ^ sender) ^ receiver) ^ tick)
-    (the key arrays broadcast together); its streams are drawn from it by `stream_uniforms`."""
-    z = _mix(np.array([seed % 2**64], dtype=np.uint64))
+    (the key arrays broadcast together; `seed` one per message or one for all, 0 ≤ seed < 2⁶³);
+    its streams are drawn from it by `stream_uniforms`."""
+    z = _mix(_as_u64(seed))
     z = _mix(z ^ _as_u64(sender))
     z = _mix(z ^ _as_u64(receiver))
     return _mix(z ^ _as_u64(tick))
@@ -188,27 +189,33 @@ def message_keys(seed: int, sender: I64, receiver: I64, tick: I64) -> U64:
 
 def stream_uniforms(keys: U64, stream: int) -> F64:
     """Uniforms in [0, 1), one per message: the top 53 bits of mix(keys ^ stream), times 2⁻⁵³."""
-    z = _mix(keys ^ _as_u64(stream))
+    return _uniform_streams(keys, np.array([stream], dtype=np.uint64))[:, 0]
+
+
+def _uniform_streams(keys: U64, streams: U64) -> F64:
+    """(M, S) uniforms: message m's uniform of each stream s, as `stream_uniforms` draws them."""
+    z = _mix(keys[:, None] ^ streams[None, :])
     out: F64 = (z >> _S11).astype(np.float64) * _U53
     return out
 
 
-def uniforms(seed: int, sender: I64, receiver: I64, tick: I64, stream: int) -> F64:
+def uniforms(seed: int | I64, sender: I64, receiver: I64, tick: I64, stream: int) -> F64:
     """Uniforms in [0, 1), one per message of keys (seed, sender, receiver, tick) and `stream`."""
     return stream_uniforms(message_keys(seed, sender, receiver, tick), stream)
 
 
-def stream_gaussians(keys: U64, first_stream: int) -> F64:
-    """Standard Gaussians, one per message: Irwin–Hall, Σ of the uniforms of streams first_stream …
-    first_stream + 11, added in stream order, minus 6."""
-    total = stream_uniforms(keys, first_stream)
-    for term in range(1, IRWIN_HALL_TERMS):
-        total = total + stream_uniforms(keys, first_stream + term)
+def stream_gaussians(keys: U64, first_stream: int, components: int = 1) -> F64:
+    """Standard Gaussians, one per message (or (M, `components`), component c from the streams
+    first_stream + 12c …): Irwin–Hall, Σ of the uniforms of streams first_stream … first_stream + 11,
+    added in stream order (a sequential accumulate), minus 6."""
+    streams = np.arange(first_stream, first_stream + IRWIN_HALL_TERMS * components, dtype=np.uint64)
+    u = _uniform_streams(keys, streams).reshape(len(keys), components, IRWIN_HALL_TERMS)
+    total = np.add.accumulate(u, axis=2)[:, :, -1]
     out: F64 = total - 6.0
-    return out
+    return out[:, 0] if components == 1 else out
 
 
-def gaussians(seed: int, sender: I64, receiver: I64, tick: I64, first_stream: int) -> F64:
+def gaussians(seed: int | I64, sender: I64, receiver: I64, tick: I64, first_stream: int) -> F64:
     """Standard Gaussians, one per message of keys (seed, sender, receiver, tick) (`stream_gaussians`)."""
     return stream_gaussians(message_keys(seed, sender, receiver, tick), first_stream)
 
@@ -249,7 +256,7 @@ def loss_probability(comm: CommParams, d: F64) -> F64:
 
 def transmit(
     comm: CommParams,
-    seed: int,
+    seed: int | I64,
     dt: float,
     sender: I64,
     receiver: I64,
@@ -291,10 +298,7 @@ def _noisy(x: F64, sigma: float, keys: U64, first: int) -> F64:
     """x (M, 3) plus σ·z per component (z standard Gaussian, streams first + 12c …); x if σ = 0."""
     if sigma == 0:
         return np.array(x, dtype=np.float64, copy=True).reshape(-1, 3)
-    out = np.empty((len(x), 3))
-    for c in range(3):
-        z = stream_gaussians(keys, first + IRWIN_HALL_TERMS * c)
-        out[:, c] = x[:, c] + sigma * z
+    out: F64 = x + sigma * stream_gaussians(keys, first, components=3)
     return out
 
 

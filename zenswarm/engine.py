@@ -26,7 +26,7 @@ from zenswarm.model import F64, I64, Bool, Fleet, decide, dense_pairs
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
-from zenswarm.views import Blocks, CommViews
+from zenswarm.views import Blocks, CommViews, arrivals
 
 Neighbours = Literal["auto", "dense", "kdtree"]
 DENSE_MAX_N = 64
@@ -104,7 +104,7 @@ class Engine:
         self._views: CommViews | None = None
         self._blocks: Blocks | None = None
         if not scenario.comm.perfect:
-            self._views = CommViews(scenario.comm, scenario.comm_seed, self.params.dt, n)
+            self._views = CommViews(scenario.comm, [scenario.comm_seed], self.params.dt, [n])
             self._views.exchange(0, self.pos, self.vel, self.active)
             self._blocks = self._views.blocks(0, self.pos, self.vel, self.active)
 
@@ -202,28 +202,21 @@ class Engine:
         self._blocks = self._arrive_in_views(views.blocks(k, self.pos, self.vel, self.active))
 
     def _arrive_in_views(self, blocks: Blocks) -> Blocks:
-        """Each UAV's arrival test on its own view (as `zenswarm.agents.logic.UavLogic.step`): a
-        UAV whose swarm arrived in its view leaves; arrived peers leave its view for good. Returns
-        the views the next decisions use."""
+        """Each UAV's arrival test on its own view (`zenswarm.views.arrivals`): a UAV whose swarm
+        arrived in its view leaves; arrived peers leave its view for good. Returns the views the
+        next decisions use."""
         assert self._views is not None
-        f, p = self.fleet, self.params
-        uav = blocks.uav
-        fleet = Fleet(blocks.pos, blocks.vel, f.swarm[uav], f.goal[uav], f.fixed_wing[uav])
-        # one swarm group per (block, swarm): the centroid sums run in row order, as in a UAV's fleet
-        group = np.unique(blocks.block * (int(f.swarm.max()) + 1) + f.swarm[uav], return_inverse=True)[1]
-        arrived = swarm_goal_distance(fleet, group) < p.goal_radius
-        if not arrived.any():
+        f = self.fleet
+        leaving, peer = arrivals(blocks, f.swarm, f.goal, self.params.goal_radius)
+        if not (leaving.any() or peer.any()):
             return blocks
-        leaving = arrived[blocks.own_row]
-        peer = arrived & ~leaving[blocks.block]
-        peer[blocks.own_row] = False
-        self._views.forgotten[blocks.receiver[blocks.block[peer]], uav[peer]] = True
+        self._views.forgotten[blocks.link[peer]] = True
         if leaving.any():
             labels = self.scenario.labels
             gone = blocks.receiver[leaving]
             for code in np.unique(f.swarm[gone]).tolist():
                 if self.arrival_time[labels[code]] is None:
-                    self.arrival_time[labels[code]] = self.step_count * p.dt
+                    self.arrival_time[labels[code]] = self.step_count * self.params.dt
             self.active[gone] = False
             self._on_active_changed()
         return blocks.subset(~peer, ~leaving)

@@ -9,16 +9,24 @@ rows in canonical order, as the UAV's fleet). `decide` then runs once per step o
 pairs only within a block, each block's own row focal: the pair order within a block is the one a
 UAV process uses, so the sums, and hence the trajectories, are bit-equal.
 
-Indices are scenario (canonical) indices; positions in m, velocities in m/s, ticks are steps.
+The views of several scenes (same link conditions, each its own seed) stack the same way: UAV
+indices are global (scene offset + the scenario's canonical index), a link joins two UAVs of one
+scene, and a message's keys are its scene's seed and the scenario indices, so each scene's views
+are those it has alone (`zenswarm.optimize.batch` flies imperfect-link sweeps so).
+
+Positions in m, velocities in m/s, ticks are steps.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from zenswarm.arrival import swarm_goal_distance
 from zenswarm.comm import CommParams, predicted_position, timed_out, transmit
+from zenswarm.model import Fleet
 from zenswarm.vectors import F64, I64, Bool
 
 
@@ -28,8 +36,9 @@ class Blocks:
 
     Rows of a block are in canonical order; `own_row[a]` is the row of receiver `receiver[a]`."""
 
-    receiver: I64  # (A,) scenario index of each block's receiver, ascending
-    uav: I64  # (R,) scenario index of the UAV on each row
+    receiver: I64  # (A,) global index of each block's receiver, ascending
+    uav: I64  # (R,) global index of the UAV on each row
+    link: I64  # (R,) the (receiver, row UAV) link of each row (`CommViews`)
     block: I64  # (R,) block of each row, nondecreasing
     own_row: I64  # (A,)
     pos: F64  # (R, 3) m: exact for own rows, received (noisy, predicted) for the others
@@ -52,6 +61,7 @@ class Blocks:
         return Blocks(
             receiver=self.receiver[keep_block],
             uav=self.uav[rows],
+            link=self.link[rows],
             block=renumber[self.block[rows]],
             own_row=new_row[self.own_row[keep_block]],
             pos=self.pos[rows],
@@ -61,37 +71,52 @@ class Blocks:
 
 
 class CommViews:
-    """Per (receiver, sender): the freshest delivered state and the messages still in flight."""
+    """Per link (receiver, sender of one scene): the freshest delivered state and the messages in flight.
 
-    def __init__(self, comm: CommParams, seed: int, dt: float, n: int) -> None:
+    Scenes of `sizes` UAVs (global indices in scene order), each with its own seed in `seeds`."""
+
+    def __init__(self, comm: CommParams, seeds: Sequence[int], dt: float, sizes: Sequence[int]) -> None:
         self.comm = comm
-        self.seed = seed
         self.dt = dt
-        self.n = n
-        self.held_tick: I64 = np.full((n, n), -1, dtype=np.int64)  # [receiver, sender], -1: none
-        self.held_pos: F64 = np.zeros((n, n, 3))
-        self.held_vel: F64 = np.zeros((n, n, 3))
-        self.forgotten: Bool = np.zeros((n, n), dtype=np.bool_)  # receiver saw the sender's swarm arrive
-        # arrival tick -> batches of (receiver, sender, sending tick, pos, vel)
-        self.in_flight: dict[int, list[tuple[I64, I64, I64, F64, F64]]] = {}
+        n = np.asarray(sizes, dtype=np.int64)
+        offset = np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64)
+        scene = np.repeat(np.arange(len(n)), n * n)  # links by scene, receiver, sender
+        first = np.concatenate([[0], np.cumsum(n * n)[:-1]]).astype(np.int64)
+        local = np.arange(len(scene), dtype=np.int64) - first[scene]
+        self.local_r, self.local_j = local // n[scene], local % n[scene]
+        self.link_r, self.link_j = offset[scene] + self.local_r, offset[scene] + self.local_j
+        self.own = self.link_r == self.link_j
+        self.seed = np.asarray(seeds, dtype=np.int64)[scene]
+        n_links = len(scene)
+        self.held_tick: I64 = np.full(n_links, -1, dtype=np.int64)  # -1: none
+        self.held_pos: F64 = np.zeros((n_links, 3))
+        self.held_vel: F64 = np.zeros((n_links, 3))
+        self.forgotten: Bool = np.zeros(n_links, dtype=np.bool_)  # the receiver saw the sender's swarm arrive
+        # arrival tick -> batches of (link, sending tick, pos, vel)
+        self.in_flight: dict[int, list[tuple[I64, I64, F64, F64]]] = {}
 
     def exchange(self, k: int, pos: F64, vel: F64, flying: Bool) -> None:
-        """The UAVs flying at tick k broadcast their tick-k states (`pos`, `vel`, (N, 3)) to each
-        other, if k is a broadcast tick; then what arrives at tick k is delivered."""
+        """The UAVs flying at tick k broadcast their tick-k states (`pos`, `vel`, (N, 3)) to the
+        others of their scene, if k is a broadcast tick; then what arrives at tick k is delivered."""
         if self.comm.broadcasts(k):
-            live = np.flatnonzero(flying)
-            receiver = np.repeat(live, len(live))
-            sender = np.tile(live, len(live))
-            other = receiver != sender
-            receiver, sender = receiver[other], sender[other]
-            tick = np.full(len(sender), k, dtype=np.int64)
+            link = np.flatnonzero(flying[self.link_r] & flying[self.link_j] & ~self.own)
+            sender, receiver = self.link_j[link], self.link_r[link]
+            tick = np.full(len(link), k, dtype=np.int64)
             sent = transmit(
-                self.comm, self.seed, self.dt, sender, receiver, tick, pos[sender], vel[sender], pos[receiver]
+                self.comm,
+                self.seed[link],
+                self.dt,
+                self.local_j[link],
+                self.local_r[link],
+                tick,
+                pos[sender],
+                vel[sender],
+                pos[receiver],
             )
             got = sent.received
             for arrival in np.unique(sent.arrival_tick[got]).tolist():
                 m = got & (sent.arrival_tick == arrival)
-                batch = (receiver[m], sender[m], tick[m], sent.pos[m], sent.vel[m])
+                batch = (link[m], tick[m], sent.pos[m], sent.vel[m])
                 self.in_flight.setdefault(int(arrival), []).append(batch)
         self._deliver(k)
 
@@ -100,38 +125,57 @@ class CommViews:
         batches = self.in_flight.pop(k, [])
         if not batches:
             return
-        receiver, sender, tick, pos, vel = (np.concatenate(parts) for parts in zip(*batches, strict=True))
-        key = receiver * self.n + sender
-        order = np.lexsort((tick, key))  # by link, then sending tick: the last of each link is freshest
-        key = key[order]
+        link, tick, pos, vel = (np.concatenate(parts) for parts in zip(*batches, strict=True))
+        order = np.lexsort((tick, link))  # by link, then sending tick: the last of each link is freshest
+        key = link[order]
         last = np.append(key[1:] != key[:-1], True)
         pick = order[last]
-        r, s = receiver[pick], sender[pick]
-        fresher = tick[pick] > self.held_tick[r, s]
-        r, s, pick = r[fresher], s[fresher], pick[fresher]
-        self.held_tick[r, s] = tick[pick]
-        self.held_pos[r, s] = pos[pick]
-        self.held_vel[r, s] = vel[pick]
+        fresher = tick[pick] > self.held_tick[link[pick]]
+        pick = pick[fresher]
+        at = link[pick]
+        self.held_tick[at] = tick[pick]
+        self.held_pos[at] = pos[pick]
+        self.held_vel[at] = vel[pick]
 
     def blocks(self, k: int, pos: F64, vel: F64, flying: Bool) -> Blocks:
         """The view of tick k of every flying UAV: its exact state, and per peer flying at tick k
         and not forgotten its freshest delivered state, unless timed out, predicted to tick k."""
-        receiver = np.flatnonzero(flying)
-        tick = self.held_tick[receiver]
-        visible = flying[None, :] & ~self.forgotten[receiver] & (tick >= 0)
+        tick = self.held_tick
+        visible = flying[self.link_r] & flying[self.link_j] & ~self.forgotten & (tick >= 0)
         if self.comm.timeout is not None:
             visible &= ~timed_out(self.comm, self.dt, k - tick)
-        visible[np.arange(len(receiver)), receiver] = True
-        block, uav = np.nonzero(visible)  # row-major: by block, then canonical order
-        own = uav == receiver[block]
+        visible |= self.own & flying[self.link_r]
+        link = np.flatnonzero(visible)  # by receiver, then canonical order
+        uav = self.link_j[link]
+        receiver = np.flatnonzero(flying)
+        block = (np.cumsum(flying) - 1)[self.link_r[link]]
+        own = self.own[link]
         peer = np.flatnonzero(~own)
-        at = (receiver[block[peer]], uav[peer])
+        at = link[peer]
         rows_pos = pos[uav]
         rows_vel = vel[uav]
         rows_vel[peer] = self.held_vel[at]
-        age = k - self.held_tick[at]
+        age = k - tick[at]
         rows_pos[peer] = predicted_position(self.comm, self.dt, age, self.held_pos[at], rows_vel[peer])
         rows_age = np.zeros(len(uav))
         rows_age[peer] = age * self.dt  # as `zenswarm.agents.logic` computes it: ticks × dt
         own_row = np.flatnonzero(own)
-        return Blocks(receiver, uav, block, own_row, rows_pos, rows_vel, rows_age)
+        return Blocks(receiver, uav, link, block, own_row, rows_pos, rows_vel, rows_age)
+
+
+def arrivals(blocks: Blocks, swarm: I64, goal: F64, goal_radius: float) -> tuple[Bool, Bool]:
+    """Each UAV's arrival test on its own view (as `zenswarm.agents.logic.UavLogic.step`): per block,
+    whether its receiver's swarm arrived in its view (it leaves), and per row, whether it is a peer
+    whose swarm arrived in that view (it leaves the view for good). `swarm`, `goal`: per global UAV."""
+    uav = blocks.uav
+    fleet = Fleet(blocks.pos, blocks.vel, swarm[uav], goal[uav], np.zeros(len(uav), dtype=np.bool_))
+    # one swarm group per (block, swarm): the centroid sums run in row order, as in a UAV's fleet
+    key = blocks.block * (int(swarm.max()) + 1) + swarm[uav]
+    used = np.zeros(int(key.max()) + 1 if len(key) else 0, dtype=np.bool_)
+    used[key] = True
+    group = (np.cumsum(used) - 1)[key]
+    arrived = swarm_goal_distance(fleet, group) < goal_radius
+    leaving = arrived[blocks.own_row]
+    peer = arrived & ~leaving[blocks.block]
+    peer[blocks.own_row] = False
+    return leaving, peer
