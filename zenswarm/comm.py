@@ -163,12 +163,18 @@ U64 = NDArray[np.uint64]
 
 
 def _mix(z: U64) -> U64:
-    """splitmix64's step: add the golden gamma, then its output mix (uint64, wrapping)."""
+    """splitmix64's step: add the golden gamma, then its output mix (uint64, wrapping); in place on
+    a fresh array (the caller's `z` is not changed)."""
     z = z + _GOLDEN
-    z = (z ^ (z >> _S30)) * _MIX1
-    z = (z ^ (z >> _S27)) * _MIX2
-    out: U64 = z ^ (z >> _S31)
-    return out
+    t = z >> _S30
+    z ^= t
+    z *= _MIX1
+    np.right_shift(z, _S27, out=t)
+    z ^= t
+    z *= _MIX2
+    np.right_shift(z, _S31, out=t)
+    z ^= t
+    return z
 
 
 def _as_u64(x: int | I64) -> U64:
@@ -189,13 +195,15 @@ def message_keys(seed: int | I64, sender: I64, receiver: I64, tick: I64) -> U64:
 
 def stream_uniforms(keys: U64, stream: int) -> F64:
     """Uniforms in [0, 1), one per message: the top 53 bits of mix(keys ^ stream), times 2⁻⁵³."""
-    return _uniform_streams(keys, np.array([stream], dtype=np.uint64))[:, 0]
+    return _uniform_streams(keys, np.array([stream], dtype=np.uint64))[0]
 
 
 def _uniform_streams(keys: U64, streams: U64) -> F64:
-    """(M, S) uniforms: message m's uniform of each stream s, as `stream_uniforms` draws them."""
-    z = _mix(keys[:, None] ^ streams[None, :])
-    out: F64 = (z >> _S11).astype(np.float64) * _U53
+    """(S, M) uniforms: message m's uniform of each stream s, as `stream_uniforms` draws them."""
+    z = _mix(streams[:, None] ^ keys[None, :])
+    z >>= _S11
+    out: F64 = z.astype(np.float64)
+    out *= _U53
     return out
 
 
@@ -207,12 +215,14 @@ def uniforms(seed: int | I64, sender: I64, receiver: I64, tick: I64, stream: int
 def stream_gaussians(keys: U64, first_stream: int, components: int = 1) -> F64:
     """Standard Gaussians, one per message (or (M, `components`), component c from the streams
     first_stream + 12c …): Irwin–Hall, Σ of the uniforms of streams first_stream … first_stream + 11,
-    added in stream order (a sequential accumulate), minus 6."""
+    added one by one in stream order, minus 6."""
     streams = np.arange(first_stream, first_stream + IRWIN_HALL_TERMS * components, dtype=np.uint64)
-    u = _uniform_streams(keys, streams).reshape(len(keys), components, IRWIN_HALL_TERMS)
-    total = np.add.accumulate(u, axis=2)[:, :, -1]
-    out: F64 = total - 6.0
-    return out[:, 0] if components == 1 else out
+    u = _uniform_streams(keys, streams).reshape(components, IRWIN_HALL_TERMS, len(keys))
+    total = u[:, 0].copy()
+    for term in range(1, IRWIN_HALL_TERMS):
+        total += u[:, term]
+    total -= 6.0
+    return total[0] if components == 1 else np.ascontiguousarray(total.T)
 
 
 def gaussians(seed: int | I64, sender: I64, receiver: I64, tick: I64, first_stream: int) -> F64:

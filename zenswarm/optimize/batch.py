@@ -15,6 +15,11 @@ alone. `decide` sums pair terms per focal UAV in pair order and each row's gains
 operands as that candidate's scalars, so every block's trajectory is bit-equal to
 `zenswarm.engine.simulate` of that scene with that candidate's `Params` (tested).
 
+Blocks with imperfect links (`scenario.comm`, equal within a stack; each block its own seed) fly
+as the engine flies them (`zenswarm.engine.Engine`, `zenswarm.views`): one view block per UAV, the
+views of every block's UAVs stacked into one `decide` per step, each UAV testing arrival on its
+own view; bit-equal to `simulate` too (tested).
+
 Only the flying rows are passed to `decide` (the stack is compacted whenever a swarm arrives or a block
 ends). Arrival is decided per swarm with `swarm_goal_distance` over the flying rows in canonical order,
 which sums each swarm's centroid exactly as the engine does; an arrived swarm is neither stepped nor
@@ -32,10 +37,12 @@ import msgspec
 import numpy as np
 
 from zenswarm.arrival import swarm_goal_distance
+from zenswarm.comm import CommParams
 from zenswarm.model import F64, I64, Fleet, Gains, decide, dense_pairs
 from zenswarm.params import Params, steps_of
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
+from zenswarm.views import CommViews, arrivals
 
 ROW_GAINS = ("w1", "w2", "w3", "w4", "k")
 """Model parameters that may differ between the blocks of one stack (per-row `Gains`); the
@@ -68,6 +75,11 @@ def structure_key(p: Params) -> Params:
     return msgspec.structs.replace(p, **dict.fromkeys(ROW_GAINS, 0.0), t_max=1.0, avoidance=rule_key)
 
 
+def stack_key(sc: Scenario, p: Params) -> tuple[Params, CommParams | None]:
+    """Blocks with equal keys share a stack: `structure_key` and the link conditions (None: perfect)."""
+    return structure_key(p), None if sc.comm.perfect else sc.comm
+
+
 def run_batch(
     scenarios: Sequence[Scenario], params: Params, stats: BatchStats | None = None
 ) -> list[Trajectory]:
@@ -83,14 +95,15 @@ def run_blocks(
     A block's params supply everything but t_max, which comes from its scenario. Trajectories are
     returned in block order.
     """
-    groups: dict[Params, list[int]] = {}
+    groups: dict[tuple[Params, CommParams | None], list[int]] = {}
     for b, (sc, p) in enumerate(blocks):
         if sc.params.dt != p.dt:
             raise ValueError(f"scene {sc.name} has dt {sc.params.dt}, params have {p.dt}")
-        groups.setdefault(structure_key(p), []).append(b)
+        groups.setdefault(stack_key(sc, p), []).append(b)
     out: list[Trajectory | None] = [None] * len(blocks)
-    for members in groups.values():
-        for b, tr in zip(members, _run_stack([blocks[b] for b in members], stats), strict=True):
+    for (_, comm), members in groups.items():
+        run = _run_stack if comm is None else _run_comm_stack
+        for b, tr in zip(members, run([blocks[b] for b in members], stats), strict=True):
             out[b] = tr
     return [tr for tr in out if tr is not None]
 
@@ -231,6 +244,95 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
                 engine="numpy-batch",
                 params=msgspec.structs.replace(q, t_max=sc.params.t_max),
                 position=positions[: n_s + 1, a:e],  # views of the stack's arrays (disjoint per block)
+                velocity=velocities[: n_s + 1, a:e],
+                arrival_time=arrival[b],
+            )
+        )
+    if stats is not None:
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        stats.add(BatchStats(calls, agent_steps, wall, n_tot, cpu, 1))
+    return out
+
+
+def _run_comm_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | None) -> list[Trajectory]:
+    """Fly blocks that share a `stack_key` with imperfect links as one stack (the module docstring):
+    the steps of `zenswarm.engine.Engine` under views, on every block's UAVs at once."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    p = blocks[0][1]
+    dt = p.dt
+    scenarios = [sc for sc, _ in blocks]
+    fleets = [sc.fleet() for sc in scenarios]
+    sizes = np.array([len(f.pos) for f in fleets], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    swarm_shift = np.concatenate([[0], np.cumsum([len(sc.labels) for sc in scenarios])]).astype(np.int64)
+    n_tot = int(offsets[-1])
+    scene_of = np.repeat(np.arange(len(blocks)), sizes)
+    swarm = np.concatenate([f.swarm + swarm_shift[b] for b, f in enumerate(fleets)]).astype(np.int64)
+    goal = np.concatenate([f.goal for f in fleets])
+    fixed_wing = np.concatenate([f.fixed_wing for f in fleets])
+    gains = _gains([q for _, q in blocks], sizes)
+    ends = np.array([steps_of(sc.params.t_max, dt) for sc in scenarios], dtype=np.int64)
+    total = int(ends.max()) if len(blocks) else 0
+    pos = np.concatenate([f.pos for f in fleets])
+    vel = np.concatenate([f.vel for f in fleets])
+    positions = np.full((total + 1, n_tot, 3), np.nan)
+    velocities = np.full((total + 1, n_tot, 3), np.nan)
+    positions[0], velocities[0] = pos, vel
+    alive = ends > 0
+    active = np.repeat(alive, sizes)
+    steps_done = np.zeros(len(blocks), dtype=np.int64)
+    arrival: list[dict[str, float | None]] = [dict.fromkeys(sc.labels) for sc in scenarios]
+    views = CommViews(scenarios[0].comm, [sc.comm_seed for sc in scenarios], dt, sizes.tolist())
+    views.exchange(0, pos, vel, active)
+    view = views.blocks(0, pos, vel, active)
+    latch_keys = np.empty(0, dtype=np.int64)
+    k = calls = agent_steps = 0
+    while active.any():
+        uav = view.uav
+        fleet = Fleet(view.pos, view.vel, swarm[uav], goal[uav], fixed_wing[uav], view.age)
+        pi, pj = view.pairs()
+        keys = uav[pi] * n_tot + uav[pj]
+        latched = np.zeros(len(keys), dtype=np.bool_)
+        if len(latch_keys) and len(keys):  # the engine's `_latched_of`: keys are sorted
+            at = np.minimum(np.searchsorted(keys, latch_keys), len(keys) - 1)
+            latched[at[keys[at] == latch_keys]] = True
+        row_gains = Gains(w=gains.w[:, uav], k=gains.k[uav], rule={n: v[uav] for n, v in gains.rule.items()})
+        d = decide(fleet, view.own_row, pi, pj, latched, p, row_gains)
+        latch_keys = keys[d.latched]
+        g = view.receiver
+        vel[g] = d.vel
+        pos[g] = view.pos[view.own_row] + d.vel * dt
+        k += 1
+        calls += 1
+        agent_steps += len(g)
+        positions[k, g], velocities[k, g] = pos[g], vel[g]
+        views.exchange(k, pos, vel, active)
+        view = views.blocks(k, pos, vel, active)
+        leaving, peer = arrivals(view, swarm, goal, p.goal_radius)
+        views.forgotten[view.link[peer]] = True
+        gone = view.receiver[leaving]
+        for code in np.unique(swarm[gone]).tolist():
+            b = int(scene_of[gone[swarm[gone] == code][0]])
+            label = scenarios[b].labels[code - int(swarm_shift[b])]
+            if arrival[b][label] is None:
+                arrival[b][label] = k * dt
+        active[gone] = False
+        flying = np.bincount(scene_of, weights=active, minlength=len(blocks))
+        ended = alive & ((ends <= k) | (flying == 0))  # blocks end: t_max reached, or every swarm arrived
+        steps_done[ended] = k
+        alive &= ~ended
+        active &= alive[scene_of]
+        if leaving.any() or peer.any() or ended.any():
+            view = view.subset(~peer, active[view.receiver])
+    out = []
+    for b, (sc, q) in enumerate(blocks):
+        a, e, n_s = int(offsets[b]), int(offsets[b + 1]), int(steps_done[b])
+        out.append(
+            Trajectory.of(
+                sc,
+                engine="numpy-batch",
+                params=msgspec.structs.replace(q, t_max=sc.params.t_max),
+                position=positions[: n_s + 1, a:e],
                 velocity=velocities[: n_s + 1, a:e],
                 arrival_time=arrival[b],
             )
