@@ -8,8 +8,9 @@ None is empty. A row is written and flushed as soon as its run has finished, so 
 sweep keeps every finished run; a torn last line (a crash mid-write) is dropped on the next start.
 A rerun skips every run whose (scenario, seed, grid values) already has a row (`Run.key`).
 
-`runtime = "engine"`: the pending runs are grouped by `batch.structure_key` (runs whose parameters
-differ only in per-row gains, w1..w4, k, the rule's `row_gains`, and in t_max share a group), and
+`runtime = "engine"`: the pending runs are grouped by `batch.stack_key` (runs whose parameters
+differ only in per-row gains, w1..w4, k, the rule's `row_gains`, and in t_max, and whose link
+conditions are equal, share a group; their seeds may differ), and
 each group, sorted by run length, is cut into tasks of equal work, a multiple of the worker count
 of them and at most `MAX_TASK_SAMPLES` UAV-samples each (memory: the stack's trajectory arrays),
 so a small sweep flies one large stack per worker (`make_tasks`). A task is one
@@ -42,7 +43,7 @@ from typing import Any, TextIO
 import msgspec
 import numpy as np
 
-from zenswarm.optimize.batch import BatchStats, run_blocks, structure_key
+from zenswarm.optimize.batch import BatchStats, run_blocks, stack_key
 from zenswarm.scenario import Scenario
 from zenswarm.sweep.plan import Plan, Run, SweepError, format_value, run_key
 
@@ -204,10 +205,7 @@ def make_tasks(runs: Sequence[Run], workers: int, max_samples: int = MAX_TASK_SA
     for r in runs:
         groups.setdefault(_group_key(r), []).append(r)
     tasks: list[list[Run]] = []
-    for key, members in groups.items():
-        if key is None:
-            tasks += [[r] for r in members]
-            continue
+    for members in groups.values():
         members = sorted(members, key=lambda r: r.scenario.params.max_steps)
         work = sum(samples(r.scenario) for r in members)
         parts = max(1, round(work / target))
@@ -229,11 +227,9 @@ def make_tasks(runs: Sequence[Run], workers: int, max_samples: int = MAX_TASK_SA
 
 
 def _group_key(run: Run) -> Any:
-    """Runs with equal keys can share a stack; None: flown alone by `simulate`, which models the links
-    (the batched engine assumes perfect ones)."""
-    if not run.scenario.comm.perfect:
-        return None
-    return structure_key(run.scenario.params)
+    """Runs with equal keys share a stack: the parameters' structure and the link conditions
+    (`batch.stack_key`; each run keeps its own seed)."""
+    return stack_key(run.scenario, run.scenario.params)
 
 
 @dataclass(slots=True)
@@ -245,21 +241,13 @@ class TaskOutput:
     """CPU time of the whole task in its worker: simulation and metrics [s]."""
 
 
-def fly_task(scenarios: list[Scenario], stacked: bool = True) -> TaskOutput:
-    """Fly scenarios (their params applied) as one stack, or one by one, and compute their metrics."""
+def fly_task(scenarios: list[Scenario]) -> TaskOutput:
+    """Fly scenarios (their params applied) as one stack and compute their metrics."""
     from zenswarm.analysis.metrics import run_metrics
 
     c_task = time.process_time()
     stats = BatchStats()
-    if stacked:
-        trajectories = run_blocks([(sc, sc.params) for sc in scenarios], stats)
-    else:
-        from zenswarm.engine import simulate
-
-        t0, c0 = time.perf_counter(), time.process_time()
-        trajectories = [simulate(sc) for sc in scenarios]
-        steps = sum((len(tr.t) - 1) * len(tr.ids) for tr in trajectories)
-        stats.add(BatchStats(0, steps, time.perf_counter() - t0, 0, time.process_time() - c0, 0))
+    trajectories = run_blocks([(sc, sc.params) for sc in scenarios], stats)
     out = []
     for tr in trajectories:
         # a stacked run's arrays are strided views of the stack's: the metrics read contiguous ones faster
@@ -271,8 +259,8 @@ def fly_task(scenarios: list[Scenario], stacked: bool = True) -> TaskOutput:
     return TaskOutput(out, stats, time.process_time() - c_task)
 
 
-def _fly(args: tuple[list[Scenario], bool]) -> TaskOutput:
-    return fly_task(*args)
+def _fly(scenarios: list[Scenario]) -> TaskOutput:
+    return fly_task(scenarios)
 
 
 @dataclass(slots=True)
@@ -295,7 +283,7 @@ def run_engine(
     on_error: Callable[[list[Run], BaseException], None],
 ) -> None:
     """Fly `tasks` in a spawn-context pool of `workers` (in this process when 1)."""
-    jobs = [([r.scenario for r in t], _group_key(t[0]) is not None) for t in tasks]
+    jobs = [[r.scenario for r in t] for t in tasks]
     if workers <= 1 or len(tasks) <= 1:
         for task, job in zip(tasks, jobs, strict=True):
             try:

@@ -11,12 +11,20 @@ Sweep file (TOML; paths relative to the file)::
     rate = 1.0                               # launch only, realtime: sim seconds per wall second
     [params]                                 # optional overrides for every run (a --params table)
     t_max = 60.0
-    [grid]                                   # at least one key, each a non-empty list of values
+    [grid]                                   # each key a non-empty list of values, all crossed
     "avoidance" = ["paper", "vo"]            # the rule: its own parameters are kept if it is the
                                              # scene's rule, else that rule's defaults
     w1 = [200.0, 427.0]                      # any key of Params (docs/spec/model.md §7)
     "avoidance.m_on" = [0.5, 2.0]            # a parameter of the avoidance rule (dotted)
     delay = [0.0, 0.5]                       # a field of zenswarm.comm.CommParams: a [comm] override
+    params = ["a.toml", "b.toml"]            # `--params` files (relative to the sweep file), applied
+                                             # before the point's other keys
+    [axes]                                   # optional: one key at a time, crossed with [grid]
+    loss = [0.0, 0.1, 0.5]                   # each axis's values with every other axis at its first
+    noise = [0.0, 1.0]                       # value: here 1 + 2 + 1 = 4 points (keys as in [grid])
+
+`[grid]` and `[axes]` together need at least one key, and no key may be in both; results.csv has a
+column per key of either.
 
 A run's parameters are the scene's own, then `[params]`, then the grid point, applied as one
 `--params` table (`Run.overrides`), so `zenswarm launch --params` of that table flies the same
@@ -25,8 +33,8 @@ parameters. A dotted key that is not a parameter of the rule a run flies (`avoid
 in it are one run. The run seed is recorded per row and passed to the run as the scenario's
 `seed`, which seeds the communication model (with perfect links the run does not depend on it);
 a battery scene also records its own `scene_seed` (`zenswarm.battery.scene_seed`), a file its
-`seed`. Runs whose links are not perfect fly one by one in `simulate` (the batched engine models
-perfect links only).
+`seed`. A comm key whose field may be unset (`range`, `timeout`, `loss_distance`) takes the string
+"none" for unset (TOML has no null): `range = ["none", 100.0]`.
 
 A run is identified by (scenario, seed, grid values): `Run.key`, which `results.csv` repeats.
 Every error is a `SweepError` whose one-line message names the file and the field.
@@ -49,7 +57,7 @@ from zenswarm.battery import generate_battery
 from zenswarm.bounds import MAX_RATE, Seed, explain, where_and_what
 from zenswarm.comm import CommParams
 from zenswarm.files import read_input
-from zenswarm.params import PARAM_NAMES, Params, ParamsError, merge_tables
+from zenswarm.params import PARAM_NAMES, Params, ParamsError, load_params, merge_tables
 from zenswarm.scenario import Scenario, ScenarioError, load_scenario
 
 Runtime = Literal["engine", "launch"]
@@ -73,7 +81,8 @@ class BatterySpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 
 class SweepFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    grid: dict[str, Any]
+    grid: dict[str, Any] = msgspec.field(default_factory=dict)
+    axes: dict[str, Any] = msgspec.field(default_factory=dict)
     scenarios: Annotated[list[str], msgspec.Meta(max_length=MAX_RUNS)] = msgspec.field(default_factory=list)
     battery: BatterySpec | None = None
     seeds: Annotated[list[Seed], msgspec.Meta(min_length=1, max_length=MAX_RUNS)] = msgspec.field(
@@ -130,7 +139,8 @@ class Plan:
     scenes: tuple[Scene, ...]
     runs: tuple[Run, ...]
     points: int
-    """Size of the grid (product of the value counts), before dropping keys that do not apply."""
+    """Grid points (product of the `[grid]` value counts × the `[axes]` points), before dropping
+    keys that do not apply."""
 
     @property
     def mode(self) -> Mode:
@@ -149,6 +159,7 @@ class Plan:
             "battery": None if f.battery is None else msgspec.to_builtins(f.battery),
             "params": f.params,
             "grid": self.grid,
+            "axes": list(self.file.axes),
             "grid_points": self.points,
             "scenes": [
                 {
@@ -195,12 +206,12 @@ COMM_KEYS: frozenset[str] = frozenset(f.name for f in msgspec.structs.fields(Com
 def apply_comm(scenario: Scenario | None, table: dict[str, Any], source: str) -> Scenario | None:
     """`scenario` with `table` over its own `[comm]` conditions (validated: errors name `source`).
 
-    With `scenario=None` only the values are checked. Runs whose links are not perfect are flown
-    by `simulate` (the batched engine models perfect links only; `execute._group_key`).
+    With `scenario=None` only the values are checked. A value "none" unsets the field.
     """
     if not table:
         return scenario
     own = CommParams() if scenario is None else scenario.comm
+    table = {k: None if v == "none" else v for k, v in table.items()}
     try:
         comm = msgspec.convert({**msgspec.structs.asdict(own), **table}, CommParams, strict=False)
     except (msgspec.ValidationError, ValueError) as exc:
@@ -243,24 +254,33 @@ def resolve_plan(doc: SweepFile, path: Path) -> Plan:
         Params().with_overrides(doc.params, source="")
     except ParamsError as exc:
         raise SweepError(f"{path}: field `params`{_one_line(exc)}") from None
-    grid = _grid(doc, path, fail)
-    keys = tuple(grid)
+    files: dict[str, dict[str, Any]] = {}
+    grid = _grid(doc.grid, "grid", doc, path, fail, files)
+    axes = _grid(doc.axes, "axes", doc, path, fail, files)
+    if not grid and not axes:
+        raise fail("grid", "empty: give at least one key with a list of values")
+    for key in axes:
+        if key in grid:
+            raise fail(f"axes.{key}", "is also a [grid] key")
+    keys = (*grid, *axes)
     runs: list[Run] = []
     seen: set[tuple[str, ...]] = set()
-    n_points = math.prod(len(grid[k]) for k in keys)
+    axis_points = 1 + sum(len(v) - 1 for v in axes.values()) if axes else 1
+    n_points = math.prod(len(grid[k]) for k in grid) * axis_points
     if len(scenes) * n_points * len(doc.seeds) > MAX_RUNS:
         raise fail(
             "grid",
             f"{len(scenes)} scenes x {n_points} grid points x {len(doc.seeds)} seeds is more than"
             f" {MAX_RUNS} runs",
         )
-    points = _product([grid[k] for k in keys])
+    points = [(*g, *a) for g in _product(list(grid.values())) for a in _one_at_a_time(list(axes.values()))]
+    grid = {**grid, **axes}
     comm = COMM_KEYS
     for scene in scenes:
         base = scene.scenario.params.with_overrides(doc.params, source=f"{path}: params")
         for point in points:
             values = dict(zip(keys, point, strict=True))
-            table, applied, comm_table = _point_table(values, base, comm)
+            table, applied, comm_table = _point_table(values, base, comm, files)
             where = f"{path}: {scene.name} at " + ", ".join(
                 f"{k} = {format_value(v)}" for k, v in applied.items()
             )
@@ -320,16 +340,17 @@ def _scenes(doc: SweepFile, path: Path, fail: Any) -> list[Scene]:
     return scenes
 
 
-def _grid(doc: SweepFile, path: Path, fail: Any) -> dict[str, list[Value]]:
-    """Each key checked (a Params key, `avoidance.<rule parameter>` or a comm key), then its values
-    validated one by one and normalised to the parameter's type."""
-    if not doc.grid:
-        raise fail("grid", "empty: give at least one key with a list of values")
+def _grid(
+    table: dict[str, Any], name: str, doc: SweepFile, path: Path, fail: Any, files: dict[str, dict[str, Any]]
+) -> dict[str, list[Value]]:
+    """Each key of the `[grid]` or `[axes]` `table` checked (a Params key, `avoidance.<rule
+    parameter>`, a comm key or `params`), then its values validated one by one and normalised to
+    the parameter's type; a `params` file's table goes into `files`, by the value naming it."""
     comm = COMM_KEYS
     rules = _rules_flown(doc)
     grid: dict[str, list[Value]] = {}
-    for key, raw in doc.grid.items():
-        field = f"grid.{key}"
+    for key, raw in table.items():
+        field = f"{name}.{key}"
         problem = _key_problem(key, rules, comm)
         if problem:
             raise fail(field, problem)
@@ -343,6 +364,15 @@ def _grid(doc: SweepFile, path: Path, fail: Any) -> dict[str, list[Value]]:
                 raise fail(f"{field}[{i}]", f"must be a number, string or boolean, got {value!r}")
             if isinstance(value, float) and not math.isfinite(value):
                 raise fail(f"{field}[{i}]", f"must be finite, got {value!r}")
+            if key == "params":
+                if not isinstance(value, str):
+                    raise fail(f"{field}[{i}]", f"a --params file, got {value!r}")
+                try:
+                    files[value] = load_params(path.parent / value).table
+                except ParamsError as exc:
+                    raise fail(f"{field}[{i}]", _one_line(exc)) from None
+                values.append(value)
+                continue
             try:
                 values.append(_converted(key, value, rules, comm))
             except ParamsError as exc:
@@ -355,7 +385,7 @@ def _grid(doc: SweepFile, path: Path, fail: Any) -> dict[str, list[Value]]:
 
 def _key_problem(key: str, rules: set[str], comm: frozenset[str]) -> str | None:
     """Why `key` cannot be a grid key, or None."""
-    if key == "avoidance" or key in PARAM_NAMES or key in comm:
+    if key in ("avoidance", "params") or key in PARAM_NAMES or key in comm:
         return None
     if key.startswith("avoidance."):
         name = key.removeprefix("avoidance.")
@@ -412,16 +442,19 @@ def _rule_fields(rule: str) -> frozenset[str]:
 
 
 def _point_table(
-    values: dict[str, Value], base: Params, comm: frozenset[str]
+    values: dict[str, Value], base: Params, comm: frozenset[str], files: dict[str, dict[str, Any]]
 ) -> tuple[dict[str, Any], dict[str, Value | None], dict[str, Any]]:
     """A grid point as (params table, the values that apply, comm table) for a scene whose
-    parameters (with `[params]`) are `base`."""
+    parameters (with `[params]`) are `base`; `files`: the tables of the `params` files."""
     table: dict[str, Any] = {}
     comm_table: dict[str, Any] = {}
+    if "params" in values:
+        table = dict(files[str(values["params"])])
+        base = base.with_overrides(table, source="")
     for key, value in values.items():
         if key in comm and key not in PARAM_NAMES:
             comm_table[key] = value
-        elif "." not in key and key != "avoidance":
+        elif "." not in key and key not in ("avoidance", "params"):
             table[key] = value
     rule = str(values.get("avoidance", base.avoidance.rule))
     fields = _rule_fields(rule)
@@ -436,7 +469,7 @@ def _point_table(
         if key.startswith("avoidance."):
             rule_table[name] = value
     if "avoidance" in values or rule_table:
-        table["avoidance"] = {"rule": rule, **rule_table}
+        table = merge_tables(table, {"avoidance": {"rule": rule, **rule_table}})
     return table, applied, comm_table
 
 
@@ -444,6 +477,15 @@ def _product(lists: list[list[Value]]) -> list[tuple[Value, ...]]:
     out: list[tuple[Value, ...]] = [()]
     for values in lists:
         out = [(*head, v) for head in out for v in values]
+    return out
+
+
+def _one_at_a_time(lists: list[list[Value]]) -> list[tuple[Value, ...]]:
+    """The base point (every first value), then each list's other values, one list at a time."""
+    base = tuple(values[0] for values in lists)
+    out = [base]
+    for i, values in enumerate(lists):
+        out += [(*base[:i], v, *base[i + 1 :]) for v in values[1:]]
     return out
 
 
