@@ -113,6 +113,83 @@ k = [10.0, 20.0]
         assert (row["engine"], ref["engine"]) == ("numpy-batch", "numpy")
 
 
+def test_stacked_runs_under_imperfect_links_equal_separate_simulate_runs(tmp_path):
+    """Runs with delay, jitter, loss, noise, range and a timeout stack across scenes and seeds (each
+    run its own seed, rows of different k in one stack) and give the metrics of `simulate` exactly."""
+    sweep = _write(
+        tmp_path,
+        f"""
+scenarios = ["{_rel(tmp_path, "paper-4.toml")}"]
+battery = {{ count = 2, seed = 3 }}
+seeds = [0, 1]
+[params]
+t_max = 70.0
+[grid]
+params = ["vo.toml", "paper.toml"]
+k = [15.0, 20.0]
+delay = [1.0]
+delay_jitter = [0.3]
+loss = [0.2]
+noise = [1.0]
+range = [120.0]
+timeout = [4.0]
+prediction = ["constant_velocity"]
+""",
+    )
+    _write(tmp_path, '[avoidance]\nrule = "vo"\n', "vo.toml")
+    _write(tmp_path, '[avoidance]\nrule = "paper"\n', "paper.toml")
+    plan = load_sweep(sweep)
+    assert len(plan.runs) == 24
+    tasks = make_tasks(plan.runs, workers=1)
+    assert sorted(len(t) for t in tasks) == [12, 12]  # one stack per rule: scenes, seeds and k mixed
+    outcome, rows = _quiet(plan, tmp_path / "out", workers=2)
+    assert (outcome.flown, outcome.failed) == (24, 0)
+    by = {(r["scenario"], r["seed"], r["params"], r["k"]): r for r in rows}
+    minima = set()
+    for run in plan.runs:
+        ref = metric_cells(run_metrics(simulate(run.scenario)))
+        row = by[(run.scene.name, str(run.seed), run.values["params"], repr(run.values["k"]))]
+        assert {k: v for k, v in row.items() if k in ref and k != "engine"} == {
+            k: v for k, v in ref.items() if k != "engine"
+        }
+        assert row["engine"] == "numpy-batch"
+        minima.add(row["min_inter_swarm_distance_m"])
+    assert len(minima) == 24  # every run flew its own links
+
+
+def test_axes_scan_one_key_at_a_time_around_the_first_values_and_params_files_apply(tmp_path, capsys):
+    sweep = _write(
+        tmp_path,
+        f"""
+scenarios = ["{_rel(tmp_path, "t1.toml")}"]
+[grid]
+params = ["a.toml", "b.toml"]
+[axes]
+delay = [0.0, 1.0, 2.0]
+range = ["none", 100.0]
+loss = [0.0]
+""",
+    )
+    _write(tmp_path, "w1 = 300.0\n", "a.toml")
+    _write(tmp_path, 'w1 = 350.0\n[avoidance]\nrule = "paper"\n', "b.toml")
+    plan = load_sweep(sweep)
+    assert plan.keys == ("params", "delay", "range", "loss")
+    points = {(r.values["params"], r.values["delay"], r.values["range"]) for r in plan.runs}
+    assert len(plan.runs) == len(points) == 8 and plan.points == 8
+    assert {(d, rg) for _, d, rg in points} == {(0.0, "none"), (1.0, "none"), (2.0, "none"), (0.0, 100.0)}
+    for r in plan.runs:
+        comm = r.scenario.comm
+        assert (comm.delay, comm.range) == (r.values["delay"], None if r.values["range"] == "none" else 100.0)
+        assert r.scenario.params.w1 == (300.0 if r.values["params"] == "a.toml" else 350.0)
+        assert r.scenario.params.avoidance.rule == ("vo" if r.values["params"] == "a.toml" else "paper")
+    both = _write(tmp_path, sweep.read_text().replace("[axes]", "[axes]\nparams = ['a.toml']"), "both.toml")
+    assert main(["sweep", str(both), "--out", str(tmp_path / "out")]) == 2
+    assert "field `axes.params`: is also a [grid] key" in capsys.readouterr().err
+    missing = _write(tmp_path, sweep.read_text().replace("b.toml", "nope.toml"), "missing.toml")
+    assert main(["sweep", str(missing), "--out", str(tmp_path / "out")]) == 2
+    assert "field `grid.params[1]`" in capsys.readouterr().err
+
+
 def test_tasks_are_equal_stacks_one_per_worker_unless_memory_caps_them(tmp_path):
     plan = load_sweep(
         _write(tmp_path, f"scenarios = ['{_rel(tmp_path, 'paper-?.toml')}']\n[grid]\nk = [1.0, 2.0, 3.0]\n")

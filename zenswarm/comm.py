@@ -195,7 +195,8 @@ def message_keys(seed: int | I64, sender: I64, receiver: I64, tick: I64) -> U64:
 
 def stream_uniforms(keys: U64, stream: int) -> F64:
     """Uniforms in [0, 1), one per message: the top 53 bits of mix(keys ^ stream), times 2⁻⁵³."""
-    return _uniform_streams(keys, np.array([stream], dtype=np.uint64))[0]
+    out: F64 = _uniform_streams(keys, np.array([stream], dtype=np.uint64))[0]
+    return out
 
 
 def _uniform_streams(keys: U64, streams: U64) -> F64:
