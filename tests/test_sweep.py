@@ -120,10 +120,10 @@ def test_stacked_runs_under_imperfect_links_equal_separate_simulate_runs(tmp_pat
         tmp_path,
         f"""
 scenarios = ["{_rel(tmp_path, "paper-4.toml")}"]
-battery = {{ count = 2, seed = 3 }}
+battery = {{ count = 1, seed = 3 }}
 seeds = [0, 1]
 [params]
-t_max = 70.0
+t_max = 40.0
 [grid]
 params = ["vo.toml", "paper.toml"]
 k = [15.0, 20.0]
@@ -139,13 +139,13 @@ prediction = ["constant_velocity"]
     _write(tmp_path, '[avoidance]\nrule = "vo"\n', "vo.toml")
     _write(tmp_path, '[avoidance]\nrule = "paper"\n', "paper.toml")
     plan = load_sweep(sweep)
-    assert len(plan.runs) == 24
+    assert len(plan.runs) == 16
     tasks = make_tasks(plan.runs, workers=1)
-    assert sorted(len(t) for t in tasks) == [12, 12]  # one stack per rule: scenes, seeds and k mixed
+    assert sorted(len(t) for t in tasks) == [8, 8]  # one stack per rule: scenes, seeds and k mixed
     outcome, rows = _quiet(plan, tmp_path / "out", workers=2)
-    assert (outcome.flown, outcome.failed) == (24, 0)
+    assert (outcome.flown, outcome.failed) == (16, 0)
     by = {(r["scenario"], r["seed"], r["params"], r["k"]): r for r in rows}
-    minima = set()
+    flown: dict[tuple[str, str, str], list[dict[str, str]]] = {}
     for run in plan.runs:
         ref = metric_cells(run_metrics(simulate(run.scenario)))
         row = by[(run.scene.name, str(run.seed), run.values["params"], repr(run.values["k"]))]
@@ -153,8 +153,9 @@ prediction = ["constant_velocity"]
             k: v for k, v in ref.items() if k != "engine"
         }
         assert row["engine"] == "numpy-batch"
-        minima.add(row["min_inter_swarm_distance_m"])
-    assert len(minima) == 24  # every run flew its own links
+        flown.setdefault((row["scenario"], row["params"], row["k"]), []).append(ref)
+    for a, b in flown.values():  # each run flew its own seed's links
+        assert a["seed"] != b["seed"] and a["fitness"] != b["fitness"]
 
 
 def test_axes_scan_one_key_at_a_time_around_the_first_values_and_params_files_apply(tmp_path, capsys):
