@@ -153,7 +153,7 @@ prediction = ["constant_velocity"]
             k: v for k, v in ref.items() if k != "engine"
         }
         assert row["engine"] == "numpy-batch"
-        flown.setdefault((row["scenario"], row["params"], row["k"]), []).append(ref)
+        flown.setdefault((row["scenario"], row["params"], row["k"]), []).append(row)
     for a, b in flown.values():  # each run flew its own seed's links
         assert a["seed"] != b["seed"] and a["fitness"] != b["fitness"]
 
@@ -172,7 +172,7 @@ loss = [0.0]
 """,
     )
     _write(tmp_path, "w1 = 300.0\n", "a.toml")
-    _write(tmp_path, 'w1 = 350.0\n[avoidance]\nrule = "paper"\n', "b.toml")
+    _write(tmp_path, 'w1 = 350.0\n[avoidance]\nrule = "vo"\n', "b.toml")  # t1 flies the paper rule
     plan = load_sweep(sweep)
     assert plan.keys == ("params", "delay", "range", "loss")
     points = {(r.values["params"], r.values["delay"], r.values["range"]) for r in plan.runs}
@@ -182,7 +182,7 @@ loss = [0.0]
         comm = r.scenario.comm
         assert (comm.delay, comm.range) == (r.values["delay"], None if r.values["range"] == "none" else 100.0)
         assert r.scenario.params.w1 == (300.0 if r.values["params"] == "a.toml" else 350.0)
-        assert r.scenario.params.avoidance.rule == ("vo" if r.values["params"] == "a.toml" else "paper")
+        assert r.scenario.params.avoidance.rule == ("paper" if r.values["params"] == "a.toml" else "vo")
     both = _write(tmp_path, sweep.read_text().replace("[axes]", "[axes]\nparams = ['a.toml']"), "both.toml")
     assert main(["sweep", str(both), "--out", str(tmp_path / "out")]) == 2
     assert "field `axes.params`: is also a [grid] key" in capsys.readouterr().err
