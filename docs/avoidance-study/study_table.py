@@ -9,7 +9,9 @@ docs/avoidance-study/study/. One row per (scene set, link condition, rule): the 
 generated encounters apart; a rule is named by its `--params` file (`study/vo.toml` → vo). A link
 condition is the one setting that differs from perfect links (the sweep's `[axes]`). Per seed counts
 are written s0 · s1 · s2, so the spread over the link seeds shows. A group with fewer runs than the
-plan (an unfinished sweep) says so in its runs column. matplotlib (Agg) is imported here only.
+plan (an unfinished sweep) says so in its runs column, and then only the (scene, seed) runs that
+every group has flown are counted, so that the groups compare the same runs. matplotlib (Agg) is
+imported here only.
 """
 
 from __future__ import annotations
@@ -95,10 +97,24 @@ def overheads(rows: list[Row]) -> list[float]:
 
 
 def load(folder: Path) -> tuple[list[Row], dict[str, object]]:
+    """The rows of results.csv that every group of the plan has (all of them once it is complete)."""
     with (folder / "results.csv").open(newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     plan = json.loads((folder / "sweep.json").read_text(encoding="utf-8"))
-    return rows, plan
+    runs: dict[tuple[tuple[str, str], str], set[tuple[str, str]]] = defaultdict(set)
+    for r in rows:
+        runs[(condition_of(r), rule_of(r))].add((r["scenario"], r["seed"]))
+    n_groups = len({(condition_of(g), rule_of(g)) for g in plan_rows(plan)})
+    common = set.intersection(*runs.values()) if len(runs) == n_groups else set()
+    return [r for r in rows if (r["scenario"], r["seed"]) in common], plan
+
+
+def plan_rows(plan: dict[str, object]) -> list[Row]:
+    """The grid values of every planned run as rows (`params` and the axes)."""
+    return [
+        {"params": run["values"]["params"], **{k: str(run["values"].get(k, "")) for k in AXES}}
+        for run in plan["runs"]  # type: ignore[attr-defined]
+    ]
 
 
 def order(c: tuple[str, str]) -> tuple[int, float]:
