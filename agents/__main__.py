@@ -12,6 +12,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from zenswarm.access import AccessError, add_auth_arguments, auth_from_args
 from zenswarm.comm import comm_from_json
 from zenswarm.keys import KeyChunkError
 from zenswarm.params import ParamsError
@@ -31,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--comm", type=comm_from_json, metavar="JSON", help="link conditions (default: the scenario's [comm])"
     )
     parser.add_argument("--seed", type=int, help="seed of the communication model (default: the scenario's)")
+    add_auth_arguments(parser)
     parser.add_argument("--watch-parent", action="store_true", help="exit when the parent process dies")
     return parser
 
@@ -40,7 +42,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         loaded = load_run_scenario(args.scenario, args.params)
         scenario = loaded.with_comm(args.comm or loaded.comm, loaded.seed if args.seed is None else args.seed)
-    except (ScenarioError, ParamsError) as exc:
+        auth = auth_from_args(args)
+    except (ScenarioError, ParamsError, AccessError) as exc:
         print(f"uav {args.uav_id}: error: {exc}", file=sys.stderr)
         return 2
     me = next((u for u in scenario.uavs if u.id == args.uav_id), None)
@@ -50,7 +53,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from zenswarm.agents.uav import run_uav
 
     try:
-        return asyncio.run(run_uav(scenario, me, args.run_id, args.connect, watch_parent=args.watch_parent))
+        return asyncio.run(
+            run_uav(scenario, me, args.run_id, args.connect, auth=auth, watch_parent=args.watch_parent)
+        )
     except KeyChunkError as exc:
         print(f"uav {args.uav_id}: error: {exc}", file=sys.stderr)
         return 1

@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass
 
 from zenswarm import keys
+from zenswarm.access import Auth
 from zenswarm.agents.logic import UavLogic
 from zenswarm.bus import Bus, Sample, Subscription
 from zenswarm.lifecycle import ServiceError, run_service
@@ -64,10 +65,13 @@ class Outcome:
 
 
 class UavProcess:
-    def __init__(self, scenario: Scenario, me: Uav, run_id: str, connect: str) -> None:
+    def __init__(
+        self, scenario: Scenario, me: Uav, run_id: str, connect: str, auth: Auth | None = None
+    ) -> None:
         self.me = me
         self.run_id = run_id
         self.connect = connect
+        self.auth = auth
         self.logic = UavLogic(me, scenario.params, run_id, scenario.comm, scenario.comm_seed, scenario.ids)
         self.inbox = Inbox(run_id, Roster.of(scenario))
         self.state_key = keys.state(run_id, me.swarm, me.id)
@@ -81,7 +85,7 @@ class UavProcess:
         self.skipped = 0  # realtime: ticks coasted through because this process was late
 
     async def run(self) -> Outcome:
-        async with Bus(self.connect) as bus:
+        async with Bus(self.connect, auth=self.auth) as bus:
             # lazy: peer states only queue; the clock's tick (which follows them on the router's
             # link to us) or a control message wakes us, unless we are waiting for late states
             sub = bus.subscribe(
@@ -198,11 +202,17 @@ class UavProcess:
 
 
 async def run_uav(
-    scenario: Scenario, me: Uav, run_id: str, connect: str, *, watch_parent: bool = False
+    scenario: Scenario,
+    me: Uav,
+    run_id: str,
+    connect: str,
+    *,
+    auth: Auth | None = None,
+    watch_parent: bool = False,
 ) -> int:
     """Fly UAV `me` of `scenario` (its parameters and link conditions) until its swarm arrives or
     the run stops; returns the process exit code."""
-    proc = UavProcess(scenario, me, run_id, connect)
+    proc = UavProcess(scenario, me, run_id, connect, auth)
     started = time.monotonic()
 
     async def body() -> int:

@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from zenswarm.access import AccessError, add_auth_arguments, auth_from_args
 from zenswarm.comm import comm_from_json
 
 
@@ -32,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     rec.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
     rec.add_argument("--no-plots", action="store_true", help="skip the figures")
+    add_auth_arguments(rec)
     rec.add_argument("--watch-parent", action="store_true", help="exit when the parent process dies")
     rep = sub.add_parser("report", help="rebuild the outputs of DIR from its recording")
     rep.add_argument("dir", type=Path, metavar="DIR")
@@ -51,7 +53,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         loaded = load_run_scenario(args.scenario, args.params)
         scenario = loaded.with_comm(args.comm or loaded.comm, loaded.seed if args.seed is None else args.seed)
-    except (ScenarioError, ParamsError) as exc:
+        auth = auth_from_args(args)
+    except (ScenarioError, ParamsError, AccessError) as exc:
         print(f"recorder: error: {exc}", file=sys.stderr)
         return 2
     from zenswarm.analysis.recorder import (
@@ -68,7 +71,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LogRefused as exc:
         print(f"recorder: error: {exc}", file=sys.stderr)
         return 2
-    cfg = RecorderConfig(scenario, args.run_id, args.connect, args.out, args.mode, plots=not args.no_plots)
+    cfg = RecorderConfig(
+        scenario, args.run_id, args.connect, args.out, args.mode, plots=not args.no_plots, auth=auth
+    )
     try:
         return asyncio.run(run_recorder(cfg, watch_parent=args.watch_parent))
     except KeyboardInterrupt:

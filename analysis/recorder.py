@@ -45,6 +45,7 @@ import msgspec
 import numpy as np
 
 from zenswarm import keys
+from zenswarm.access import Auth
 from zenswarm.analysis.running_metrics import RunningMetrics
 from zenswarm.bus import Bus, Sample
 from zenswarm.lifecycle import ServiceError, run_service
@@ -644,6 +645,7 @@ class RecorderConfig:
     out_dir: Path
     mode: Mode = "lockstep"
     plots: bool = True
+    auth: Auth | None = None  # this service's credentials (`zenswarm.access`)
 
 
 async def record_run(cfg: RecorderConfig) -> int:
@@ -667,7 +669,7 @@ async def record_run(cfg: RecorderConfig) -> int:
     seq = 0
     last_pub = -1e9
     try:
-        async with Bus(cfg.connect) as bus:
+        async with Bus(cfg.connect, auth=cfg.auth) as bus:
             # lazy: everything queues until a control message wakes us, or `BATCH_PERIOD_S` passed
             ours = keys.all_metrics(cfg.run_id).removesuffix("*")
             sub = bus.subscribe(

@@ -136,7 +136,7 @@ def run_floor(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[st
     ep = free_loopback_endpoint()
     run_id = f"floor-{len(ids)}"
     bind = binder(binding, len(ids))
-    procs = [bind(subprocess.Popen([sys.executable, "-m", "zenswarm.router", "--listen", ep], env=env()))]
+    procs = [bind(subprocess.Popen([sys.executable, "-m", "zenswarm.router", "--listen", ep, "--insecure"], env=env()))]
     time.sleep(1.0)
     clock_log = out / "clock.log"
     clock_cmd = [
@@ -238,7 +238,7 @@ def run_raw(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[str,
     params = load_scenario(scn).params
     ticks = params.max_steps
     bind = binder(binding, len(ids))
-    router = bind(subprocess.Popen([sys.executable, "-m", "zenswarm.router", "--listen", ep], env=env()))
+    router = bind(subprocess.Popen([sys.executable, "-m", "zenswarm.router", "--listen", ep, "--insecure"], env=env()))
     time.sleep(1.0)
     log = out / "clock.log"
     with open(log, "wb") as fh:

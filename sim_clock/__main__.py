@@ -11,6 +11,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from zenswarm.access import AccessError, add_auth_arguments, auth_from_args
 from zenswarm.params import ParamsError
 from zenswarm.scenario import ScenarioError, load_run_scenario
 
@@ -30,6 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ROLE/ID",
         help="also wait for this liveliness member before starting (e.g. recorder/recorder)",
     )
+    add_auth_arguments(parser)
     parser.add_argument("--watch-parent", action="store_true", help="exit when the parent process dies")
     return parser
 
@@ -41,7 +43,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         scenario = load_run_scenario(args.scenario, args.params)
-    except (ScenarioError, ParamsError) as exc:
+        auth = auth_from_args(args)
+    except (ScenarioError, ParamsError, AccessError) as exc:
         print(f"clock: error: {exc}", file=sys.stderr)
         return 2
     from zenswarm.messages import Roster
@@ -58,6 +61,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         rate=args.rate,
         wait_for=args.wait_for,
         roster=Roster.of(scenario),
+        auth=auth,
     )
     try:
         return asyncio.run(run_clock(cfg, watch_parent=args.watch_parent))

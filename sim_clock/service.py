@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass, field
 
 from zenswarm import keys
+from zenswarm.access import Auth
 from zenswarm.bus import Bus, Presence, Sample, Subscription
 from zenswarm.keys import CLOCK_ID
 from zenswarm.lifecycle import ServiceError, run_service
@@ -61,6 +62,7 @@ class ClockConfig:
     rate: float = 1.0
     wait_for: list[str] = field(default_factory=list)  # other roles/ids, e.g. ["recorder/recorder"]
     roster: Roster | None = None  # the scenario's UAVs (`messages.Roster.of`): binds states to the run
+    auth: Auth | None = None  # this service's credentials (`zenswarm.access`)
 
     @property
     def total(self) -> int:
@@ -123,7 +125,7 @@ class ClockService:
     async def run(self) -> ClockReport:
         started = time.monotonic()
         cfg = self.cfg
-        async with Bus(cfg.connect) as bus:
+        async with Bus(cfg.connect, auth=cfg.auth) as bus:
             sub = bus.subscribe(f"{keys.run_root(cfg.run_id)}/**", remote_only=True)
             alive = bus.watch_liveliness(keys.all_alive(cfg.run_id))
             bus.declare_token(keys.alive(cfg.run_id, "clock", CLOCK_ID))

@@ -47,7 +47,7 @@ def router() -> Iterator[str]:
     """A router process on a free loopback port; yields its endpoint, stops it afterwards."""
     endpoint = free_endpoint()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "zenswarm.router", "--listen", endpoint],
+        [sys.executable, "-m", "zenswarm.router", "--listen", endpoint, "--insecure"],
         env=child_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

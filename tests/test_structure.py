@@ -52,6 +52,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.battery",
             "zenswarm.lifecycle",
             "zenswarm.files",
+            "zenswarm.access",
         ],
     ),
     ("transport", 1, ["zenswarm.broker_config", "zenswarm.bus"]),
@@ -130,6 +131,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.conformance",
             "zenswarm.launch",
             "zenswarm.launch.supervisor",
+            "zenswarm.launch.secrets",
         ],
     ),
 ]

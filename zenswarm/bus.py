@@ -10,7 +10,11 @@ Foreign types stop here: subscribers yield `Sample(key, payload: bytes)` and liv
 subscribers yield `Presence(key, alive)`; waiting on a subscription that has closed raises
 `BusError` (so does iterating it: a subscription never just ends).
 
-`run_router(endpoint)` runs the embedded router (a session in mode "router") until SIGTERM/SIGINT.
+`Bus(endpoint, auth=Auth(...))` authenticates (usrpwd and/or mutual TLS, `zenswarm.access`); a
+session the router refuses raises `AuthError` naming the endpoint and the user (exit code 2).
+
+`run_router(endpoint, overrides)` runs the embedded router (a session in mode "router") until
+SIGTERM/SIGINT; `overrides` (top-level config sections: auth, ACL, TLS) go over `router.json5`.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import contextlib
 import json
 import os
 import signal
+import socket
 import threading
 from types import TracebackType
 from typing import Any, Generic, NamedTuple, Self, TypeVar
@@ -28,6 +33,7 @@ from typing import Any, Generic, NamedTuple, Self, TypeVar
 import zenoh
 
 from zenswarm import broker_config
+from zenswarm.access import Auth, client_tls
 from zenswarm.lifecycle import ServiceError
 
 T = TypeVar("T")
@@ -55,7 +61,16 @@ class BusError(ServiceError):
     meets one stops with it as its one-line error (`zenswarm.lifecycle.run_service`)."""
 
 
+class AuthError(BusError):
+    """The router is there but refused the session (wrong or unknown user, password or
+    certificate): bad input, exit code 2."""
+
+    exit_code = 2
+
+
 _CLOSED = "the subscription closed (session lost)"
+# zenoh logs a refused handshake itself (with Rust source paths); the bus reports it in one line
+_LOG_FILTER = "error,zenoh_transport::unicast::establishment=off,zenoh_link_tls=off"
 
 
 _log_ready = False
@@ -64,15 +79,39 @@ _log_ready = False
 def _init_log() -> None:
     global _log_ready
     if not _log_ready:
-        zenoh.init_log_from_env_or("error")
+        zenoh.init_log_from_env_or(_LOG_FILTER)
         _log_ready = True
 
 
-def _config(name: str, **endpoints: str) -> zenoh.Config:
+def _config(name: str, overrides: dict[str, Any] | None = None, **endpoints: str) -> zenoh.Config:
     conf = zenoh.Config.from_file(str(broker_config.path(name)))
     for key, endpoint in endpoints.items():
         conf.insert_json5(f"{key}/endpoints", json.dumps([endpoint]))
+    for key, value in (overrides or {}).items():
+        conf.insert_json5(key, json.dumps(value))
     return conf
+
+
+def _client_overrides(auth: Auth | None) -> dict[str, Any]:
+    if auth is None:
+        return {}
+    out: dict[str, Any] = {}
+    if auth.credentials is not None:
+        c = auth.credentials
+        out["transport/auth/usrpwd"] = {"user": c.user, "password": c.password}
+    if auth.tls is not None:
+        out["transport/link/tls"] = client_tls(auth.tls)
+    return out
+
+
+def _accepts_connections(endpoint: str) -> bool:
+    """Whether something accepts TCP connections at `endpoint` (`tcp/` or `tls/` HOST:PORT)."""
+    host, _, port = endpoint.split("/", 1)[-1].split("#")[0].split("?")[0].rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=1.0):
+            return True
+    except (OSError, ValueError):
+        return False
 
 
 class _Bridge(Generic[T]):
@@ -325,8 +364,9 @@ class Token:
 class Bus:
     """One zenoh client session. Use as `async with Bus(endpoint) as bus:`; always closed on exit."""
 
-    def __init__(self, connect: str, *, config: str = "client.json5") -> None:
+    def __init__(self, connect: str, *, auth: Auth | None = None, config: str = "client.json5") -> None:
         self.connect = connect
+        self.auth = auth
         self._config_name = config
         self._session: zenoh.Session | None = None
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -334,7 +374,7 @@ class Bus:
 
     async def __aenter__(self) -> Self:
         _init_log()
-        conf = _config(self._config_name, connect=self.connect)
+        conf = _config(self._config_name, _client_overrides(self.auth), connect=self.connect)
         try:
             async with asyncio.timeout(OPEN_TIMEOUT_S):
                 self._session = await asyncio.to_thread(zenoh.open, conf)
@@ -343,7 +383,14 @@ class Bus:
                 f"no zenoh router answered at {self.connect} within {OPEN_TIMEOUT_S:.0f} s"
             ) from None
         except zenoh.ZError as exc:
-            raise BusError(f"cannot connect to the zenoh router at {self.connect}: {exc}") from None
+            if await asyncio.to_thread(_accepts_connections, self.connect):
+                user = self.auth.user if self.auth is not None else "(none)"
+                raise AuthError(
+                    f"the zenoh router at {self.connect} refused the session of user {user}"
+                    " (wrong or unknown user or password, or a missing or untrusted certificate)"
+                ) from None
+            first = str(exc).split(" at /", 1)[0].strip()  # (no Rust source path)
+            raise BusError(f"cannot connect to the zenoh router at {self.connect}: {first}") from None
         return self
 
     async def __aexit__(
@@ -485,14 +532,19 @@ class Bus:
 
 def run_router(
     listen: str,
+    overrides: dict[str, Any] | None = None,
     *,
     config: str = "router.json5",
     ready: threading.Event | None = None,
     stop: threading.Event | None = None,
 ) -> None:
-    """Run a zenoh router on `listen` until SIGTERM/SIGINT (or `stop` is set, when given)."""
+    """Run a zenoh router on `listen` until SIGTERM/SIGINT (or `stop` is set, when given);
+    `overrides` are top-level config sections (`transport`, `access_control`) over `config`."""
     _init_log()
-    conf = _config(config, listen=listen)
+    try:
+        conf = _config(config, overrides, listen=listen)
+    except (zenoh.ZError, ValueError) as exc:
+        raise RuntimeError(f"invalid router config: {str(exc).split(' at /', 1)[0]}") from None
     stop = stop or threading.Event()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):
@@ -500,7 +552,7 @@ def run_router(
     try:
         session = zenoh.open(conf)
     except zenoh.ZError as exc:
-        raise RuntimeError(f"cannot listen on {listen}: {exc}") from None
+        raise RuntimeError(f"cannot listen on {listen}: {str(exc).split(' at /', 1)[0]}") from None
     try:
         if ready is not None:
             ready.set()

@@ -4,7 +4,7 @@
 cancel it (so every `async with` closes its zenoh session cleanly: an open session hangs exit),
 and with `watch_parent` it also stops when the process that started it has died, so a killed
 launcher leaves no orphans. A `ServiceError` or a `BusError` (router unreachable, session lost)
-is printed as one line and gives exit code 1.
+is printed as one line and gives its `exit_code` (1; 2 for a refused authentication).
 """
 
 from __future__ import annotations
@@ -19,11 +19,13 @@ PARENT_POLL_S = 0.5
 
 
 class ServiceError(RuntimeError):
-    """The service cannot go on; the message says why (printed, exit code 1)."""
+    """The service cannot go on; the message says why (printed, exit code `exit_code`)."""
+
+    exit_code = 1
 
 
 async def run_service(name: str, body: Callable[[], Awaitable[int]], *, watch_parent: bool = False) -> int:
-    """Run `body()` to completion; returns its exit code, 128+signal, or 1 on a `ServiceError`."""
+    """Run `body()` to completion; returns its exit code, 128+signal, or a `ServiceError`'s."""
     loop = asyncio.get_running_loop()
     main = asyncio.current_task()
     assert main is not None
@@ -44,7 +46,7 @@ async def run_service(name: str, body: Callable[[], Awaitable[int]], *, watch_pa
             return await body()
         except ServiceError as exc:  # a BusError too (outside the task group it would come wrapped)
             failures.append(str(exc))
-            return 1
+            return exc.exit_code
 
     async def orphan_guard(task: asyncio.Task[int]) -> None:
         while os.getppid() == parent:

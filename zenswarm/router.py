@@ -1,17 +1,37 @@
-"""`python -m zenswarm.router --listen tcp/127.0.0.1:7447`: run the embedded zenoh router.
+"""`python -m zenswarm.router --listen tcp/127.0.0.1:7447 --auth FILE`: run the embedded zenoh router.
 
 The router is a Python zenoh session in mode "router" (zenohd is not available here); it routes
-every client's traffic, so a later ACL on it sees and can restrict all of it. It lives here, not in
-`zenswarm.broker_config` (the config files only), so that the bus imports the configs one-way.
+every client's traffic, so its ACL sees and restricts all of it. `--auth FILE` is the run's
+generated config (`zenswarm launch` writes it to `<out>/secrets/router.json5`, `zenswarm
+credentials` for a hand-made deployment): usrpwd dictionary, ACL and TLS files, inserted over
+`router.json5`. Without it the router refuses to start unless `--insecure` (no auth, no ACL).
+It lives here, not in `zenswarm.broker_config` (the config files only), so that the bus imports
+the configs one-way.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 from zenswarm import broker_config
+from zenswarm.access import INSECURE_WARNING, AccessError, exposure_warning
+from zenswarm.files import read_input
+
+
+def load_overrides(path: Path) -> dict[str, Any]:
+    """The generated router config `path` (JSON, a JSON5 subset); raises `AccessError` in one line."""
+    try:
+        data = json.loads(read_input(path, AccessError))
+    except json.JSONDecodeError as exc:
+        raise AccessError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(data, dict) or not {"transport", "access_control"} <= set(data):
+        raise AccessError(f"{path}: expected an object with `transport` and `access_control`")
+    return data
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -19,6 +39,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT", help="endpoint to listen on"
     )
+    parser.add_argument(
+        "--auth", type=Path, metavar="FILE", help="generated router config: users, ACL (and TLS)"
+    )
+    parser.add_argument("--insecure", action="store_true", help="no authentication, no ACL")
     parser.add_argument(
         "--config",
         default="router.json5",
@@ -32,10 +56,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.print_config_dir:
         print(broker_config.path("router.json5").parent)
         return 0
+    if (args.auth is None) == (not args.insecure):
+        print("router: error: give --auth FILE (users and ACL) or --insecure, not both", file=sys.stderr)
+        return 2
+    overrides = None
+    if args.auth is not None:
+        try:
+            overrides = load_overrides(args.auth)
+        except AccessError as exc:
+            print(f"router: error: {exc}", file=sys.stderr)
+            return 2
+    else:
+        print(f"router: {INSECURE_WARNING}", file=sys.stderr)
+    warning = exposure_warning(args.listen)
+    if warning is not None:
+        print(f"router: {warning}", file=sys.stderr)
     from zenswarm.bus import run_router
 
     try:
-        run_router(args.listen, config=args.config)
+        run_router(args.listen, overrides, config=args.config)
     except KeyboardInterrupt:
         return 0
     except RuntimeError as exc:

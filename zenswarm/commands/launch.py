@@ -2,7 +2,9 @@
 
 Starts the embedded router (unless --connect), the recorder, the clock and one process per UAV,
 waits for every UAV to join, shows progress, and writes the same outputs as `simulate` (plus the
-recording states.log, logs/ and pids.json). On a crash of any part, Ctrl-C or SIGTERM it stops
+recording states.log, logs/ and pids.json). Authentication and access control are on: every
+process gets its own fresh password in <out>/secrets/ (removed when the run ends) and the router
+lets each put only on its own keys (--insecure: off). On a crash of any part, Ctrl-C or SIGTERM it stops
 every process it started and exits non-zero, naming what failed; recorded data is kept. A realtime
 run that did not keep up (metrics.json `realtime.overloaded`) prints a warning, and with --strict
 exits 3.
@@ -22,6 +24,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import get_args
 
+from zenswarm.access import (
+    INSECURE_WARNING,
+    AccessError,
+    Auth,
+    exposure_warning,
+    load_credentials,
+    principals,
+    tls_files,
+)
+from zenswarm.launch.secrets import ROUTER_CONFIG, Secrets, remove_secrets, write_secrets
 from zenswarm.launch.supervisor import Binding, Child, Supervisor, binding_cpus, usable_cpus
 from zenswarm.scenario import Scenario
 
@@ -55,7 +67,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--listen", metavar="ENDPOINT", help="router endpoint (default: a free loopback port)"
     )
     parser.add_argument(
-        "--connect", metavar="ENDPOINT", help="use the router already running at ENDPOINT (none is started)"
+        "--connect",
+        metavar="ENDPOINT",
+        help="use the router already running at ENDPOINT (none is started; needs --secrets or --insecure)",
+    )
+    parser.add_argument(
+        "--secrets",
+        type=Path,
+        metavar="DIR",
+        help="with --connect: the credentials folder that router was started with (zenswarm credentials)",
+    )
+    parser.add_argument(
+        "--tls",
+        type=Path,
+        metavar="DIR",
+        help="certificates folder (zenswarm certs): tls/ endpoints, mutual TLS, usrpwd inside",
+    )
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="no authentication and no ACL: any process that reaches the router can forge messages",
     )
     parser.add_argument("--run-id", help="key namespace of the run (default: <scenario>-<random>)")
     parser.add_argument(
@@ -71,33 +102,93 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_comm_arguments(parser)
 
 
-def free_loopback_endpoint() -> str:
+def free_loopback_endpoint(tls: bool = False) -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+        return f"{'tls' if tls else 'tcp'}/127.0.0.1:{s.getsockname()[1]}"
 
 
-_ENDPOINT = re.compile(r"tcp/(\[[0-9A-Fa-f:.]{2,45}\]|[A-Za-z0-9.-]{1,253}):([0-9]{1,5})")
+def _connect_to(listen: str) -> str:
+    """Where the clients connect to reach a router listening on `listen` (a wildcard address
+    becomes loopback)."""
+    host, port = _host_port(listen)
+    return f"{listen.split('/', 1)[0]}/{host if ':' not in host else f'[{host}]'}:{port}"
 
 
-def endpoint_problem(endpoint: str) -> str | None:
-    """Why `endpoint` is not a `tcp/HOST:PORT` endpoint (HOST a name, an IPv4 or a [IPv6]
-    address; PORT in 1..65535), or None."""
+_ENDPOINT = re.compile(r"(tcp|tls)/(\[[0-9A-Fa-f:.]{2,45}\]|[A-Za-z0-9.-]{1,253}):([0-9]{1,5})")
+
+
+def endpoint_problem(endpoint: str, tls: bool = False) -> str | None:
+    """Why `endpoint` is not a `tcp/HOST:PORT` endpoint (`tls/` with `tls`; HOST a name, an IPv4
+    or a [IPv6] address; PORT in 1..65535), or None."""
     m = _ENDPOINT.fullmatch(endpoint)
     shown = endpoint if len(endpoint) <= 60 else endpoint[:60] + "…"
-    if m is None:
-        return f"expected tcp/HOST:PORT (e.g. tcp/127.0.0.1:7447), got {shown!r}"
-    if not 1 <= int(m.group(2)) <= 65535:
-        return f"port {m.group(2)} is not in 1..65535"
+    proto = "tls" if tls else "tcp"
+    if m is None or m.group(1) != proto:
+        return f"expected {proto}/HOST:PORT (e.g. {proto}/127.0.0.1:7447), got {shown!r}"
+    if not 1 <= int(m.group(3)) <= 65535:
+        return f"port {m.group(3)} is not in 1..65535"
     return None
 
 
 def _host_port(endpoint: str) -> tuple[str, int]:
-    m = re.fullmatch(r"tcp/\[?([^\]]+?)\]?:(\d+)", endpoint.split("#")[0].split("?")[0])
+    m = re.fullmatch(r"(?:tcp|tls)/\[?([^\]]+?)\]?:(\d+)", endpoint.split("#")[0].split("?")[0])
     if m is None:
         raise ValueError(f"not a tcp endpoint: {endpoint!r}")
     host = m.group(1)
     return ("127.0.0.1" if host in ("0.0.0.0", "::") else host), int(m.group(2))
+
+
+def _auth_problem(args: argparse.Namespace) -> str | None:
+    """Why the security flags do not fit together, or None."""
+    if args.insecure and (args.secrets or args.tls):
+        return "--insecure turns authentication off: give no --secrets or --tls with it"
+    if args.secrets is not None and not args.connect:
+        return "--secrets is for --connect (a launch that starts its router makes its own)"
+    if args.connect and not args.insecure and args.secrets is None:
+        return "--connect needs --secrets DIR (from zenswarm credentials, as its router) or --insecure"
+    for flag, folder in (("--secrets", args.secrets), ("--tls", args.tls)):
+        if folder is not None and not folder.is_dir():
+            return f"{flag} {folder}: not a folder"
+    return None
+
+
+@dataclass(frozen=True)
+class Security:
+    """How this launch's processes authenticate: `secrets` None is --insecure."""
+
+    secrets: Secrets | None
+    tls: Path | None
+    generated: bool  # the folder is this run's own (removed at the end)
+
+    def child_args(self, principal: str) -> list[str]:
+        """The flags that hand a child its own credentials file only."""
+        if self.secrets is None:
+            return []
+        out = ["--credentials", str(self.secrets.credentials[principal])]
+        return out + (["--tls", str(self.tls)] if self.tls is not None else [])
+
+    def auth(self, principal: str) -> Auth | None:
+        if self.secrets is None:
+            return None
+        creds = load_credentials(self.secrets.credentials[principal])
+        return Auth(creds, None if self.tls is None else tls_files(self.tls, creds.user))
+
+
+def _security(args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path) -> Security:
+    """Write this run's secrets (or find those of --secrets); raises AccessError or OSError."""
+    tls = args.tls.resolve() if args.tls is not None else None
+    if args.insecure:
+        return Security(None, None, False)
+    if args.secrets is not None:
+        folder = args.secrets
+        users = principals(scenario.ids)
+        creds = {u: folder / f"{u}.json" for u in users}
+        missing = [p.name for p in creds.values() if not p.is_file()]
+        if missing:
+            raise AccessError(f"--secrets {folder}: no {missing[0]} (made for another scenario?)")
+        return Security(Secrets(folder, folder / ROUTER_CONFIG, creds), tls, False)
+    return Security(write_secrets(out / "secrets", run_id, scenario, tls_dir=tls), tls, True)
 
 
 class LaunchFailed(RuntimeError):
@@ -141,9 +232,12 @@ def run(args: argparse.Namespace) -> int:
         return 2
     for flag, endpoint in (("--listen", args.listen), ("--connect", args.connect)):
         if endpoint is not None:
-            problem = endpoint_problem(endpoint)
+            problem = endpoint_problem(endpoint, tls=args.tls is not None)
             if problem is not None:
                 return bad_input(f"{flag}: {problem}")
+    problem = _auth_problem(args)
+    if problem is not None:
+        return bad_input(problem)
     if args.cpu_binding == "round-robin" and not usable_cpus():
         print("zenswarm: --cpu-binding round-robin needs Linux (sched_setaffinity)", file=sys.stderr)
         return 2
@@ -165,10 +259,27 @@ def run(args: argparse.Namespace) -> int:
     if not prepare_out(out):
         return 2
     (out / "states.log").unlink(missing_ok=True)
-    return asyncio.run(_launch(args, scenario, run_id, out))
+    try:
+        security = _security(args, scenario, run_id, out)
+    except AccessError as exc:
+        return bad_input(str(exc))
+    except OSError as exc:
+        return bad_input(f"{out / 'secrets'}: cannot write the run's credentials ({exc.strerror})")
+    if args.insecure:
+        print(f"zenswarm: {INSECURE_WARNING}", file=sys.stderr, flush=True)
+    warning = None if args.listen is None else exposure_warning(args.listen)
+    if warning is not None:
+        print(f"zenswarm: {warning}", file=sys.stderr, flush=True)
+    try:
+        return asyncio.run(_launch(args, scenario, run_id, out, security))
+    finally:
+        if security.generated and security.secrets is not None:
+            remove_secrets(security.secrets.folder)
 
 
-async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path) -> int:
+async def _launch(
+    args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path, security: Security
+) -> int:
     n_processes = len(scenario.uavs) + 2 + int(not args.connect)  # UAVs, clock, recorder (, router)
     sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes))
     interrupted: list[str] = []
@@ -195,7 +306,7 @@ async def _launch(args: argparse.Namespace, scenario: Scenario, run_id: str, out
         flush=True,
     )
     try:
-        await _supervise(args, scenario, run_id, out, sup, progress)
+        await _supervise(args, scenario, run_id, out, sup, progress, security)
     except asyncio.CancelledError:
         sup.stop_all()
         _salvage(out, args)
@@ -269,7 +380,13 @@ def _salvage(out: Path, args: argparse.Namespace) -> None:
 
 
 async def _supervise(
-    args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path, sup: Supervisor, progress: Progress
+    args: argparse.Namespace,
+    scenario: Scenario,
+    run_id: str,
+    out: Path,
+    sup: Supervisor,
+    progress: Progress,
+    security: Security,
 ) -> None:
     import msgspec
 
@@ -281,19 +398,29 @@ async def _supervise(
     if args.connect:
         endpoint = args.connect
     else:
-        endpoint = args.listen or free_loopback_endpoint()
-        router = sup.start("router", "router", "zenswarm.router", ["--listen", endpoint])
+        endpoint = args.listen or free_loopback_endpoint(tls=args.tls is not None)
+        secrets = security.secrets
+        auth = ["--insecure"] if secrets is None else ["--auth", str(secrets.router_config)]
+        router = sup.start("router", "router", "zenswarm.router", ["--listen", endpoint, *auth])
         await _wait_router(endpoint, router)
+        endpoint = _connect_to(endpoint)
     joined = [*common, "--connect", endpoint, "--watch-parent"]
     rec_args = [*joined, *comm, "--out", str(out), "--mode", args.mode] + (
         ["--no-plots"] if args.no_plots else []
     )
+    rec_args += security.child_args("recorder")
     sup.start("recorder", "recorder", "zenswarm.analysis", ["record", *rec_args])
     rate = [] if args.rate is None else ["--rate", str(args.rate)]
     clock_args = [*joined, "--mode", args.mode, *rate, "--wait-for", "recorder/recorder"]
+    clock_args += security.child_args("clock")
     clock = sup.start("clock", "clock", "zenswarm.sim_clock", clock_args)
     uavs = {
-        u.id: sup.start("uav", f"uav-{u.id}", "zenswarm.agents", [*joined, *comm, "--uav-id", u.id])
+        u.id: sup.start(
+            "uav",
+            f"uav-{u.id}",
+            "zenswarm.agents",
+            [*joined, *comm, "--uav-id", u.id, *security.child_args(u.id)],
+        )
         for u in scenario.uavs
     }
     print(f"router {endpoint}; pids in {out / 'pids.json'}", flush=True)
@@ -308,7 +435,7 @@ async def _supervise(
     inbox = Inbox(run_id, Roster.of(scenario))
     total = scenario.params.max_steps
     try:
-        async with Bus(endpoint) as bus:
+        async with Bus(endpoint, auth=security.auth("launcher")) as bus:
             # no per-tick traffic: control (start, stop, losses) and the recorder's 4 Hz metrics
             subs = [bus.subscribe(k) for k in (keys.all_control(run_id), keys.all_metrics(run_id))]
             alive = bus.watch_liveliness(keys.all_alive(run_id, "uav"))

@@ -1,0 +1,262 @@
+"""Who may do what on a run's router: principals, per-run credentials and the router's ACL (pure).
+
+A run has one Zenoh user per UAV (its id) plus `clock`, `recorder` and `launcher`. Each gets a
+random password (`new_credentials`); the router checks them (usrpwd) and enforces `router_acl`:
+default deny; every principal may subscribe and query under the run root; each may put only on
+the keys it owns (`owned_keys`) and declare only its own liveliness token. Zenoh's ACL has no
+username templating, so there is one subject and one rule pair per principal.
+
+`router_overrides` is the router's config (usrpwd dictionary, ACL, TLS files) as a plain dict
+that the launcher writes as JSON5 and `zenswarm.bus.run_router` inserts over `router.json5`.
+Nothing here touches zenoh or the file system, except `load_credentials` (a service's own file).
+"""
+
+from __future__ import annotations
+
+import argparse
+import secrets
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, Final
+
+import msgspec
+
+from zenswarm import keys
+from zenswarm.files import read_input
+
+SERVICES: Final = ("clock", "recorder", "launcher")
+"""The principals that are not UAVs (each its own Zenoh user)."""
+PASSWORD_BYTES: Final = 32
+"""Entropy of a generated password (bytes; URL-safe base64, so no ':' for the dictionary)."""
+READ: Final = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
+DELIVER: Final = [*READ, "put", "delete", "reply", "declare_queryable", "liveliness_token"]
+
+
+class AccessError(ValueError):
+    """Bad credentials input or a scenario whose ids cannot be principals; one line."""
+
+
+class Credentials(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """One Zenoh user's name and password (a service's credentials file, JSON)."""
+
+    user: str
+    password: str
+
+
+class TlsFiles(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """PEM files of a TLS endpoint: the CA to trust, and this side's certificate and key (mTLS)."""
+
+    ca: str
+    cert: str
+    key: str
+
+
+class Auth(msgspec.Struct, frozen=True):
+    """What a client session authenticates with: usrpwd credentials and/or mutual TLS files."""
+
+    credentials: Credentials | None = None
+    tls: TlsFiles | None = None
+
+    @property
+    def user(self) -> str:
+        return self.credentials.user if self.credentials is not None else "(none)"
+
+
+def principals(uav_ids: Iterable[str]) -> tuple[str, ...]:
+    """Every Zenoh user of a run: the UAV ids, then `SERVICES`; a UAV named like a service is an error."""
+    ids = tuple(uav_ids)
+    clash = sorted(set(ids) & set(SERVICES))
+    if clash:
+        raise AccessError(f"UAV id {clash[0]!r} is reserved for a service principal ({', '.join(SERVICES)})")
+    return (*ids, *SERVICES)
+
+
+def new_credentials(users: Iterable[str]) -> dict[str, Credentials]:
+    """A fresh random password per user (`secrets`, `PASSWORD_BYTES` of entropy)."""
+    return {u: Credentials(u, secrets.token_urlsafe(PASSWORD_BYTES)) for u in users}
+
+
+def dictionary(credentials: Mapping[str, Credentials]) -> str:
+    """The router's usrpwd dictionary: one `user:password` line per user."""
+    return "".join(f"{c.user}:{c.password}\n" for c in credentials.values())
+
+
+def owned_keys(run_id: str, uavs: Sequence[tuple[str, str]]) -> dict[str, tuple[list[str], list[str]]]:
+    """Per principal: (the keys it may put on, the liveliness token keys it may declare).
+
+    `uavs` are (swarm, id) pairs; the layout is `zenswarm.keys`'s."""
+    owned: dict[str, tuple[list[str], list[str]]] = {
+        u: (
+            [keys.state(run_id, swarm, u), keys.stats(run_id, u), keys.control(run_id, "uav", u)],
+            [keys.alive(run_id, "uav", u)],
+        )
+        for swarm, u in uavs
+    }
+    principals(owned)  # (raises on a UAV id that is a service's name)
+    owned["clock"] = (
+        [keys.tick(run_id), keys.control(run_id, "clock", keys.CLOCK_ID)],
+        [keys.alive(run_id, "clock", keys.CLOCK_ID)],
+    )
+    owned["recorder"] = (
+        [keys.metrics(run_id, "recorder"), keys.control(run_id, "recorder", "recorder")],
+        [keys.alive(run_id, "recorder", "recorder")],
+    )
+    owned["launcher"] = ([keys.control(run_id, "launcher", "launcher")], [])
+    return owned
+
+
+def _rule(rule_id: str, flow: str, messages: list[str], key_exprs: list[str]) -> dict[str, Any]:
+    return {
+        "id": rule_id,
+        "permission": "allow",
+        "flows": [flow],
+        "messages": messages,
+        "key_exprs": key_exprs,
+    }
+
+
+def router_acl(run_id: str, uavs: Sequence[tuple[str, str]]) -> dict[str, Any]:
+    """The router's `access_control` block for a run of `uavs` ((swarm, id) pairs): default deny;
+    everyone reads under the run root and is delivered everything there; each principal puts only
+    on its own keys and declares only its own token."""
+    root = f"{keys.run_root(run_id)}/**"
+    owned = owned_keys(run_id, uavs)
+    everyone = list(owned)
+    rules = [_rule("read", "ingress", READ, [root]), _rule("deliver", "egress", DELIVER, [root])]
+    subjects: list[dict[str, Any]] = [{"id": "everyone", "usernames": everyone}]
+    policies: list[dict[str, Any]] = [{"rules": ["read", "deliver"], "subjects": ["everyone"]}]
+    for n, (user, (puts, tokens)) in enumerate(owned.items()):
+        subject, mine = f"p{n}", []
+        for kind, key_exprs in (("put", puts), ("liveliness_token", tokens)):
+            if key_exprs:
+                rule = f"p{n}-{kind}"
+                rules.append(_rule(rule, "ingress", [kind], key_exprs))
+                mine.append(rule)
+        subjects.append({"id": subject, "usernames": [user]})
+        policies.append({"rules": mine, "subjects": [subject]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+def router_overrides(
+    run_id: str,
+    uavs: Sequence[tuple[str, str]],
+    dictionary_file: Path,
+    tls: TlsFiles | None = None,
+) -> dict[str, Any]:
+    """The router's config over `router.json5`: usrpwd against `dictionary_file`, the run's ACL,
+    and with `tls` a TLS listener that requires client certificates signed by its CA (mTLS)."""
+    transport: dict[str, Any] = {"auth": {"usrpwd": {"dictionary_file": str(dictionary_file)}}}
+    if tls is not None:
+        transport["link"] = {
+            "protocols": ["tls"],
+            "tls": {
+                "root_ca_certificate": tls.ca,
+                "listen_certificate": tls.cert,
+                "listen_private_key": tls.key,
+                "enable_mtls": True,
+            },
+        }
+    return {"transport": transport, "access_control": router_acl(run_id, uavs)}
+
+
+def client_tls(tls: TlsFiles) -> dict[str, Any]:
+    """A client's `transport/link/tls` block (mTLS: it presents its own certificate)."""
+    return {
+        "root_ca_certificate": tls.ca,
+        "connect_certificate": tls.cert,
+        "connect_private_key": tls.key,
+        "enable_mtls": True,
+    }
+
+
+def load_credentials(path: Path) -> Credentials:
+    """A service's credentials file (JSON `{"user": ..., "password": ...}`); raises `AccessError`
+    with one line naming the file, the field and the problem."""
+    data = read_input(path, AccessError)
+    try:
+        creds = msgspec.json.decode(data, type=Credentials)
+    except msgspec.ValidationError as exc:
+        raise AccessError(f"{path}: {exc}") from None
+    except msgspec.DecodeError as exc:
+        raise AccessError(f"{path}: not JSON ({exc})") from None
+    if not creds.user or any(c in creds.user for c in ": \t\r\n"):
+        raise AccessError(f"{path}: `user` must be non-empty, without ':' or white space")
+    if not creds.password or any(c in creds.password for c in "\r\n"):
+        raise AccessError(f"{path}: `password` must be non-empty and one line")
+    return creds
+
+
+def encode_credentials(creds: Credentials) -> bytes:
+    return msgspec.json.encode(creds) + b"\n"
+
+
+def is_loopback(endpoint: str) -> bool:
+    """Whether `endpoint` (`tcp/HOST:PORT`, `tls/...`) listens or connects on loopback only."""
+    import ipaddress
+
+    host = endpoint.split("/", 1)[-1].split("#")[0].split("?")[0].rpartition(":")[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def exposure_warning(endpoint: str) -> str | None:
+    """The warning for a router reachable off this host without TLS (passwords in clear), or None."""
+    if endpoint.startswith("tls/") or is_loopback(endpoint):
+        return None
+    return (
+        f"warning: {endpoint} is reachable from other hosts without TLS: passwords and traffic "
+        "cross the network in clear (use --tls DIR from `zenswarm certs`)"
+    )
+
+
+INSECURE_WARNING: Final = (
+    "WARNING: --insecure: authentication and access control are OFF; any process that reaches "
+    "the router can read and forge every message of the run"
+)
+
+
+def tls_files(folder: Path, name: str) -> TlsFiles:
+    """The files of `name` in a `zenswarm certs` folder: `ca.pem`, `<name>.pem`, `<name>.key`."""
+    return TlsFiles(str(folder / "ca.pem"), str(folder / f"{name}.pem"), str(folder / f"{name}.key"))
+
+
+def add_auth_arguments(parser: argparse.ArgumentParser) -> None:
+    """A service's `--credentials FILE` and `--tls DIR` flags."""
+    parser.add_argument(
+        "--credentials",
+        type=Path,
+        metavar="FILE",
+        help="this service's credentials file (JSON: user, password)",
+    )
+    parser.add_argument(
+        "--tls",
+        type=Path,
+        metavar="DIR",
+        help="certificates folder (zenswarm certs): connect over mutual TLS with <user>.pem/.key",
+    )
+
+
+def auth_from_args(args: argparse.Namespace) -> Auth | None:
+    """The `Auth` of a service's flags (None: neither given); raises `AccessError` on bad input."""
+    if args.credentials is None:
+        if args.tls is not None:
+            raise AccessError("--tls needs --credentials (the certificate is the user's)")
+        return None
+    creds = load_credentials(args.credentials)
+    tls = None
+    if args.tls is not None:
+        tls = tls_files(args.tls, creds.user)
+        for f in (tls.ca, tls.cert, tls.key):
+            if not Path(f).is_file():
+                raise AccessError(f"--tls {args.tls}: no file {Path(f).name}")
+    return Auth(creds, tls)
