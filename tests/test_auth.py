@@ -1,0 +1,422 @@
+"""Authentication and access control on the bus.
+
+* the ACL generator (pure): default deny, everyone reads under the run root, each principal puts
+  only on its own keys and declares only its own token; the secrets folder's modes;
+* a real router with a generated config: no credentials, a wrong password or an unknown user
+  cannot open a session (one line naming endpoint and user, exit 2 for a service); a UAV's
+  credentials publish its own state but not another UAV's;
+* during a lockstep launch, a UAV's credentials cannot forge another UAV's state, a tick, a Stop
+  or a Left: the flight equals the engine bit for bit. With --insecure the same forgeries (which
+  the decoder cannot tell apart: right key, right sender) do change the flight.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import re
+import stat
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import pytest
+
+from tests.conftest import ROOT, child_env, free_endpoint, wait_accepting
+from zenswarm import keys
+from zenswarm.access import (
+    SERVICES,
+    AccessError,
+    Auth,
+    Credentials,
+    load_credentials,
+    owned_keys,
+    principals,
+    router_acl,
+)
+from zenswarm.launch.secrets import write_secrets
+from zenswarm.scenario import load_scenario
+
+RUN = "run-a"
+UAVS = [("A", "uav1"), ("A", "uav2"), ("B", "uav3")]
+
+
+def puts_of(acl: dict[str, object], user: str) -> tuple[set[str], set[str]]:
+    """(keys `user` may put on, token keys it may declare) by the ACL's own rules and policies."""
+    rules = {r["id"]: r for r in acl["rules"]}  # type: ignore[attr-defined]
+    subjects = {s["id"] for s in acl["subjects"] if user in s["usernames"]}  # type: ignore[attr-defined]
+    puts: set[str] = set()
+    tokens: set[str] = set()
+    for policy in acl["policies"]:  # type: ignore[attr-defined]
+        if subjects & set(policy["subjects"]):
+            for rid in policy["rules"]:
+                rule = rules[rid]
+                if "ingress" in rule["flows"] and rule["permission"] == "allow":
+                    if "put" in rule["messages"]:
+                        puts |= set(rule["key_exprs"])
+                    if "liveliness_token" in rule["messages"]:
+                        tokens |= set(rule["key_exprs"])
+    return puts, tokens
+
+
+def test_the_acl_denies_by_default_and_lets_everyone_read_the_run() -> None:
+    acl = router_acl(RUN, UAVS)
+    assert acl["enabled"] is True
+    assert acl["default_permission"] == "deny"
+    read = next(r for r in acl["rules"] if r["id"] == "read")
+    assert read["key_exprs"] == [f"{keys.run_root(RUN)}/**"]
+    assert {"declare_subscriber", "query", "declare_liveliness_subscriber"} <= set(read["messages"])
+    assert "put" not in read["messages"]
+    everyone = next(s for s in acl["subjects"] if s["id"] == "everyone")
+    assert sorted(everyone["usernames"]) == sorted(["uav1", "uav2", "uav3", *SERVICES])
+
+
+def test_each_principal_puts_only_on_its_own_keys() -> None:
+    acl = router_acl(RUN, UAVS)
+    assert puts_of(acl, "uav1") == (
+        {keys.state(RUN, "A", "uav1"), keys.stats(RUN, "uav1"), keys.control(RUN, "uav", "uav1")},
+        {keys.alive(RUN, "uav", "uav1")},
+    )
+    assert puts_of(acl, "uav3")[0] == {
+        keys.state(RUN, "B", "uav3"),
+        keys.stats(RUN, "uav3"),
+        keys.control(RUN, "uav", "uav3"),
+    }
+    assert puts_of(acl, "clock") == (
+        {keys.tick(RUN), keys.control(RUN, "clock", "clock")},
+        {keys.alive(RUN, "clock", "clock")},
+    )
+    assert puts_of(acl, "recorder") == (
+        {keys.metrics(RUN, "recorder"), keys.control(RUN, "recorder", "recorder")},
+        {keys.alive(RUN, "recorder", "recorder")},
+    )
+    assert puts_of(acl, "launcher") == ({keys.control(RUN, "launcher", "launcher")}, set())
+    assert puts_of(acl, "stranger") == (set(), set())
+    # no key is writable by two principals, and none is a wildcard
+    owners: dict[str, str] = {}
+    for user in principals(u for _, u in UAVS):
+        puts, tokens = puts_of(acl, user)
+        for key in puts | tokens:
+            assert "*" not in key
+            assert owners.setdefault(key, user) == user, (key, user, owners[key])
+
+
+def test_the_acl_follows_the_key_layout_of_the_services() -> None:
+    """Every key a service publishes on is owned by that service (keys.sender_of agrees)."""
+    for user, (puts, tokens) in owned_keys(RUN, UAVS).items():
+        for key in puts:
+            assert keys.sender_of(key) in (user, keys.CLOCK_ID if user == "clock" else user)
+        for key in tokens:
+            assert key.rsplit("/", 1)[-1] in (user, keys.CLOCK_ID)
+
+
+def test_a_uav_named_like_a_service_is_refused() -> None:
+    with pytest.raises(AccessError, match="'clock' is reserved"):
+        router_acl(RUN, [("A", "clock")])
+
+
+def test_the_secrets_folder_is_private_from_creation(tmp_path: Path) -> None:
+    scenario = load_scenario(ROOT / "scenarios" / "t1.toml")
+    old = os.umask(0)  # modes must not depend on a restrictive umask: they are given at creation
+    try:
+        s = write_secrets(tmp_path / "secrets", "r1", scenario)
+        again = write_secrets(tmp_path / "again", "r1", scenario)
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(s.folder.stat().st_mode) == 0o700
+    files = sorted(s.folder.iterdir())
+    assert {p.name for p in files} == {"router.json5", "users.txt", "a1.json", "b2.json"} | {
+        f"{u}.json" for u in SERVICES
+    }
+    assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in files)
+    creds = {u: load_credentials(p) for u, p in s.credentials.items()}
+    assert {c.user for c in creds.values()} == set(creds)
+    passwords = [c.password for c in creds.values()]
+    assert len(set(passwords)) == len(passwords) and min(map(len, passwords)) >= 40
+    assert not set(passwords) & {load_credentials(p).password for p in again.credentials.values()}
+    users = (s.folder / "users.txt").read_text().splitlines()
+    assert sorted(users) == sorted(f"{c.user}:{c.password}" for c in creds.values())
+    config = json.loads(s.router_config.read_text())
+    assert config["transport"]["auth"]["usrpwd"]["dictionary_file"] == str((s.folder / "users.txt").resolve())
+    assert config["access_control"] == router_acl("r1", [("A", "a1"), ("B", "b2")])
+
+
+@pytest.mark.parametrize(
+    ("text", "problem"),
+    [
+        ("{", "not JSON"),
+        ('{"user": "u"}', "`password`"),
+        ('{"user": "a:b", "password": "p"}', "`user` must be"),
+        ('{"user": "u", "password": "p", "role": 1}', "`role`"),
+    ],
+)
+def test_a_bad_credentials_file_is_one_line_naming_file_and_field(
+    tmp_path: Path, text: str, problem: str
+) -> None:
+    path = tmp_path / "c.json"
+    path.write_text(text)
+    with pytest.raises(AccessError) as err:
+        load_credentials(path)
+    assert str(err.value).startswith(f"{path}: ")
+    assert problem in str(err.value) and "\n" not in str(err.value)
+
+
+# -- a real router with a generated config ------------------------------------------------------
+
+
+@pytest.fixture
+def secure_router(tmp_path: Path) -> Iterator[tuple[str, dict[str, Credentials], Path]]:
+    """A router on a free loopback port with the generated config of t1 (users a1, b2, services),
+    run id RUN; yields (endpoint, credentials by user, scenario path)."""
+    path = ROOT / "scenarios" / "t1.toml"
+    secrets = write_secrets(tmp_path / "secrets", RUN, load_scenario(path))
+    endpoint = free_endpoint()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "zenswarm.router", "--listen", endpoint, "--auth", str(secrets.router_config)],
+        env=child_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        wait_accepting(endpoint, proc)
+        yield endpoint, {u: load_credentials(p) for u, p in secrets.credentials.items()}, path
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+@pytest.mark.zenoh
+def test_no_credentials_a_wrong_password_or_an_unknown_user_open_no_session(
+    secure_router: tuple[str, dict[str, Credentials], Path],
+) -> None:
+    from zenswarm.bus import AuthError, Bus
+
+    endpoint, creds, _ = secure_router
+
+    async def attempt(auth: Auth | None) -> str:
+        with pytest.raises(AuthError) as err:
+            async with Bus(endpoint, auth=auth):
+                pass
+        return str(err.value)
+
+    async def scenario() -> list[str]:
+        async with Bus(endpoint, auth=Auth(creds["a1"])):  # the control: the right password opens one
+            pass
+        return [
+            await attempt(None),
+            await attempt(Auth(Credentials("a1", creds["b2"].password))),
+            await attempt(Auth(Credentials("mallory", "guess"))),
+        ]
+
+    for message, user in zip(asyncio.run(scenario()), ["(none)", "a1", "mallory"], strict=True):
+        assert message.startswith(f"the zenoh router at {endpoint} refused the session of user {user} ")
+
+
+@pytest.mark.zenoh
+def test_a_service_with_a_wrong_password_exits_2_with_one_line(
+    secure_router: tuple[str, dict[str, Credentials], Path], tmp_path: Path
+) -> None:
+    endpoint, creds, scenario = secure_router
+    bad = tmp_path / "clock.json"
+    bad.write_text(msgspec.json.encode(Credentials("clock", creds["a1"].password)).decode())
+    clock = [sys.executable, "-m", "zenswarm.sim_clock", "--scenario", str(scenario), "--run-id", RUN]
+    result = subprocess.run(
+        [*clock, "--connect", endpoint, "--credentials", str(bad)],
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    assert result.stderr == (
+        f"clock: error: the zenoh router at {endpoint} refused the session of user clock "
+        "(wrong or unknown user or password, or a missing or untrusted certificate)\n"
+    )
+
+
+@pytest.mark.zenoh
+def test_a_uav_publishes_its_own_state_but_not_another_uavs(
+    secure_router: tuple[str, dict[str, Credentials], Path],
+) -> None:
+    from zenswarm.bus import Bus
+
+    endpoint, creds, _ = secure_router
+    own, other = keys.state(RUN, "A", "a1"), keys.state(RUN, "B", "b2")
+
+    async def scenario() -> list[str]:
+        async with Bus(endpoint, auth=Auth(creds["a1"])) as a1, Bus(endpoint, auth=Auth(creds["b2"])) as b2:
+            sub = b2.subscribe(keys.all_states(RUN))
+            got: list[str] = []
+            async with asyncio.timeout(10):  # the subscription is live once the first sample arrives
+                while not got:
+                    a1.publish(other, b"forged")
+                    a1.publish(own, b"genuine")
+                    got += [s.key for s in await sub.batch(1.0)]
+            for _ in range(3):  # and then some more, in the same order on one session
+                a1.publish(other, b"forged")
+                a1.publish(own, b"genuine")
+            await asyncio.sleep(0.3)
+            return got + [s.key for s in sub.pending()]
+
+    got = asyncio.run(scenario())
+    assert other not in got
+    assert own in got
+
+
+# -- forgeries during a lockstep launch --------------------------------------------------------
+
+FORGERIES = ("state", "tick", "stop", "left")
+SCENARIO = """name = "auth-forgery"
+dt = 0.1
+t_max = 60.0
+[params]
+avoidance = "paper"
+[[swarm]]
+label = "A"
+uav_type = "fixed_wing"
+target = [800.0, 10.0, 0.0]
+[[swarm.uav]]
+id = "a1"
+position = [0.0, 0.0, 0.0]
+velocity = [5.0, 0.0, 0.0]
+[[swarm.uav]]
+id = "a2"
+position = [0.0, 20.0, 0.0]
+velocity = [5.0, 0.0, 0.0]
+[[swarm]]
+label = "B"
+uav_type = "fixed_wing"
+target = [-400.0, 10.0, 0.0]
+[[swarm.uav]]
+id = "b1"
+position = [400.0, 0.0, 0.0]
+velocity = [-5.0, 0.0, 0.0]
+[[swarm.uav]]
+id = "b2"
+position = [400.0, 20.0, 0.0]
+velocity = [-5.0, 0.0, 0.0]
+"""
+FORGER, VICTIM = "a1", "a2"  # a swarm mate: its flocking reacts to the victim's every state
+
+
+async def forge(endpoint: str, run_id: str, auth: Auth | None, kinds: tuple[str, ...]) -> int:
+    """As UAV `FORGER` (or anyone, without `auth`): once the run is past tick 5, publish the given
+    forgeries, each under the key and sender name the decoder expects. Returns how many were sent."""
+    from zenswarm.bus import Bus
+    from zenswarm.messages import DECODER, SCHEMA_VERSION, Left, Stop, Tick, UavState, encode
+
+    sent = 0
+    async with Bus(endpoint, auth=auth) as bus:
+        sub = bus.subscribe(f"{keys.run_root(run_id)}/**", remote_only=True)
+        victim: UavState | None = None
+        while True:
+            sample = await sub.next(60)
+            msg = DECODER.decode(sample.payload)
+            if isinstance(msg, UavState) and msg.sender == VICTIM:
+                victim = msg
+            if isinstance(msg, Tick) and msg.tick >= 6 and victim is not None and victim.tick == msg.tick - 1:
+                break
+        k, dt = msg.tick, 0.1
+        head = {"v": SCHEMA_VERSION, "run_id": run_id, "seq": 0}
+        out: list[tuple[str, object]] = []
+        if "tick" in kinds:  # the next tick at once, asking for one state only: decide on stale peers
+            out.append(
+                (
+                    keys.tick(run_id),
+                    Tick(**head, sender="clock", tick=k + 1, t=(k + 1) * dt, mode="lockstep", n_states=1),
+                )  # type: ignore[arg-type]
+            )
+        if "state" in kinds:  # the victim's next states, 0.1 m off, before it sends them (first wins)
+            for j in (1, 2, 3):
+                p = victim.pos
+                pos = (p[0] + victim.vel[0] * dt * (j + 1), p[1] + victim.vel[1] * dt * (j + 1) + 0.1, p[2])
+                forged = msgspec.structs.replace(victim, tick=k + j, t=(k + j) * dt, pos=pos)
+                out.append((keys.state(run_id, victim.swarm, VICTIM), forged))
+        if "left" in kinds:
+            out.append(
+                (
+                    keys.control(run_id, "uav", VICTIM),
+                    Left(**head, sender=VICTIM, tick=k, t=k * dt, swarm="A", reason="arrived"),
+                )  # type: ignore[arg-type]
+            )
+        if "stop" in kinds:
+            out.append(
+                (
+                    keys.control(run_id, "clock", keys.CLOCK_ID),
+                    Stop(**head, sender="clock", tick=k, t=k * dt, reason="t_max"),
+                )  # type: ignore[arg-type]
+            )
+        for key, m in out:
+            bus.publish(key, encode(m))  # type: ignore[arg-type]
+            sent += 1
+        await asyncio.sleep(0.5)
+    return sent
+
+
+def launch_and_forge(
+    tmp_path: Path, kinds: tuple[str, ...], *extra: str
+) -> tuple[subprocess.CompletedProcess[str], Path, list[str]]:
+    """A lockstep launch of `SCENARIO` forged during flight; (result, out, passwords seen)."""
+    from tests.test_distributed import launching
+
+    scenario = tmp_path / "auth-forgery.toml"
+    scenario.write_text(SCENARIO)
+    out = tmp_path / "run"
+    passwords: list[str] = []
+    with launching(scenario, out, *extra) as proc:  # type: ignore[arg-type]
+        assert proc.stdout is not None
+        head = proc.stdout.readline()
+        run_id = re.search(r"run id (\S+),", head)[1]  # type: ignore[index]
+        endpoint = re.search(r"router (\S+);", proc.stdout.readline())[1]  # type: ignore[index]
+        auth = None
+        if "--insecure" not in extra:
+            secrets = out / "secrets"
+            auth = Auth(load_credentials(secrets / f"{FORGER}.json"))
+            passwords = [load_credentials(p).password for p in secrets.glob("*.json")]
+        assert asyncio.run(forge(endpoint, run_id, auth, kinds)) == len(kinds) + 2 * ("state" in kinds)
+        stdout, stderr = proc.communicate(timeout=150)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, head + stdout, stderr), out, passwords
+
+
+def flight_equals_the_engine(out: Path) -> bool:
+    from zenswarm.analysis.outputs import read_trajectory
+    from zenswarm.engine import simulate
+
+    got = read_trajectory(out / "trajectory.npz")
+    engine = simulate(load_scenario(out.parent / "auth-forgery.toml"))
+    return got.position.shape == engine.position.shape and bool(
+        np.array_equal(got.position, engine.position, equal_nan=True)
+        and np.array_equal(got.velocity, engine.velocity, equal_nan=True)
+    )
+
+
+@pytest.mark.zenoh
+def test_a_uavs_credentials_forge_nothing_during_a_lockstep_launch(tmp_path: Path) -> None:
+    from tests.test_distributed import assert_nothing_left, pids_of
+
+    result, out, passwords = launch_and_forge(tmp_path, FORGERIES)
+    assert result.returncode == 0, result.stderr
+    assert flight_equals_the_engine(out)
+    rejected = json.loads((out / "metrics.json").read_text())["rejected"]
+    assert sum(rejected.values()) == 0, rejected  # dropped at the router: the decoder saw none
+    assert not (out / "secrets").exists()  # removed when the run ended
+    assert_nothing_left(pids_of(out))
+    # no password in anything the run left behind, nor in what it printed
+    assert len(passwords) == 4 + len(SERVICES)
+    left = [result.stdout, result.stderr] + [
+        p.read_text(errors="replace") for p in out.rglob("*") if p.is_file() and p.suffix in (".json", ".log")
+    ]
+    assert not [pw for pw in passwords for text in left if pw in text]
+
+
+@pytest.mark.zenoh
+@pytest.mark.parametrize("kind", FORGERIES)
+def test_without_auth_the_same_forgery_changes_the_flight(tmp_path: Path, kind: str) -> None:
+    result, out, _ = launch_and_forge(tmp_path, (kind,), "--insecure")
+    assert "WARNING: --insecure: authentication and access control are OFF" in result.stderr
+    assert (out / "trajectory.npz").is_file(), result.stderr
+    assert not flight_equals_the_engine(out), kind
