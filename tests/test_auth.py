@@ -16,11 +16,13 @@ import asyncio
 import json
 import os
 import re
+import signal
 import stat
 import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import NamedTuple
 
 import msgspec
 import numpy as np
@@ -40,6 +42,7 @@ from zenswarm.access import (
 )
 from zenswarm.launch.secrets import write_secrets
 from zenswarm.scenario import load_scenario
+from zenswarm.trajectory import Trajectory
 
 RUN = "run-a"
 UAVS = [("A", "uav1"), ("A", "uav2"), ("B", "uav3")]
@@ -303,9 +306,10 @@ velocity = [-5.0, 0.0, 0.0]
 FORGER, VICTIM = "a1", "a2"  # a swarm mate: its flocking reacts to the victim's every state
 
 
-async def forge(endpoint: str, run_id: str, auth: Auth | None, kinds: tuple[str, ...]) -> int:
+async def forge(endpoint: str, run_id: str, auth: Auth | None, kinds: tuple[str, ...]) -> tuple[int, int]:
     """As UAV `FORGER` (or anyone, without `auth`): once the run is past tick 5, publish the given
-    forgeries, each under the key and sender name the decoder expects. Returns how many were sent."""
+    forgeries, each under the key and sender name the decoder expects. Returns how many were sent
+    and the tick they were sent at."""
     from zenswarm.bus import Bus
     from zenswarm.messages import DECODER, SCHEMA_VERSION, Left, Stop, Tick, UavState, encode
 
@@ -354,13 +358,19 @@ async def forge(endpoint: str, run_id: str, auth: Auth | None, kinds: tuple[str,
             bus.publish(key, encode(m))  # type: ignore[arg-type]
             sent += 1
         await asyncio.sleep(0.5)
-    return sent
+    return sent, k
 
 
-def launch_and_forge(
-    tmp_path: Path, kinds: tuple[str, ...], *extra: str
-) -> tuple[subprocess.CompletedProcess[str], Path, list[str]]:
-    """A lockstep launch of `SCENARIO` forged during flight; (result, out, passwords seen)."""
+class Forged(NamedTuple):
+    result: subprocess.CompletedProcess[str]
+    out: Path
+    tick: int  # the run's tick when the forgeries went out
+    passwords: list[str]  # every principal's, read from <out>/secrets/ during the run
+
+
+def launch_and_forge(tmp_path: Path, kinds: tuple[str, ...], *extra: str, patience: float = 150) -> Forged:
+    """A lockstep launch of `SCENARIO` forged during flight; interrupted (SIGINT: the launcher
+    keeps what was recorded) if it has not ended `patience` s after the forgeries."""
     from tests.test_distributed import launching
 
     scenario = tmp_path / "auth-forgery.toml"
@@ -377,30 +387,33 @@ def launch_and_forge(
             secrets = out / "secrets"
             auth = Auth(load_credentials(secrets / f"{FORGER}.json"))
             passwords = [load_credentials(p).password for p in secrets.glob("*.json")]
-        assert asyncio.run(forge(endpoint, run_id, auth, kinds)) == len(kinds) + 2 * ("state" in kinds)
-        stdout, stderr = proc.communicate(timeout=150)
-    return subprocess.CompletedProcess(proc.args, proc.returncode, head + stdout, stderr), out, passwords
+        sent, tick = asyncio.run(forge(endpoint, run_id, auth, kinds))
+        assert sent == len(kinds) + 2 * ("state" in kinds)
+        try:
+            stdout, stderr = proc.communicate(timeout=patience)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGINT)
+            stdout, stderr = proc.communicate(timeout=60)
+    result = subprocess.CompletedProcess(proc.args, proc.returncode, head + stdout, stderr)
+    return Forged(result, out, tick, passwords)
 
 
-def flight_equals_the_engine(out: Path) -> bool:
+def engine_and_flight(out: Path) -> tuple[Trajectory, Trajectory]:
     from zenswarm.analysis.outputs import read_trajectory
     from zenswarm.engine import simulate
 
-    got = read_trajectory(out / "trajectory.npz")
-    engine = simulate(load_scenario(out.parent / "auth-forgery.toml"))
-    return got.position.shape == engine.position.shape and bool(
-        np.array_equal(got.position, engine.position, equal_nan=True)
-        and np.array_equal(got.velocity, engine.velocity, equal_nan=True)
-    )
+    return simulate(load_scenario(out.parent / "auth-forgery.toml")), read_trajectory(out / "trajectory.npz")
 
 
 @pytest.mark.zenoh
 def test_a_uavs_credentials_forge_nothing_during_a_lockstep_launch(tmp_path: Path) -> None:
     from tests.test_distributed import assert_nothing_left, pids_of
 
-    result, out, passwords = launch_and_forge(tmp_path, FORGERIES)
+    result, out, _, passwords = launch_and_forge(tmp_path, FORGERIES)
     assert result.returncode == 0, result.stderr
-    assert flight_equals_the_engine(out)
+    engine, got = engine_and_flight(out)
+    assert np.array_equal(got.position, engine.position, equal_nan=True)
+    assert np.array_equal(got.velocity, engine.velocity, equal_nan=True)
     rejected = json.loads((out / "metrics.json").read_text())["rejected"]
     assert sum(rejected.values()) == 0, rejected  # dropped at the router: the decoder saw none
     assert not (out / "secrets").exists()  # removed when the run ended
@@ -413,10 +426,32 @@ def test_a_uavs_credentials_forge_nothing_during_a_lockstep_launch(tmp_path: Pat
     assert not [pw for pw in passwords for text in left if pw in text]
 
 
+def recorded_vs_engine(out: Path, engine: Trajectory) -> tuple[set[int], set[int]]:
+    """(ticks with a recorded UAV state equal to the engine's, ticks with one that differs): the
+    raw states of the recording, which hold what the UAVs flew even where the run stalled."""
+    from zenswarm.analysis.recorder import read_log
+    from zenswarm.messages import UavState
+
+    same, other = set(), set()
+    for m in read_log(out / "states.log").messages:
+        if isinstance(m, UavState) and m.tick < engine.steps:
+            want = engine.position[m.tick, engine.ids.index(m.sender)]
+            (same if np.array_equal(np.array(m.pos), want) else other).add(m.tick)
+    return same, other
+
+
 @pytest.mark.zenoh
 @pytest.mark.parametrize("kind", FORGERIES)
 def test_without_auth_the_same_forgery_changes_the_flight(tmp_path: Path, kind: str) -> None:
-    result, out, _ = launch_and_forge(tmp_path, (kind,), "--insecure")
+    """A forged state, tick or Left changes what the UAVs fly (stale or false peer states, a
+    peer gone) from the forgery on; a forged Stop ends the run there. A forged run may stall
+    afterwards, so it is interrupted after a few seconds; its recording is kept."""
+    result, out, k, _ = launch_and_forge(tmp_path, (kind,), "--insecure", patience=8)
     assert "WARNING: --insecure: authentication and access control are OFF" in result.stderr
-    assert (out / "trajectory.npz").is_file(), result.stderr
-    assert not flight_equals_the_engine(out), kind
+    engine, got = engine_and_flight(out)
+    if kind == "stop":
+        assert got.steps <= k + 2 < engine.steps, result.stderr
+        return
+    same, other = recorded_vs_engine(out, engine)
+    assert set(range(k)) <= same, result.stderr  # the engine's flight until the forgery ...
+    assert other and min(other) >= k, result.stderr  # ... and another one from there on
