@@ -455,3 +455,76 @@ def test_without_auth_the_same_forgery_changes_the_flight(tmp_path: Path, kind: 
     same, other = recorded_vs_engine(out, engine)
     assert set(range(k)) <= same, result.stderr  # the engine's flight until the forgery ...
     assert other and min(other) >= k, result.stderr  # ... and another one from there on
+
+
+# -- TLS and mutual TLS --------------------------------------------------------------------------
+
+
+@pytest.mark.zenoh
+def test_over_mutual_tls_a_client_needs_a_certificate_of_the_runs_ca(tmp_path: Path) -> None:
+    from zenswarm.access import tls_files
+    from zenswarm.bus import AuthError, Bus
+    from zenswarm.launch.certs import make_certs
+
+    scenario = load_scenario(ROOT / "scenarios" / "t1.toml")
+    certs, other = tmp_path / "certs", tmp_path / "other"
+    make_certs(certs, ["localhost", "127.0.0.1"], principals(scenario.ids))
+    make_certs(other, ["localhost", "127.0.0.1"], ["a1"])
+    secrets = write_secrets(tmp_path / "secrets", RUN, scenario, tls_dir=certs)
+    endpoint = free_endpoint().replace("tcp/", "tls/")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "zenswarm.router", "--listen", endpoint, "--auth", str(secrets.router_config)],
+        env=child_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    creds = load_credentials(secrets.credentials["a1"])
+    ours = tls_files(certs, "a1")
+
+    async def opens(auth: Auth, at: str = endpoint) -> bool:
+        try:
+            async with Bus(at, auth=auth):
+                return True
+        except AuthError:
+            return False
+
+    async def scenario_() -> list[bool]:
+        return [
+            await opens(Auth(creds, ours)),
+            await opens(Auth(creds, ours), endpoint.replace("127.0.0.1", "localhost")),
+            await opens(
+                Auth(creds, msgspec.structs.replace(ours, cert=ours.ca, key=ours.key))
+            ),  # not its cert
+            await opens(Auth(creds, tls_files(other, "a1"))),  # another CA's certificate
+            await opens(Auth(Credentials("a1", "wrong"), ours)),  # usrpwd still applies inside TLS
+        ]
+
+    try:
+        wait_accepting(endpoint.replace("tls/", "tcp/"), proc)
+        assert asyncio.run(scenario_()) == [True, True, False, False, False]
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+@pytest.mark.zenoh
+def test_a_lockstep_launch_over_mutual_tls_equals_the_engine(tmp_path: Path) -> None:
+    from tests.test_distributed import run_launch
+    from zenswarm.analysis.outputs import read_trajectory
+    from zenswarm.engine import simulate
+
+    path = ROOT / "scenarios" / "t1.toml"
+    certs = tmp_path / "certs"
+    made = subprocess.run(
+        [sys.executable, "-m", "zenswarm.cli", "certs", str(certs), "--scenario", str(path)],
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert made.returncode == 0, made.stderr
+    result = run_launch(path, tmp_path / "run", "--tls", str(certs))
+    assert result.returncode == 0, result.stderr
+    assert re.search(r"router tls/127\.0\.0\.1:\d+;", result.stdout)
+    got = read_trajectory(tmp_path / "run" / "trajectory.npz")
+    assert np.array_equal(got.position, simulate(load_scenario(path)).position, equal_nan=True)

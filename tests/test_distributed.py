@@ -427,12 +427,14 @@ def test_a_service_whose_session_closes_says_so_in_one_line(
 def test_a_forger_on_the_bus_changes_nothing_and_its_messages_are_counted(tmp_path: Path) -> None:
     """During a lockstep launch a plain bus client publishes NaN states of a phantom, states of past
     and far-future ticks, a copy of a real UAV's state elsewhere, a Stop on a UAV's control key and
-    forged ticks: nothing crashes, the run equals the engine bit for bit, metrics.json counts them."""
+    forged ticks: nothing crashes, the run equals the engine bit for bit, metrics.json counts them.
+    The launch is --insecure, so that the forgeries reach the decoder: with auth on, the router's
+    ACL drops them first (tests/test_auth.py)."""
     from zenswarm.messages import Stop, Tick
 
     scenario = load_scenario(ROOT / "scenarios" / "t1.toml")
     out = tmp_path / "run"
-    with launching("t1", out) as proc:
+    with launching("t1", out, "--insecure") as proc:
         assert proc.stdout is not None
         run_id = re.search(r"run id (\S+),", proc.stdout.readline())[1]  # type: ignore[index]
         endpoint = re.search(r"router (\S+);", proc.stdout.readline())[1]  # type: ignore[index]

@@ -128,10 +128,13 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.commands.evaluate",
             "zenswarm.commands.check_rule",
             "zenswarm.commands.sweep",
+            "zenswarm.commands.credentials",
+            "zenswarm.commands.certs",
             "zenswarm.conformance",
             "zenswarm.launch",
             "zenswarm.launch.supervisor",
             "zenswarm.launch.secrets",
+            "zenswarm.launch.certs",
         ],
     ),
 ]

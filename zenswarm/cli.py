@@ -22,6 +22,8 @@ COMMANDS: dict[str, str] = {
     "report": "zenswarm.commands.report",
     "check-rule": "zenswarm.commands.check_rule",
     "sweep": "zenswarm.commands.sweep",
+    "credentials": "zenswarm.commands.credentials",
+    "certs": "zenswarm.commands.certs",
 }
 
 
