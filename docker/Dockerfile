@@ -13,4 +13,5 @@ COPY scenarios ./scenarios
 RUN pip install --no-cache-dir .
 # 7447/tcp: the zenoh protocol (router only)
 EXPOSE 7447
-CMD ["python", "-m", "zenswarm.router", "--listen", "tcp/0.0.0.0:7447"]
+# the router's config and users come from a mounted secrets folder (`zenswarm credentials`)
+CMD ["python", "-m", "zenswarm.router", "--listen", "tcp/0.0.0.0:7447", "--auth", "/secrets/router.json5"]
