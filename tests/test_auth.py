@@ -528,3 +528,88 @@ def test_a_lockstep_launch_over_mutual_tls_equals_the_engine(tmp_path: Path) -> 
     assert re.search(r"router tls/127\.0\.0\.1:\d+;", result.stdout)
     got = read_trajectory(tmp_path / "run" / "trajectory.npz")
     assert np.array_equal(got.position, simulate(load_scenario(path)).position, equal_nan=True)
+
+
+# -- flags ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("flags", "problem"),
+    [
+        (["--connect", "tcp/127.0.0.1:7447"], "--connect needs --secrets DIR"),
+        (["--insecure", "--tls", "."], "--insecure turns authentication off"),
+        (["--secrets", "."], "--secrets is for --connect"),
+        (["--tls", "."], "--listen: expected tls/HOST:PORT"),
+    ],
+)
+def test_security_flags_that_do_not_fit_are_one_line_and_exit_2(
+    flags: list[str], problem: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from zenswarm.cli import main
+
+    listen = ["--listen", "tcp/127.0.0.1:7447"] if "--tls" in flags and "--insecure" not in flags else []
+    args = ["launch", str(ROOT / "scenarios" / "t1.toml"), "--out", str(tmp_path), *flags, *listen]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert problem in err and err.count("\n") == 1, err
+
+
+def test_the_router_needs_auth_or_insecure(capsys: pytest.CaptureFixture[str]) -> None:
+    from zenswarm.router import main
+
+    assert main(["--listen", "tcp/127.0.0.1:1"]) == 2
+    assert "give --auth FILE" in capsys.readouterr().err
+
+
+def test_only_a_plain_non_loopback_endpoint_is_warned_about() -> None:
+    from zenswarm.access import exposure_warning
+
+    for quiet in ("tcp/127.0.0.1:7447", "tcp/localhost:1", "tcp/[::1]:7447", "tls/0.0.0.0:7447"):
+        assert exposure_warning(quiet) is None, quiet
+    for loud in ("tcp/0.0.0.0:7447", "tcp/10.0.0.2:7447", "tcp/router:7447", "tcp/[::]:7447"):
+        assert "without TLS" in (exposure_warning(loud) or ""), loud
+
+
+@pytest.mark.zenoh
+def test_a_launch_on_a_router_started_from_zenswarm_credentials_equals_the_engine(tmp_path: Path) -> None:
+    """The hand-made deployment (docker compose): credentials, a router with them, launch --connect."""
+    from tests.test_distributed import run_launch
+    from zenswarm.analysis.outputs import read_trajectory
+    from zenswarm.engine import simulate
+
+    path, secrets = ROOT / "scenarios" / "t1.toml", tmp_path / "secrets"
+    cli = [sys.executable, "-m", "zenswarm.cli"]
+    made = subprocess.run(
+        [*cli, "credentials", str(path), "--run-id", "hand-made", "--out", str(secrets)],
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert made.returncode == 0, made.stderr
+    endpoint = free_endpoint()
+    router = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "zenswarm.router",
+            "--listen",
+            endpoint,
+            "--auth",
+            str(secrets / "router.json5"),
+        ],
+        env=child_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        wait_accepting(endpoint, router)
+        args = ["--connect", endpoint, "--secrets", str(secrets), "--run-id", "hand-made"]
+        result = run_launch(path, tmp_path / "run", *args)
+    finally:
+        router.terminate()
+        router.wait(10)
+    assert result.returncode == 0, result.stderr
+    got = read_trajectory(tmp_path / "run" / "trajectory.npz")
+    assert np.array_equal(got.position, simulate(load_scenario(path)).position, equal_nan=True)
+    assert secrets.is_dir()  # not the launcher's to remove
