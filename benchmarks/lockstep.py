@@ -40,6 +40,10 @@ if str(ROOT) not in sys.path:  # run as a script from a checkout
     sys.path.insert(0, str(ROOT))
 
 
+ROUTER = [sys.executable, "-m", "zenswarm.router", "--insecure"]
+"""The floors' router: no auth (their bare sessions carry no credentials; `full` has them)."""
+
+
 def env() -> dict[str, str]:
     e = dict(os.environ)
     e["PYTHONPATH"] = str(ROOT) + (os.pathsep + e["PYTHONPATH"] if e.get("PYTHONPATH") else "")
@@ -136,7 +140,7 @@ def run_floor(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[st
     ep = free_loopback_endpoint()
     run_id = f"floor-{len(ids)}"
     bind = binder(binding, len(ids))
-    procs = [bind(subprocess.Popen([sys.executable, "-m", "zenswarm.router", "--listen", ep, "--insecure"], env=env()))]
+    procs = [bind(subprocess.Popen([*ROUTER, "--listen", ep], env=env()))]
     time.sleep(1.0)
     clock_log = out / "clock.log"
     clock_cmd = [
@@ -238,7 +242,7 @@ def run_raw(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[str,
     params = load_scenario(scn).params
     ticks = params.max_steps
     bind = binder(binding, len(ids))
-    router = bind(subprocess.Popen([sys.executable, "-m", "zenswarm.router", "--listen", ep, "--insecure"], env=env()))
+    router = bind(subprocess.Popen([*ROUTER, "--listen", ep], env=env()))
     time.sleep(1.0)
     log = out / "clock.log"
     with open(log, "wb") as fh:
