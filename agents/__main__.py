@@ -42,7 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         loaded = load_run_scenario(args.scenario, args.params)
         scenario = loaded.with_comm(args.comm or loaded.comm, loaded.seed if args.seed is None else args.seed)
-        auth = auth_from_args(args)
+        auth = auth_from_args(args, args.uav_id)
     except (ScenarioError, ParamsError, AccessError) as exc:
         print(f"uav {args.uav_id}: error: {exc}", file=sys.stderr)
         return 2

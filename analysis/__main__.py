@@ -53,7 +53,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         loaded = load_run_scenario(args.scenario, args.params)
         scenario = loaded.with_comm(args.comm or loaded.comm, loaded.seed if args.seed is None else args.seed)
-        auth = auth_from_args(args)
+        auth = auth_from_args(args, "recorder")
     except (ScenarioError, ParamsError, AccessError) as exc:
         print(f"recorder: error: {exc}", file=sys.stderr)
         return 2

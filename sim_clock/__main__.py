@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from zenswarm.access import AccessError, add_auth_arguments, auth_from_args
+from zenswarm.keys import CLOCK_ID
 from zenswarm.params import ParamsError
 from zenswarm.scenario import ScenarioError, load_run_scenario
 
@@ -43,7 +44,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         scenario = load_run_scenario(args.scenario, args.params)
-        auth = auth_from_args(args)
+        auth = auth_from_args(args, CLOCK_ID)
     except (ScenarioError, ParamsError, AccessError) as exc:
         print(f"clock: error: {exc}", file=sys.stderr)
         return 2

@@ -168,6 +168,20 @@ def test_a_bad_credentials_file_is_one_line_naming_file_and_field(
     assert problem in str(err.value) and "\n" not in str(err.value)
 
 
+def test_a_service_refuses_another_principals_credentials(tmp_path: Path) -> None:
+    import argparse
+
+    from zenswarm.access import auth_from_args
+
+    path = tmp_path / "uav4.json"
+    path.write_text('{"user": "uav4", "password": "p"}')
+    args = argparse.Namespace(credentials=path, tls=None)
+    assert auth_from_args(args, "uav4") == Auth(Credentials("uav4", "p"))
+    with pytest.raises(AccessError, match="`user` is 'uav4'; this service is 'uav3'"):
+        auth_from_args(args, "uav3")
+    assert auth_from_args(argparse.Namespace(credentials=None, tls=None), "uav3") is None
+
+
 # -- a real router with a generated config ------------------------------------------------------
 
 

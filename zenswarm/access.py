@@ -246,13 +246,17 @@ def add_auth_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def auth_from_args(args: argparse.Namespace) -> Auth | None:
-    """The `Auth` of a service's flags (None: neither given); raises `AccessError` on bad input."""
+def auth_from_args(args: argparse.Namespace, user: str) -> Auth | None:
+    """The `Auth` of a service's flags (None: neither given) for the principal `user`; raises
+    `AccessError` on bad input (a credentials file of another user, too: the ACL would silently
+    drop everything the service publishes)."""
     if args.credentials is None:
         if args.tls is not None:
             raise AccessError("--tls needs --credentials (the certificate is the user's)")
         return None
     creds = load_credentials(args.credentials)
+    if creds.user != user:
+        raise AccessError(f"{args.credentials}: `user` is {creds.user!r}; this service is {user!r}")
     tls = None
     if args.tls is not None:
         tls = tls_files(args.tls, creds.user)

@@ -539,12 +539,13 @@ def run_router(
     stop: threading.Event | None = None,
 ) -> None:
     """Run a zenoh router on `listen` until SIGTERM/SIGINT (or `stop` is set, when given);
-    `overrides` are top-level config sections (`transport`, `access_control`) over `config`."""
+    `overrides` are top-level config sections (`transport`, `access_control`) over `config`.
+    Raises ValueError for a config zenoh refuses, RuntimeError when it cannot listen."""
     _init_log()
     try:
         conf = _config(config, overrides, listen=listen)
     except (zenoh.ZError, ValueError) as exc:
-        raise RuntimeError(f"invalid router config: {str(exc).split(' at /', 1)[0]}") from None
+        raise ValueError(f"invalid router config: {str(exc).split(' at /', 1)[0]}") from None
     stop = stop or threading.Event()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGTERM, signal.SIGINT):

@@ -77,6 +77,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         run_router(args.listen, overrides, config=args.config)
     except KeyboardInterrupt:
         return 0
+    except ValueError as exc:
+        print(f"router: error: {args.auth}: {exc}", file=sys.stderr)
+        return 2
     except RuntimeError as exc:
         print(f"router: error: {exc}", file=sys.stderr)
         return 1

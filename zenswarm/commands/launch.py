@@ -187,6 +187,8 @@ def _security(args: argparse.Namespace, scenario: Scenario, run_id: str, out: Pa
         missing = [p.name for p in creds.values() if not p.is_file()]
         if missing:
             raise AccessError(f"--secrets {folder}: no {missing[0]} (made for another scenario?)")
+        for path in creds.values():
+            load_credentials(path)
         return Security(Secrets(folder, folder / ROUTER_CONFIG, creds), tls, False)
     return Security(write_secrets(out / "secrets", run_id, scenario, tls_dir=tls), tls, True)
 
