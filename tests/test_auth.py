@@ -168,6 +168,39 @@ def test_a_bad_credentials_file_is_one_line_naming_file_and_field(
     assert problem in str(err.value) and "\n" not in str(err.value)
 
 
+def test_mutated_credentials_and_router_configs_load_or_fail_in_one_line(tmp_path: Path) -> None:
+    import random
+
+    from zenswarm.router import load_overrides
+
+    rng = random.Random(7)
+    secrets = write_secrets(tmp_path / "s", RUN, load_scenario(ROOT / "scenarios" / "t1.toml"))
+    for loader, source in (
+        (load_credentials, secrets.credentials["a1"]),
+        (load_overrides, secrets.router_config),
+    ):
+        original = source.read_bytes()
+        for n in range(300):
+            data = bytearray(original)
+            for _ in range(rng.randint(1, 4)):
+                at = rng.randrange(len(data) + 1)
+                match rng.randrange(3):
+                    case 0:
+                        data[at : at + 1] = bytes([rng.randrange(256)])
+                    case 1:
+                        del data[at:]
+                    case _:
+                        data[at:at] = rng.choice([b'"', b"{", b"\\", b"\x00", b":", b"\n", b"null", b"1e999"])
+            path = tmp_path / f"m{n}.json"
+            path.write_bytes(bytes(data))
+            problem = ""
+            try:
+                loader(path)  # type: ignore[operator]
+            except AccessError as exc:
+                problem = str(exc)
+            assert not problem or (problem.startswith(f"{path}: ") and "\n" not in problem), problem
+
+
 def test_a_service_refuses_another_principals_credentials(tmp_path: Path) -> None:
     import argparse
 
