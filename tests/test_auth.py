@@ -350,6 +350,7 @@ id = "b2"
 position = [400.0, 20.0, 0.0]
 velocity = [-5.0, 0.0, 0.0]
 """
+TICK_TRIES = 5
 FORGER, VICTIM = "a1", "a2"  # a swarm mate: its flocking reacts to the victim's every state
 
 
@@ -374,13 +375,6 @@ async def forge(endpoint: str, run_id: str, auth: Auth | None, kinds: tuple[str,
         k, dt = msg.tick, 0.1
         head = {"v": SCHEMA_VERSION, "run_id": run_id, "seq": 0}
         out: list[tuple[str, object]] = []
-        if "tick" in kinds:  # the next tick at once, asking for one state only: decide on stale peers
-            out.append(
-                (
-                    keys.tick(run_id),
-                    Tick(**head, sender="clock", tick=k + 1, t=(k + 1) * dt, mode="lockstep", n_states=1),
-                )  # type: ignore[arg-type]
-            )
         if "state" in kinds:  # the victim's next states, 0.1 m off, before it sends them (first wins)
             for j in (1, 2, 3):
                 p = victim.pos
@@ -404,6 +398,21 @@ async def forge(endpoint: str, run_id: str, auth: Auth | None, kinds: tuple[str,
         for key, m in out:
             bus.publish(key, encode(m))  # type: ignore[arg-type]
             sent += 1
+        # the next tick as soon as the clock's tick k is out, asking for one state only (so the
+        # UAVs decide on stale peers); it races the clock's own tick k+1, so try TICK_TRIES ticks
+        now = k
+        for _ in range(TICK_TRIES if "tick" in kinds else 0):
+            fake = Tick(**head, sender="clock", tick=now + 1, t=(now + 1) * dt, mode="lockstep", n_states=1)  # type: ignore[arg-type]
+            bus.publish(keys.tick(run_id), encode(fake))
+            sent += 1
+            try:
+                while not (
+                    isinstance(msg := DECODER.decode((await sub.next(3.0)).payload), Tick) and msg.tick > now
+                ):
+                    pass
+            except TimeoutError:  # the clock stalled: the forgery took
+                break
+            now = msg.tick
         await asyncio.sleep(0.5)
     return sent, k
 
@@ -435,7 +444,7 @@ def launch_and_forge(tmp_path: Path, kinds: tuple[str, ...], *extra: str, patien
             auth = Auth(load_credentials(secrets / f"{FORGER}.json"))
             passwords = [load_credentials(p).password for p in secrets.glob("*.json")]
         sent, tick = asyncio.run(forge(endpoint, run_id, auth, kinds))
-        assert sent == len(kinds) + 2 * ("state" in kinds)
+        assert sent >= len(kinds) + 2 * ("state" in kinds)
         try:
             stdout, stderr = proc.communicate(timeout=patience)
         except subprocess.TimeoutExpired:
