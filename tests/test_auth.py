@@ -138,6 +138,7 @@ def test_the_secrets_folder_is_private_from_creation(tmp_path: Path) -> None:
     assert all(stat.S_IMODE(p.stat().st_mode) == 0o600 for p in files)
     creds = {u: load_credentials(p) for u, p in s.credentials.items()}
     assert {c.user for c in creds.values()} == set(creds)
+    assert creds["a1"].password not in repr(creds["a1"]) + repr(Auth(creds["a1"]))
     passwords = [c.password for c in creds.values()]
     assert len(set(passwords)) == len(passwords) and min(map(len, passwords)) >= 40
     assert not set(passwords) & {load_credentials(p).password for p in again.credentials.values()}

@@ -8,12 +8,14 @@ username templating, so there is one subject and one rule pair per principal.
 
 `router_overrides` is the router's config (usrpwd dictionary, ACL, TLS files) as a plain dict
 that the launcher writes as JSON5 and `zenswarm.bus.run_router` inserts over `router.json5`.
-Nothing here touches zenoh or the file system, except `load_credentials` (a service's own file).
+Nothing here touches zenoh or the file system, except reading a service's own credentials file
+(`load_credentials`, `auth_from_args`, which also gives the services their two flags).
 """
 
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import secrets
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -41,6 +43,9 @@ class Credentials(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
     user: str
     password: str
+
+    def __repr__(self) -> str:  # never print a password by accident (a log line, a traceback)
+        return f"Credentials(user={self.user!r}, password='***')"
 
 
 class TlsFiles(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -198,8 +203,6 @@ def encode_credentials(creds: Credentials) -> bytes:
 
 def is_loopback(endpoint: str) -> bool:
     """Whether `endpoint` (`tcp/HOST:PORT`, `tls/...`) listens or connects on loopback only."""
-    import ipaddress
-
     host = endpoint.split("/", 1)[-1].split("#")[0].split("?")[0].rpartition(":")[0].strip("[]")
     if host == "localhost":
         return True
