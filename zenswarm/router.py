@@ -7,13 +7,17 @@ credentials` for a hand-made deployment): usrpwd dictionary, ACL and TLS files, 
 `router.json5`. Without it the router refuses to start unless `--insecure` (no auth, no ACL).
 It lives here, not in `zenswarm.broker_config` (the config files only), so that the bus imports
 the configs one-way.
+With `--watch-parent` (as `zenswarm launch` starts it) it stops when the process that started it
+dies, like the other services (`zenswarm.lifecycle.die_with_parent`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -21,6 +25,7 @@ from typing import Any
 from zenswarm import broker_config
 from zenswarm.access import INSECURE_WARNING, AccessError, exposure_warning
 from zenswarm.files import read_input
+from zenswarm.lifecycle import PARENT_POLL_S, ServiceError, die_with_parent
 
 
 def load_overrides(path: Path) -> dict[str, Any]:
@@ -32,6 +37,15 @@ def load_overrides(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict) or not {"transport", "access_control"} <= set(data):
         raise AccessError(f"{path}: expected an object with `transport` and `access_control`")
     return data
+
+
+def _watch_parent(parent: int, stop: threading.Event) -> None:
+    """Set `stop` once the parent `parent` is gone (where no PR_SET_PDEATHSIG did it already)."""
+    while os.getppid() == parent:
+        if stop.wait(PARENT_POLL_S):
+            return
+    print(f"router: error: parent process {parent} is gone", file=sys.stderr)
+    stop.set()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -49,6 +63,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         choices=broker_config.NAMES,
         help="config in zenswarm.broker_config",
     )
+    parser.add_argument("--watch-parent", action="store_true", help="exit when the parent process dies")
     parser.add_argument(
         "--print-config-dir", action="store_true", help="print the directory of the config files and exit"
     )
@@ -71,10 +86,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     warning = exposure_warning(args.listen)
     if warning is not None:
         print(f"router: {warning}", file=sys.stderr)
+    stop = threading.Event()
+    if args.watch_parent:
+        try:
+            parent = die_with_parent()
+        except ServiceError as exc:
+            print(f"router: error: {exc}", file=sys.stderr)
+            return 1
+        threading.Thread(target=_watch_parent, args=(parent, stop), daemon=True).start()
     from zenswarm.bus import run_router
 
     try:
-        run_router(args.listen, overrides, config=args.config)
+        run_router(args.listen, overrides, config=args.config, stop=stop)
     except KeyboardInterrupt:
         return 0
     except ValueError as exc:
