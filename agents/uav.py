@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass
 
 from zenswarm import keys
+from zenswarm.access import Auth
 from zenswarm.agents.logic import UavLogic
 from zenswarm.bus import Bus, Presence, Sample, Subscription
 from zenswarm.keys import CLOCK_ID
@@ -73,10 +74,13 @@ class Outcome:
 
 
 class UavProcess:
-    def __init__(self, scenario: Scenario, me: Uav, run_id: str, connect: str) -> None:
+    def __init__(
+        self, scenario: Scenario, me: Uav, run_id: str, connect: str, auth: Auth | None = None
+    ) -> None:
         self.me = me
         self.run_id = run_id
         self.connect = connect
+        self.auth = auth
         self.logic = UavLogic(me, scenario.params, run_id, scenario.comm, scenario.comm_seed, scenario.ids)
         self.inbox = Inbox(run_id, Roster.of(scenario))
         self.state_key = keys.state(run_id, me.swarm, me.id)
@@ -93,7 +97,7 @@ class UavProcess:
         self._router_gone_at: float | None = None  # loop time the session was first seen without a router
 
     async def run(self) -> Outcome:
-        async with Bus(self.connect) as bus:
+        async with Bus(self.connect, auth=self.auth) as bus:
             await bus.refuse_live_run(self.run_id, ("uav", self.me.id))
             # lazy: peer states only queue; the clock's tick (which follows them on the router's
             # link to us) or a control message wakes us, unless we are waiting for late states
@@ -248,11 +252,17 @@ class UavProcess:
 
 
 async def run_uav(
-    scenario: Scenario, me: Uav, run_id: str, connect: str, *, watch_parent: bool = False
+    scenario: Scenario,
+    me: Uav,
+    run_id: str,
+    connect: str,
+    *,
+    auth: Auth | None = None,
+    watch_parent: bool = False,
 ) -> int:
     """Fly UAV `me` of `scenario` (its parameters and link conditions) until its swarm arrives or
     the run stops; returns the process exit code."""
-    proc = UavProcess(scenario, me, run_id, connect)
+    proc = UavProcess(scenario, me, run_id, connect, auth)
     started = time.monotonic()
 
     async def body() -> int:

@@ -60,9 +60,9 @@ from zenswarm.scenario import load_scenario
 
 pytestmark = pytest.mark.zenoh
 
-LAUNCH_ARGS = ("--mode", "lockstep", "--no-plots")
-"""Every flag of the fuzzed launch (with authentication on by default, `--insecure` goes here:
-the fuzzer is a plain client that the router's ACL would otherwise keep off most keys)."""
+LAUNCH_ARGS = ("--mode", "lockstep", "--no-plots", "--insecure")
+"""Every flag of the fuzzed launch. `--insecure`: the fuzzer is a plain client that the router's
+ACL would otherwise keep off every key, and this test is about what the decoders survive."""
 T_MAX_S = 400.0
 """The fuzzed run: t1 (two swarms head-on, one UAV each) with end points 800 m farther out, until
 both arrive at 314 s: 3,142 ticks, long enough for the flood on a loaded host (t1 itself, 1,542

@@ -187,7 +187,7 @@ def test_a_standalone_uav_that_loses_its_router_says_so_not_that_the_clock_is_go
 
     endpoint = free_endpoint()
     router = subprocess.Popen(
-        [sys.executable, "-m", "zenswarm.router", "--listen", endpoint],
+        [sys.executable, "-m", "zenswarm.router", "--listen", endpoint, "--insecure"],
         env=child_env(),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

@@ -49,7 +49,9 @@ async def _members(endpoint: str, run_id: str) -> list[str]:
 def test_a_second_launch_clock_recorder_or_uav_of_a_live_run_is_refused(tmp_path: Path) -> None:
     scenario = with_t_max(ROOT / "scenarios" / "t1.toml", 30.0, tmp_path)
     endpoint, run_id = free_endpoint(), "live-run"
+    # --insecure: the second launch and the standalone services carry no credentials of the first run
     cli = [sys.executable, "-m", "zenswarm.cli", "launch", str(scenario), "--no-plots", "--run-id", run_id]
+    cli.append("--insecure")
     # realtime at rate 2: the first run stays live for 15 s of wall time, and costs little CPU
     first = subprocess.Popen(
         [*cli, "--out", str(tmp_path / "first"), "--listen", endpoint, "--mode", "realtime", "--rate", "2"],
@@ -100,8 +102,10 @@ def test_a_second_launch_clock_recorder_or_uav_of_a_live_run_is_refused(tmp_path
     assert first.returncode == 0, first_err
     code, err = results["launch"]
     assert code == 2, err
-    assert err == f"zenswarm: error: run id {run_id} is already live on {endpoint}: 4 members " + (
-        "(clock/clock, recorder/recorder, uav/a1, uav/b2)\n"
+    assert err.splitlines()[
+        -1
+    ] == f"zenswarm: error: run id {run_id} is already live on {endpoint}: 4 members " + (
+        "(clock/clock, recorder/recorder, uav/a1, uav/b2)"
     )
     assert not (tmp_path / "second" / "pids.json").exists()  # nothing was started
     for name, member in (("clock", "clock/clock"), ("recorder", "recorder/recorder"), ("uav", "uav/a1")):

@@ -1,8 +1,12 @@
-"""`python -m zenswarm.router --listen tcp/127.0.0.1:7447`: run the embedded zenoh router.
+"""`python -m zenswarm.router --listen tcp/127.0.0.1:7447 --auth FILE`: run the embedded zenoh router.
 
 The router is a Python zenoh session in mode "router" (zenohd is not available here); it routes
-every client's traffic, so a later ACL on it sees and can restrict all of it. It lives here, not in
-`zenswarm.broker_config` (the config files only), so that the bus imports the configs one-way.
+every client's traffic, so its ACL sees and restricts all of it. `--auth FILE` is the run's
+generated config (`zenswarm launch` writes it to `<out>/secrets/router.json5`, `zenswarm
+credentials` for a hand-made deployment): usrpwd dictionary, ACL and TLS files, inserted over
+`router.json5`. Without it the router refuses to start unless `--insecure` (no auth, no ACL).
+It lives here, not in `zenswarm.broker_config` (the config files only), so that the bus imports
+the configs one-way.
 With `--watch-parent` (as `zenswarm launch` starts it) it stops when the process that started it
 dies, like the other services (`zenswarm.lifecycle.die_with_parent`).
 """
@@ -10,13 +14,29 @@ dies, like the other services (`zenswarm.lifecycle.die_with_parent`).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import threading
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 from zenswarm import broker_config
+from zenswarm.access import INSECURE_WARNING, AccessError, exposure_warning
+from zenswarm.files import read_input
 from zenswarm.lifecycle import PARENT_POLL_S, ServiceError, die_with_parent
+
+
+def load_overrides(path: Path) -> dict[str, Any]:
+    """The generated router config `path` (JSON, a JSON5 subset); raises `AccessError` in one line."""
+    try:
+        data = json.loads(read_input(path, AccessError))
+    except json.JSONDecodeError as exc:
+        raise AccessError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(data, dict) or not {"transport", "access_control"} <= set(data):
+        raise AccessError(f"{path}: expected an object with `transport` and `access_control`")
+    return data
 
 
 def _watch_parent(parent: int, stop: threading.Event) -> None:
@@ -34,6 +54,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT", help="endpoint to listen on"
     )
     parser.add_argument(
+        "--auth", type=Path, metavar="FILE", help="generated router config: users, ACL (and TLS)"
+    )
+    parser.add_argument("--insecure", action="store_true", help="no authentication, no ACL")
+    parser.add_argument(
         "--config",
         default="router.json5",
         choices=broker_config.NAMES,
@@ -47,6 +71,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.print_config_dir:
         print(broker_config.path("router.json5").parent)
         return 0
+    if (args.auth is None) == (not args.insecure):
+        print("router: error: give --auth FILE (users and ACL) or --insecure, not both", file=sys.stderr)
+        return 2
+    overrides = None
+    if args.auth is not None:
+        try:
+            overrides = load_overrides(args.auth)
+        except AccessError as exc:
+            print(f"router: error: {exc}", file=sys.stderr)
+            return 2
+    else:
+        print(f"router: {INSECURE_WARNING}", file=sys.stderr)
+    warning = exposure_warning(args.listen)
+    if warning is not None:
+        print(f"router: {warning}", file=sys.stderr)
     stop = threading.Event()
     if args.watch_parent:
         try:
@@ -58,9 +97,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     from zenswarm.bus import run_router
 
     try:
-        run_router(args.listen, config=args.config, stop=stop)
+        run_router(args.listen, overrides, config=args.config, stop=stop)
     except KeyboardInterrupt:
         return 0
+    except ValueError as exc:
+        print(f"router: error: {args.auth}: {exc}", file=sys.stderr)
+        return 2
     except RuntimeError as exc:
         print(f"router: error: {exc}", file=sys.stderr)
         return 1
