@@ -33,7 +33,7 @@ from zenswarm.avoidance.vo import acos_approx, candidate_grid, miss2, select
 from zenswarm.battery import generate_encounter, scene_seed
 from zenswarm.comm import CommParams
 from zenswarm.engine import simulate
-from zenswarm.model import Fleet, decide, dense_pairs
+from zenswarm.model import Fleet, decide, dense_pairs, forces
 from zenswarm.params import Params, ParamsError
 from zenswarm.scenario import Scenario, load_scenario
 from zenswarm.trajectory import Trajectory
@@ -41,12 +41,20 @@ from zenswarm.trajectory import Trajectory
 VO = {"avoidance": "vo"}
 
 
-def with_rule(sc: Scenario, rule: str) -> Scenario:
-    return sc.with_params(sc.params.with_overrides({"avoidance": rule}, source="test"))
+Rule = str | tuple[tuple[str, object], ...]
+"""A rule name, or a rule table as (key, value) pairs (hashable, for the caches)."""
+
+OWN_AIM: Rule = (("rule", "vo"), ("aim", "own"))
+"""vo with every member steering for the swarm's one end point (the rule before `aim`)."""
+
+
+def with_rule(sc: Scenario, rule: Rule) -> Scenario:
+    table = rule if isinstance(rule, str) else dict(rule)
+    return sc.with_params(sc.params.with_overrides({"avoidance": table}, source="test"))
 
 
 @cache
-def run(name: str, rule: str = "vo") -> Trajectory:
+def run(name: str, rule: Rule = "vo") -> Trajectory:
     return simulate(with_rule(load_scenario(SCENARIOS / f"{name}.toml"), rule))
 
 
@@ -148,6 +156,24 @@ def test_head_on_pair_both_turn_to_starboard() -> None:
     assert threats.tolist() == [1, 1] and latched.all()
     right = np.cross(fleet.vel, [0.0, 0.0, 1.0])  # starboard of each UAV
     assert all(float(direction[:, k] @ right[k]) > 0.5 for k in range(2))  # both turn right, ≥ 30°
+
+
+def test_swarm_aim_steers_the_members_parallel_where_the_end_point_draws_them_together() -> None:
+    wingmen = Fleet(  # two UAVs of one swarm, 20 m abreast, 60 m before their end point
+        pos=np.array([[0.0, -10.0, 0.0], [0.0, 10.0, 0.0]]),
+        vel=np.array([[5.0, 0.0, 0.0], [5.0, 0.0, 0.0]]),
+        swarm=np.array([0, 0], dtype=np.int64),
+        goal=np.array([[60.0, 0.0, 0.0], [60.0, 0.0, 0.0]]),
+        fixed_wing=np.array([True, True]),
+    )
+    focal = np.arange(2, dtype=np.int64)
+    pi, pj = dense_pairs(2, focal)
+    off = np.zeros(2, dtype=np.bool_)
+    swarm_aim = forces(wingmen, focal, pi, pj, off, Params()).tar
+    assert np.allclose(swarm_aim, [[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])  # parallel: the spacing stays
+    own = Params().with_overrides({"avoidance": dict(OWN_AIM)}, source="test")
+    own_aim = forces(wingmen, focal, pi, pj, off, own).tar
+    assert own_aim[0, 1] > 0.15 and own_aim[1, 1] < -0.15  # each toward the other
 
 
 def test_vo_parameters_are_validated() -> None:
@@ -263,10 +289,28 @@ def test_the_same_scenes_fail_with_the_paper_rule(index: int) -> None:
     assert min_inter_swarm(traj) < 15.0
 
 
+# scenes of the same battery in which members of one swarm came closer than d0 after 20 s when each
+# steered for the swarm's one end point (aim = "own"; their min intra-swarm distance in m): a
+# quadrotor and a fixed-wing swarm converging on it just before arrival
+A2_REGRESSION = {1: 6.00, 30: 10.72}
+
+
+@pytest.mark.parametrize("index", sorted(A2_REGRESSION))
+def test_steering_with_the_swarm_offset_keeps_a2_where_the_one_end_point_did_not(index: int) -> None:
+    new = simulate(with_rule(encounter(index), "vo"))
+    assert min_intra_swarm(new, after_s=20.0) >= 15.0  # A2
+    assert min_inter_swarm(new) >= 15.0  # A1
+    assert all(t is not None for t in new.arrival_time.values()), new.arrival_time
+    old = simulate(with_rule(encounter(index), OWN_AIM))
+    assert min_intra_swarm(old, after_s=20.0) == pytest.approx(A2_REGRESSION[index], abs=0.01)
+
+
 # --- stale states ------------------------------------------------------------------------------
 
 # sha256 (first 16 hex digits) of the position array of each paper scene flown with `vo` before
-# the rule knew the age of a state (commit 71ddb78): perfect links must keep these bit for bit
+# the rule knew the age of a state (commit 71ddb78): perfect links must keep these bit for bit. The
+# default aim changed since on purpose (aim = "swarm", the A2 regression below), so they are
+# checked with aim = "own", which is that rule exactly.
 BEFORE_AGES = {
     "paper-1": "4a809e460a10fd1c",
     "paper-2": "a88d8d613723986c",
@@ -277,7 +321,7 @@ BEFORE_AGES = {
 
 @pytest.mark.parametrize("name", sorted(BEFORE_AGES))
 def test_vo_with_perfect_links_is_bit_identical_to_the_rule_before_ages(name: str) -> None:
-    position = np.ascontiguousarray(run(name).position)
+    position = np.ascontiguousarray(run(name, OWN_AIM).position)
     assert hashlib.sha256(position.tobytes()).hexdigest()[:16] == BEFORE_AGES[name]
 
 

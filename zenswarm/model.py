@@ -229,6 +229,7 @@ def _forces(
         latched=latched,
         gains=None if gains is None else gains.rule,
         age=fleet.age,
+        to_goal=to_goal,
     )
     avoided = p.rule.decide(encounter, p.avoidance, p)
     if avoided.direction is not None:

@@ -90,6 +90,8 @@ class Encounter:
     age: F64 | None = None
     """(N,) [s] how old each fleet row's state is (`zenswarm.model.Fleet.age`): 0 for the focal
     UAVs' own rows; None means 0 everywhere (perfect links)."""
+    to_goal: F64 | None = None
+    """(3, M) [m] from each focal UAV to its end point (`goal_dir` is its unit), or None."""
 
     @property
     def n(self) -> int:

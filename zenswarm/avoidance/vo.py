@@ -4,7 +4,12 @@ Frame and units as in `zenswarm.model`: metres, seconds, m/s, z up; arrays are c
 (3, K). The rule only chooses the *direction* that replaces the target term f_tar; the intra-swarm
 terms, the safety net and `constrain` are the model's, unchanged. Per focal UAV i:
 
-1. Preferred velocity u_pref = v0·ĝ_i, ĝ_i = unit(g_i − p_i).
+0. Aim (`aim = "swarm"`, the default): ĝ_i = unit(g − c_i), i.e. i steers for the end point g
+   plus its offset p_i − c_i from the centroid c_i of itself and its flocking neighbours S_i. The
+   members then fly parallel instead of converging on g, so the swarm keeps its spacing up to
+   arrival (acceptance A2; docs/avoidance-study/intra-swarm.md). `aim = "own"`: ĝ_i =
+   unit(g − p_i), the model's target direction.
+1. Preferred velocity u_pref = v0·ĝ_i.
 2. Candidates u_c = v0·(A_c ĥ + B_c ĥ⊥ + G_c e_z): ĥ the horizontal heading of ĝ_i, ĥ⊥ = e_z × ĥ
    (port), A_c = cos γ cos δ, B_c = cos γ sin δ, G_c = sin γ for yaw offsets δ ∈ {0, ±Δψ, …,
    ±n_ψ Δψ} and flight-path angles γ ∈ {0, ±Δγ, …, ±n_γ Δγ} (clipped to the pitch limits); plus u_pref
@@ -54,7 +59,7 @@ import numpy as np
 
 from zenswarm.avoidance import Avoidance, AvoidanceParams, Encounter, no_threats
 from zenswarm.bounds import Bound, NonNegative
-from zenswarm.vectors import EPS, F64, I64, Bool, dot
+from zenswarm.vectors import EPS, F64, I64, Bool, dot, mean_per_focal, unit
 
 if TYPE_CHECKING:
     from zenswarm.params import Params
@@ -66,6 +71,9 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
     """Parameters of the turn-aware joint velocity selection (see the module docstring)."""
 
     rule: str = "vo"
+    aim: Literal["own", "swarm"] = "swarm"
+    """What a UAV steers for (module docstring, step 0): "own", its swarm's end point; "swarm", the
+    end point plus its offset from its swarm's centroid, so the members fly parallel to arrival."""
     b_on: NonNegative = 5.0
     """Buffer over d0 of the planned miss; a pair latches below d0 + b_on [m]."""
     b_off: NonNegative = 8.0
@@ -127,13 +135,14 @@ class VoRule:
         return {}
 
     def decide(self, enc: Encounter, q: VoParams, p: Params) -> Avoidance:
+        goal_dir = aim_direction(enc, q, p)
         if not len(enc.other):
             in_o, threats = no_threats(enc)
-            return Avoidance(latched=in_o, threats=threats, direction=enc.goal_dir)
+            return Avoidance(latched=in_o, threats=threats, direction=goal_dir)
         direction, in_o, threats = select(
             enc.vel,
             enc.fixed_wing,
-            enc.goal_dir,
+            goal_dir,
             enc.focal,
             enc.pair_i,
             enc.pair_j,
@@ -385,6 +394,20 @@ def select(
     direction = goal_dir.copy()
     direction[:, conflicted] = chosen
     return direction, in_o, threats
+
+
+def aim_direction(enc: Encounter, q: VoParams, p: Params) -> F64:
+    """(3, M) unit: the direction each focal UAV steers for without a conflict (step 0).
+
+    "swarm": ĝ_i = unit((g − p_i) − (c_i − p_i)), c_i the centroid of i and its flocking neighbours
+    S_i (its swarm within D_safe1; a mean over its pairs in pair order, as the cohesion term).
+    """
+    if q.aim == "own" or enc.to_goal is None:
+        return enc.goal_dir
+    mates = np.flatnonzero((enc.swarm[enc.pair_i] == enc.swarm[enc.pair_j]) & (enc.r < p.D_safe1))
+    offset, count = mean_per_focal(enc.pair_i.take(mates), enc.diff[3:].take(mates, axis=1), enc.n)
+    k = count.take(enc.focal)
+    return unit(enc.to_goal - offset.take(enc.focal, axis=1) * (k / (k + 1.0)))
 
 
 def stale_allowance(
