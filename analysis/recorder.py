@@ -653,7 +653,7 @@ async def record_run(cfg: RecorderConfig) -> int:
     this run is continued (`resumable`); a failed write ends the recording (`LogWriteError`, also
     said on the bus as `Metrics.stopped`). Refuses a run that already has a live recorder
     (`RunIdTaken`, exit 2) before it touches `out_dir`."""
-    async with Bus(cfg.connect) as bus:
+    async with Bus(cfg.connect, auth=cfg.auth) as bus:
         await bus.refuse_live_run(cfg.run_id, ("recorder", RECORDER_ID))
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     path = cfg.out_dir / LOG_FILE

@@ -47,12 +47,13 @@ async def _members(endpoint: str, run_id: str) -> list[str]:
 
 @pytest.mark.zenoh
 def test_a_second_launch_clock_recorder_or_uav_of_a_live_run_is_refused(tmp_path: Path) -> None:
-    scenario = with_t_max(ROOT / "scenarios" / "t1.toml", 30.0, tmp_path)
+    scenario = with_t_max(ROOT / "scenarios" / "t1.toml", 60.0, tmp_path)
     endpoint, run_id = free_endpoint(), "live-run"
     # --insecure: the second launch and the standalone services carry no credentials of the first run
     cli = [sys.executable, "-m", "zenswarm.cli", "launch", str(scenario), "--no-plots", "--run-id", run_id]
     cli.append("--insecure")
-    # realtime at rate 2: the first run stays live for 15 s of wall time, and costs little CPU
+    # realtime at rate 2: the first run stays live for 30 s of wall time (the refused processes start
+    # within it on a loaded host too), and costs little CPU
     first = subprocess.Popen(
         [*cli, "--out", str(tmp_path / "first"), "--listen", endpoint, "--mode", "realtime", "--rate", "2"],
         env=child_env(),
