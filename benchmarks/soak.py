@@ -30,6 +30,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a script from a checkout
     sys.path.insert(0, str(ROOT))
+from benchmarks.lockstep import rss_mb  # noqa: E402 (after the path above)
+
 GROWTH_TARGET = 0.10
 """Largest accepted RSS growth of a process after warm-up (fraction of its warmed-up RSS)."""
 
@@ -49,16 +51,6 @@ def lanes_toml(n: int, t_max: float) -> str:
                 "velocity = [5.0, 0.0, 0.0]",
             ]
     return "\n".join(lines) + "\n"
-
-
-def rss_mb(pid: int) -> float | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        return None
-    return None
 
 
 def env() -> dict[str, str]:

@@ -365,4 +365,8 @@ def test_vo_keeps_d0_on_the_paper_scenes_under_the_stated_link_conditions(name: 
 def test_vo_keeps_d0_at_three_seconds_delay_where_the_rule_without_the_allowance_does_not() -> None:
     late = msgspec.structs.replace(STATED, delay=3.0)
     assert min_inter_swarm(stale_run("paper-4", late)) >= 15.0
-    assert min_inter_swarm(stale_run("paper-4", late, {"k_age": 0.0, "k_noise": 0.0})) < 15.0
+    # the allowance alone, on the aim it was made for: `aim = "swarm"` (the default) keeps paper-4
+    # apart at 3 s even without it (19.6 m), so it would hide what this test is about
+    own = {"aim": "own"}
+    assert min_inter_swarm(stale_run("paper-4", late, own)) >= 15.0
+    assert min_inter_swarm(stale_run("paper-4", late, {**own, "k_age": 0.0, "k_noise": 0.0})) < 15.0

@@ -107,6 +107,7 @@ def test_a_rule_is_chosen_by_name_or_table_and_its_parameters_are_its_own() -> N
         ({"avoidance": {"rule": "paper", "m_on": "wide"}}, "avoidance.m_on: Expected `float`, got `str`"),
         ({"avoidance": {"rule": "vo", "m_on": 1.0}}, "unknown field `m_on`"),
         ({"avoidance": {"rule": "paper", "m_on": 9.0}}, "m_off (3.0) must be >= m_on (9.0)"),
+        ({"avoidance": ["paper", "vo"]}, "avoidance"),  # a grid's list in a [params] table
         (
             {"m_on": 1.0},
             "`m_on` is a parameter of the avoidance rule 'paper': set it in the `avoidance` table",

@@ -179,7 +179,12 @@ def params_toml(p: Params, comments: list[str] = []) -> str:  # noqa: B006 (neve
 def merge_tables(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, Any]:
     """`overrides` over `base`; an `avoidance` given as a table merges into the same rule's table."""
     merged = {**base, **overrides}
-    if "avoidance" in overrides and "avoidance" in base:
+    tables = (str, dict)  # anything else is left for the validation to name
+    if (
+        "avoidance" in overrides
+        and isinstance(overrides["avoidance"], tables)
+        and isinstance(base.get("avoidance"), tables)
+    ):
         new, old = overrides["avoidance"], base["avoidance"]
         old_t = {"rule": old} if isinstance(old, str) else dict(old)
         new_t = {"rule": new} if isinstance(new, str) else dict(new)

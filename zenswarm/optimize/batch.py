@@ -235,19 +235,7 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
             focal = np.arange(len(rows), dtype=np.int64)
             pos, vel = cur.pos, cur.vel
             whole = False
-    out = []
-    for b, (sc, q) in enumerate(blocks):
-        a, e, n_s = int(offsets[b]), int(offsets[b + 1]), int(steps_done[b])
-        out.append(
-            Trajectory.of(
-                sc,
-                engine="numpy-batch",
-                params=msgspec.structs.replace(q, t_max=sc.params.t_max),
-                position=positions[: n_s + 1, a:e],  # views of the stack's arrays (disjoint per block)
-                velocity=velocities[: n_s + 1, a:e],
-                arrival_time=arrival[b],
-            )
-        )
+    out = _trajectories(blocks, offsets, steps_done, positions, velocities, arrival)
     if stats is not None:
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         stats.add(BatchStats(calls, agent_steps, wall, n_tot, cpu, 1))
@@ -324,6 +312,22 @@ def _run_comm_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats
         active &= alive[scene_of]
         if leaving.any() or peer.any() or ended.any():
             view = view.subset(~peer, active[view.receiver])
+    out = _trajectories(blocks, offsets, steps_done, positions, velocities, arrival)
+    if stats is not None:
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        stats.add(BatchStats(calls, agent_steps, wall, n_tot, cpu, 1))
+    return out
+
+
+def _trajectories(
+    blocks: Sequence[tuple[Scenario, Params]],
+    offsets: I64,
+    steps_done: I64,
+    positions: F64,
+    velocities: F64,
+    arrival: Sequence[dict[str, float | None]],
+) -> list[Trajectory]:
+    """One `Trajectory` per block of a stack: views of the stack's arrays (disjoint per block)."""
     out = []
     for b, (sc, q) in enumerate(blocks):
         a, e, n_s = int(offsets[b]), int(offsets[b + 1]), int(steps_done[b])
@@ -337,9 +341,6 @@ def _run_comm_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats
                 arrival_time=arrival[b],
             )
         )
-    if stats is not None:
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        stats.add(BatchStats(calls, agent_steps, wall, n_tot, cpu, 1))
     return out
 
 
