@@ -153,10 +153,18 @@ def router_overrides(
     uavs: Sequence[tuple[str, str]],
     dictionary_file: Path,
     tls: TlsFiles | None = None,
+    mesh: Mesh | None = None,
 ) -> dict[str, Any]:
     """The router's config over `router.json5`: usrpwd against `dictionary_file`, the run's ACL,
-    and with `tls` a TLS listener that requires client certificates signed by its CA (mTLS)."""
-    transport: dict[str, Any] = {"auth": {"usrpwd": {"dictionary_file": str(dictionary_file)}}}
+    and with `tls` a TLS listener that requires client certificates signed by its CA (mTLS).
+    With `mesh`, the same file serves every router of a mesh (`mesh_acl`): it opens its links to
+    other routers as `mesh.router`."""
+    usrpwd: dict[str, str] = {"dictionary_file": str(dictionary_file)}
+    acl = router_acl(run_id, uavs)
+    if mesh is not None:
+        usrpwd |= {"user": mesh.router.user, "password": mesh.router.password}
+        acl = mesh_acl(acl, run_id, mesh.hub_zid)
+    transport: dict[str, Any] = {"auth": {"usrpwd": usrpwd}}
     if tls is not None:
         transport["link"] = {
             "protocols": ["tls"],
@@ -167,7 +175,7 @@ def router_overrides(
                 "enable_mtls": True,
             },
         }
-    return {"transport": transport, "access_control": router_acl(run_id, uavs)}
+    return {"transport": transport, "access_control": acl}
 
 
 def client_tls(tls: TlsFiles) -> dict[str, Any]:
@@ -267,3 +275,54 @@ def auth_from_args(args: argparse.Namespace, user: str) -> Auth | None:
             if not Path(f).is_file():
                 raise AccessError(f"--tls {args.tls}: no file {Path(f).name}")
     return Auth(creds, tls)
+
+
+ROUTER_USER: Final = "router"
+"""The Zenoh user a router of a mesh opens its links to other routers as (not a service)."""
+HUB_SUBJECT: Final = "hub"
+"""The ACL subject that names the hub of a mesh by its Zenoh id."""
+
+
+class Mesh(msgspec.Struct, frozen=True):
+    """A star of routers: the router principal's credentials and the hub's Zenoh id (hex)."""
+
+    router: Credentials
+    hub_zid: str
+
+
+def new_mesh() -> Mesh:
+    """Fresh router credentials and a random hub id (128 bits; zenoh refuses a leading 0)."""
+    zid = secrets.token_hex(16)
+    return Mesh(Credentials(ROUTER_USER, secrets.token_urlsafe(PASSWORD_BYTES)), "a" + zid[1:])
+
+
+def mesh_acl(acl: dict[str, Any], run_id: str, hub_zid: str) -> dict[str, Any]:
+    """`acl` (a `router_acl`) for every router of a star mesh: the links between routers relay
+    everything under the run root, both ways. usrpwd authenticates only the side that opens a
+    link, so the hub knows each leaf by its user (`ROUTER_USER`) and a leaf knows the hub, which
+    it connected to, by its Zenoh id (`hub_zid`). Each router still holds its own clients to
+    their own keys, so a UAV's credentials forge nothing on any router."""
+    root = f"{keys.run_root(run_id)}/**"
+    return acl | {
+        "rules": [*acl["rules"], _rule("relay", "ingress", DELIVER, [root])],
+        "subjects": [
+            *acl["subjects"],
+            {"id": "routers", "usernames": [ROUTER_USER]},
+            {"id": HUB_SUBJECT, "zids": [hub_zid]},
+        ],
+        "policies": [
+            *acl["policies"],
+            {"rules": ["relay", "deliver"], "subjects": ["routers", HUB_SUBJECT]},
+        ],
+    }
+
+
+def hub_zid_of(overrides: Mapping[str, Any]) -> str | None:
+    """The hub's Zenoh id in a generated router config (`mesh_acl`), or None (no mesh)."""
+    subjects = overrides.get("access_control", {}).get("subjects", [])
+    for subject in subjects if isinstance(subjects, list) else []:
+        if isinstance(subject, dict) and subject.get("id") == HUB_SUBJECT:
+            zids = subject.get("zids")
+            if isinstance(zids, list) and len(zids) == 1 and isinstance(zids[0], str):
+                return zids[0]
+    return None

@@ -29,6 +29,7 @@ import signal
 import socket
 import threading
 import time
+from collections.abc import Sequence
 from types import TracebackType
 from typing import Any, Generic, NamedTuple, Self, TypeVar
 
@@ -567,13 +568,17 @@ def run_router(
     config: str = "router.json5",
     ready: threading.Event | None = None,
     stop: threading.Event | None = None,
+    connect: Sequence[str] = (),
 ) -> None:
     """Run a zenoh router on `listen` until SIGTERM/SIGINT (or `stop` is set, when given);
-    `overrides` are top-level config sections (`transport`, `access_control`) over `config`.
+    `overrides` are top-level config sections (`transport`, `access_control`) over `config`;
+    `connect`: other routers to link with (zenoh retries until they answer).
     Raises ValueError for a config zenoh refuses, RuntimeError when it cannot listen."""
     _init_log()
     try:
         conf = _config(config, overrides, listen=listen)
+        if connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     except (zenoh.ZError, ValueError) as exc:
         raise ValueError(f"invalid router config: {str(exc).split(' at /', 1)[0]}") from None
     stop = stop or threading.Event()

@@ -9,6 +9,9 @@ It lives here, not in `zenswarm.broker_config` (the config files only), so that 
 the configs one-way.
 With `--watch-parent` (as `zenswarm launch` starts it) it stops when the process that started it
 dies, like the other services (`zenswarm.lifecycle.die_with_parent`).
+Several hosts (`zenswarm credentials --mesh`): the hub runs without `--connect` and takes the hub's
+Zenoh id from the file; every other router gets `--connect tcp/HUB:PORT` and opens that link as
+the router principal (README "Several hosts").
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from zenswarm import broker_config
-from zenswarm.access import INSECURE_WARNING, AccessError, exposure_warning
+from zenswarm.access import INSECURE_WARNING, AccessError, exposure_warning, hub_zid_of
 from zenswarm.files import read_input
 from zenswarm.lifecycle import PARENT_POLL_S, ServiceError, die_with_parent
 
@@ -37,6 +40,13 @@ def load_overrides(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict) or not {"transport", "access_control"} <= set(data):
         raise AccessError(f"{path}: expected an object with `transport` and `access_control`")
     return data
+
+
+def _mesh_problem(path: Path, overrides: dict[str, Any], connect: list[str]) -> str | None:
+    """Why `--connect` cannot link this router with `path`'s config, or None."""
+    if connect and hub_zid_of(overrides) is None:
+        return f"{path}: no mesh in it (--connect needs a config from `zenswarm credentials --mesh`)"
+    return None
 
 
 def _watch_parent(parent: int, stop: threading.Event) -> None:
@@ -57,6 +67,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--auth", type=Path, metavar="FILE", help="generated router config: users, ACL (and TLS)"
     )
     parser.add_argument("--insecure", action="store_true", help="no authentication, no ACL")
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="the hub router of a mesh to link with (zenswarm credentials --mesh); repeatable",
+    )
     parser.add_argument(
         "--config",
         default="router.json5",
@@ -81,6 +98,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         except AccessError as exc:
             print(f"router: error: {exc}", file=sys.stderr)
             return 2
+        problem = _mesh_problem(args.auth, overrides, args.connect)
+        if problem is not None:
+            print(f"router: error: {problem}", file=sys.stderr)
+            return 2
+        hub = hub_zid_of(overrides)
+        if hub is not None and not args.connect:
+            overrides["id"] = hub  # the one the leaves' ACL knows the hub by
     else:
         print(f"router: {INSECURE_WARNING}", file=sys.stderr)
     warning = exposure_warning(args.listen)
@@ -97,7 +121,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from zenswarm.bus import run_router
 
     try:
-        run_router(args.listen, overrides, config=args.config, stop=stop)
+        run_router(args.listen, overrides, config=args.config, stop=stop, connect=args.connect)
     except KeyboardInterrupt:
         return 0
     except ValueError as exc:

@@ -5,6 +5,9 @@ run's ACL; `python -m zenswarm.router --auth DIR/router.json5`), users.txt and o
 <principal>.json per UAV id, clock, recorder and launcher (`--credentials DIR/uav3.json`). The
 ACL pins the run id, so the services must be started with the same --run-id. Folder 0700, files
 0600; the passwords are fresh each time: re-run it for every deployment and delete DIR after.
+--mesh: one router per host, meshed as a star (`python -m zenswarm.router --auth
+DIR/router.json5` on the hub, `... --connect tcp/HUB:7447` on every other host; README
+"Several hosts"); router.json5 then also holds the router principal's password.
 """
 
 from __future__ import annotations
@@ -28,6 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--tls", type=Path, metavar="CERTS", help="certificates folder (as the router sees it): TLS listener"
     )
+    parser.add_argument(
+        "--mesh", action="store_true", help="one router per host, linked as a star (README: Several hosts)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,7 +53,9 @@ def run(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario)
         for u in scenario.uavs:
             keys.state(args.run_id, u.swarm, u.id)
-        s = write_secrets(args.out, args.run_id, scenario, tls_dir=args.tls, router_sees=args.router_sees)
+        s = write_secrets(
+            args.out, args.run_id, scenario, tls_dir=args.tls, router_sees=args.router_sees, mesh=args.mesh
+        )
     except (ScenarioError, AccessError, keys.KeyChunkError) as exc:
         return bad_input(str(exc))
     except OSError as exc:

@@ -25,6 +25,7 @@ from zenswarm.access import (
     dictionary,
     encode_credentials,
     new_credentials,
+    new_mesh,
     principals,
     router_overrides,
     tls_files,
@@ -55,21 +56,25 @@ def write_secrets(
     *,
     tls_dir: Path | None = None,
     router_sees: Path | None = None,
+    mesh: bool = False,
 ) -> Secrets:
     """Fresh credentials of every principal of `scenario`'s run `run_id` in `folder` (replaced if it
     exists). `router_sees`: the folder's path as the router will see it (a container mount), for the
     paths inside `router.json5`; default `folder` itself, resolved; `tls_dir` is a certificates
-    folder as the router sees it. Raises `AccessError` (bad ids)
-    or `OSError`."""
+    folder as the router sees it. With `mesh`, `router.json5` serves every router of a star
+    mesh (`zenswarm.access.mesh_acl`; the router principal's password is in it and in
+    users.txt). Raises `AccessError` (bad ids) or `OSError`."""
     creds: dict[str, Credentials] = new_credentials(principals(scenario.ids))
     uavs = [(u.swarm, u.id) for u in scenario.uavs]
     seen = router_sees or folder.resolve()
     tls = None if tls_dir is None else tls_files(tls_dir, "router")
-    overrides = router_overrides(run_id, uavs, seen / DICTIONARY, tls)
+    star = new_mesh() if mesh else None
+    overrides = router_overrides(run_id, uavs, seen / DICTIONARY, tls, star)
     if folder.is_dir() and not folder.is_symlink():
         shutil.rmtree(folder)
     os.mkdir(folder, 0o700)
-    _create(folder / DICTIONARY, dictionary(creds).encode())
+    routers = {} if star is None else {star.router.user: star.router}
+    _create(folder / DICTIONARY, dictionary(creds | routers).encode())
     _create(folder / ROUTER_CONFIG, (json.dumps(overrides, indent=1) + "\n").encode())
     paths = {}
     for user, c in creds.items():
