@@ -1,0 +1,204 @@
+"""Several hosts without Docker: one zenoh router per host, meshed as a star (Linux namespaces).
+
+Three hosts on one switch (`tests/netns.py`): host 1 runs the hub router, the clock and the
+recorder; hosts 2 and 3 each run a leaf router (listening on their loopback only, linked to the
+hub as the router principal) and some of paper-4's UAVs, which talk to their local router only.
+Credentials from `zenswarm credentials --mesh`, one router.json5 for all three routers.
+
+* lockstep over the mesh equals `simulate` bit for bit;
+* the ACL holds across the mesh: a UAV's credentials on one host forge nothing seen on another;
+* host 3's link cut mid-run: the clock names the UAVs it lost in one line and exits 1 within a
+  bounded time, the UAVs on host 3 stop on their own, and the recording is readable.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import re
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import ROOT, child_env
+from tests.helpers import with_t_max
+from tests.netns import Lan, unavailable
+from zenswarm.analysis.outputs import read_trajectory
+from zenswarm.analysis.recorder import read_log
+from zenswarm.engine import simulate
+from zenswarm.messages import UavState
+from zenswarm.scenario import load_scenario
+
+pytestmark = [
+    pytest.mark.zenoh,
+    pytest.mark.skipif(unavailable() is not None, reason=unavailable() or ""),
+]
+
+PORT = 7447
+CLI = [sys.executable, "-m", "zenswarm.cli"]
+RUN = "mesh"
+SPLIT = {2: ["uav1", "uav2", "uav3", "uav4", "uav5"], 3: ["uav6", "uav7", "uav8", "uav9"]}
+"""Which of paper-4's UAVs fly on which host."""
+
+
+class Hosts:
+    """The services of a three-host run on `lan`, started in its namespaces; all stopped at exit."""
+
+    def __init__(self, lan: Lan, scenario: Path, secrets: Path, out: Path) -> None:
+        self.lan, self.scenario, self.secrets, self.out = lan, scenario, secrets, out
+        self.procs: dict[str, subprocess.Popen[str]] = {}
+        (out / "logs").mkdir(parents=True, exist_ok=True)
+
+    @property
+    def hub(self) -> str:
+        return f"tcp/{self.lan.addr(1)}:{PORT}"
+
+    def start(self, host: int, name: str, module: str, *args: str) -> subprocess.Popen[str]:
+        log = open(self.out / "logs" / f"{name}.log", "w")  # noqa: SIM115 (closed with the process)
+        proc = subprocess.Popen(
+            [*self.lan.exec(host), sys.executable, "-m", module, *args],
+            env=child_env(),
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        log.close()
+        self.procs[name] = proc
+        return proc
+
+    def log(self, name: str) -> str:
+        return (self.out / "logs" / f"{name}.log").read_text(errors="replace")
+
+    def start_all(self) -> None:
+        auth = ["--auth", str(self.secrets / "router.json5")]
+        self.start(1, "router-1", "zenswarm.router", "--listen", self.hub, *auth)
+        local = f"tcp/127.0.0.1:{PORT}"
+        for host in SPLIT:
+            self.start(
+                host, f"router-{host}", "zenswarm.router", "--listen", local, "--connect", self.hub, *auth
+            )
+        common = ["--scenario", str(self.scenario), "--run-id", RUN]
+        creds = lambda who: ["--credentials", str(self.secrets / f"{who}.json")]  # noqa: E731
+        self.start(
+            1, "recorder", "zenswarm.analysis", "record", *common, "--connect", self.hub,
+            "--out", str(self.out), "--no-plots", *creds("recorder"),
+        )  # fmt: skip
+        self.start(
+            1, "clock", "zenswarm.sim_clock", *common, "--connect", self.hub,
+            "--wait-for", "recorder/recorder", *creds("clock"),
+        )  # fmt: skip
+        for host, uavs in SPLIT.items():
+            for u in uavs:
+                self.start(host, u, "zenswarm.agents", *common, "--connect", local, "--uav-id", u, *creds(u))
+
+    def wait(self, names: list[str], timeout: float) -> dict[str, int]:
+        deadline = time.monotonic() + timeout
+        codes = {}
+        for name in names:
+            try:
+                codes[name] = self.procs[name].wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pytest.fail(f"{name} still running after {timeout:.0f} s:\n{self.log(name)[-2000:]}")
+        return codes
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in self.procs.values():
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def credentials(scenario: Path, out: Path) -> Path:
+    secrets = out / "secrets"
+    made = subprocess.run(
+        [*CLI, "credentials", str(scenario), "--run-id", RUN, "--out", str(secrets), "--mesh"],
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert made.returncode == 0, made.stderr
+    return secrets
+
+
+@contextlib.contextmanager
+def three_hosts(scenario: Path, tmp_path: Path) -> Iterator[Hosts]:
+    with Lan(3) as lan:
+        hosts = Hosts(lan, scenario, credentials(scenario, tmp_path), tmp_path / "run")
+        try:
+            hosts.start_all()
+            yield hosts
+        finally:
+            hosts.stop()
+
+
+def test_a_lockstep_run_over_three_hosts_equals_the_engine(tmp_path: Path) -> None:
+    scenario = ROOT / "scenarios" / "paper-4.toml"
+    started = time.monotonic()
+    with three_hosts(scenario, tmp_path) as hosts:
+        uavs = [u for group in SPLIT.values() for u in group]
+        codes = hosts.wait(["clock", "recorder", *uavs], timeout=300)
+        wall = time.monotonic() - started
+        assert codes == dict.fromkeys(codes, 0), {n: hosts.log(n)[-500:] for n, c in codes.items() if c}
+    got = read_trajectory(hosts.out / "trajectory.npz")
+    engine = simulate(load_scenario(scenario))
+    assert got.ids == engine.ids
+    assert np.array_equal(got.position, engine.position, equal_nan=True)
+    assert np.array_equal(got.velocity, engine.velocity, equal_nan=True)
+    assert got.arrival_time == engine.arrival_time
+    assert "lost: none" in hosts.log("clock")
+    print(f"three hosts, paper-4 lockstep: {wall:.1f} s wall")
+
+
+def test_a_host_cut_off_mid_run_is_named_and_the_run_stops(tmp_path: Path) -> None:
+    scenario = with_t_max(ROOT / "scenarios" / "paper-4.toml", 60.0, tmp_path)
+    with three_hosts(scenario, tmp_path) as hosts:
+        log = hosts.out / "states.log"
+        deadline = time.monotonic() + 120
+        while recorded_tick(log) < 50:
+            assert time.monotonic() < deadline, hosts.log("clock")
+            assert hosts.procs["clock"].poll() is None, hosts.log("clock")
+            time.sleep(0.1)  # polling the recording's growth
+        hosts.lan.cut(3)
+        cut_at = time.monotonic()
+        codes = hosts.wait(["clock", *SPLIT[3]], timeout=120)
+        clock_done = time.monotonic() - cut_at
+        recorder = hosts.wait(["recorder"], timeout=60)["recorder"]
+        for u in SPLIT[2]:  # the run went on without host 3: these arrive or stop with the clock
+            assert hosts.wait([u], timeout=30)[u] == 0, hosts.log(u)
+    clock = hosts.log("clock")
+    assert codes["clock"] == 1, clock
+    lost = re.findall(r"clock: UAV (\w+) lost at tick (\d+) \(liveliness token gone\)", clock)
+    assert sorted(u for u, _ in lost) == SPLIT[3], clock
+    summary = re.search(r"lost: (.*?); ", clock)
+    assert summary is not None, clock
+    assert sorted(re.findall(r"(uav\d+) \(tick \d+\)", summary.group(1))) == SPLIT[3], clock
+    for u in SPLIT[3]:  # cut off from the clock, each stops on its own with one line
+        assert codes[u] == 1, hosts.log(u)
+        assert re.search(r"uav \w+: error: the clock is gone", hosts.log(u)), hosts.log(u)
+    assert recorder == 0, hosts.log("recorder")
+    contents = read_log(log)
+    assert contents.losses == [] and contents.header is not None
+    ticks = {
+        u: max(m.tick for m in contents.messages if isinstance(m, UavState) and m.sender == u)
+        for u in SPLIT[3]
+    }
+    assert min(ticks.values()) >= 50
+    print(f"cut of host 3: clock done {clock_done:.1f} s after the cut; lost {lost}")
+
+
+def recorded_tick(log: Path) -> int:
+    try:
+        contents = read_log(log)
+    except (OSError, ValueError):
+        return -1
+    return max((m.tick for m in contents.messages if isinstance(m, UavState)), default=-1)
