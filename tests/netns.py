@@ -96,6 +96,15 @@ class Lan:
         """Take host i's link down (its veth: frames to and from it vanish, no TCP reset)."""
         ip("link", "set", "eth0", "down", ns=self.host(i))
 
+    def wait_listening(self, i: int, port: int, timeout: float = 30.0) -> None:
+        """Block until something on host i listens on TCP `port` (`ss` in its namespace), or fail."""
+        deadline = time.monotonic() + timeout
+        cmd = ["ss", "-N", self.host(i), "-Hltn", "sport", "=", f":{port}"]
+        while not subprocess.run(cmd, capture_output=True, text=True, timeout=30).stdout.strip():
+            if time.monotonic() > deadline:
+                pytest.fail(f"nothing listens on port {port} of {self.host(i)} after {timeout:.0f} s")
+            time.sleep(0.05)  # polling a socket condition
+
     def exec(self, i: int) -> list[str]:
         """The command prefix that runs a program on host i."""
         return ["ip", "netns", "exec", self.host(i)]

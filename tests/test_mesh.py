@@ -14,6 +14,7 @@ Credentials from `zenswarm credentials --mesh`, one router.json5 for all three r
 from __future__ import annotations
 
 import contextlib
+import json
 import re
 import subprocess
 import sys
@@ -27,6 +28,7 @@ import pytest
 from tests.conftest import ROOT, child_env
 from tests.helpers import with_t_max
 from tests.netns import Lan, unavailable
+from zenswarm import keys
 from zenswarm.analysis.outputs import read_trajectory
 from zenswarm.analysis.recorder import read_log
 from zenswarm.engine import simulate
@@ -39,6 +41,7 @@ pytestmark = [
 ]
 
 PORT = 7447
+LOCAL = f"tcp/127.0.0.1:{PORT}"
 CLI = [sys.executable, "-m", "zenswarm.cli"]
 RUN = "mesh"
 SPLIT = {2: ["uav1", "uav2", "uav3", "uav4", "uav5"], 3: ["uav6", "uav7", "uav8", "uav9"]}
@@ -73,14 +76,19 @@ class Hosts:
     def log(self, name: str) -> str:
         return (self.out / "logs" / f"{name}.log").read_text(errors="replace")
 
+    def start_routers(self, config: Path, leaf_config: Path | None = None) -> None:
+        """The hub on host 1, a leaf on every other host (with `leaf_config`, default `config`);
+        returns once all three listen."""
+        self.start(1, "router-1", "zenswarm.router", "--listen", self.hub, "--auth", str(config))
+        leaf = ["--connect", self.hub, "--auth", str(leaf_config or config)]
+        for host in (2, 3):
+            self.start(host, f"router-{host}", "zenswarm.router", "--listen", LOCAL, *leaf)
+        for host in (1, 2, 3):
+            self.lan.wait_listening(host, PORT)
+
     def start_all(self) -> None:
-        auth = ["--auth", str(self.secrets / "router.json5")]
-        self.start(1, "router-1", "zenswarm.router", "--listen", self.hub, *auth)
-        local = f"tcp/127.0.0.1:{PORT}"
-        for host in SPLIT:
-            self.start(
-                host, f"router-{host}", "zenswarm.router", "--listen", local, "--connect", self.hub, *auth
-            )
+        self.start_routers(self.secrets / "router.json5")
+        local = LOCAL
         common = ["--scenario", str(self.scenario), "--run-id", RUN]
         creds = lambda who: ["--credentials", str(self.secrets / f"{who}.json")]  # noqa: E731
         self.start(
@@ -202,3 +210,76 @@ def recorded_tick(log: Path) -> int:
     except (OSError, ValueError):
         return -1
     return max((m.tick for m in contents.messages if isinstance(m, UavState)), default=-1)
+
+
+def probe_routers(lan: Lan, secrets: Path, leaf_config: Path, out: Path) -> dict[int, list[str]]:
+    """Hub on host 1, leaves on hosts 2 and 3 (with `leaf_config`); a subscriber on hosts 1 and 3
+    (recorder's credentials); on host 2 uav1's credentials put on its own state key, uav9's state
+    key and the clock's tick key. Returns the keys each subscriber received."""
+    hosts = Hosts(lan, ROOT / "scenarios" / "paper-4.toml", secrets, out)
+    hub, local = hosts.hub, LOCAL
+    own, other, tick = keys.state(RUN, "A", "uav1"), keys.state(RUN, "C", "uav9"), keys.tick(RUN)
+    try:
+        hosts.start_routers(secrets / "router.json5", leaf_config)
+        rec = str(secrets / "recorder.json")
+        subs = {
+            h: subprocess.Popen(
+                [
+                    *lan.exec(h),
+                    sys.executable,
+                    "-m",
+                    "tests.mesh_probe",
+                    "sub",
+                    ep,
+                    rec,
+                    f"{keys.run_root(RUN)}/**",
+                    "12",
+                ],
+                env=child_env(),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for h, ep in ((1, hub), (3, local))
+        }
+        for p in subs.values():
+            assert p.stdout is not None
+            assert p.stdout.readline().strip() == "ready", p.communicate(timeout=30)
+        puts = ["8", own, other, tick]
+        pub = subprocess.run(
+            [
+                *lan.exec(2),
+                sys.executable,
+                "-m",
+                "tests.mesh_probe",
+                "pub",
+                local,
+                str(secrets / "uav1.json"),
+                *puts,
+            ],
+            env=child_env(),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert pub.returncode == 0, pub.stderr
+        return {h: p.communicate(timeout=60)[0].split() for h, p in subs.items()}
+    finally:
+        hosts.stop()
+
+
+def test_the_acl_holds_across_the_mesh_and_the_leaves_trust_only_the_hub(tmp_path: Path) -> None:
+    scenario = ROOT / "scenarios" / "paper-4.toml"
+    secrets = credentials(scenario, tmp_path)
+    own = keys.state(RUN, "A", "uav1")
+    with Lan(3) as lan:
+        got = probe_routers(lan, secrets, secrets / "router.json5", tmp_path / "mesh")
+        # control: leaves that know the hub by another id drop everything that crosses their link
+        config = json.loads((secrets / "router.json5").read_text())
+        hub = next(s for s in config["access_control"]["subjects"] if s["id"] == "hub")
+        hub["zids"] = ["b" + hub["zids"][0][1:]]
+        blind = tmp_path / "blind.json5"
+        blind.write_text(json.dumps(config))
+        control = probe_routers(lan, secrets, blind, tmp_path / "control")
+    assert got == {1: [own], 3: [own]}  # uav1's own state crossed both links; no forgery did
+    assert control == {1: [], 3: []}
