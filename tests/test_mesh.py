@@ -6,6 +6,7 @@ hub as the router principal) and some of paper-4's UAVs, which talk to their loc
 Credentials from `zenswarm credentials --mesh`, one router.json5 for all three routers.
 
 * lockstep over the mesh equals `simulate` bit for bit;
+* `credentials --mesh` makes one router config for all routers (tested without namespaces);
 * the ACL holds across the mesh: a UAV's credentials on one host forge nothing seen on another;
 * host 3's link cut mid-run: the clock names the UAVs it lost in one line and exits 1 within a
   bounded time, the UAVs on host 3 stop on their own, and the recording is readable.
@@ -29,16 +30,14 @@ from tests.conftest import ROOT, child_env
 from tests.helpers import with_t_max
 from tests.netns import Lan, unavailable
 from zenswarm import keys
+from zenswarm.access import ROUTER_USER, hub_zid_of, mesh_acl, router_acl
 from zenswarm.analysis.outputs import read_trajectory
 from zenswarm.analysis.recorder import read_log
 from zenswarm.engine import simulate
 from zenswarm.messages import UavState
 from zenswarm.scenario import load_scenario
 
-pytestmark = [
-    pytest.mark.zenoh,
-    pytest.mark.skipif(unavailable() is not None, reason=unavailable() or ""),
-]
+netns = pytest.mark.skipif(unavailable() is not None, reason=unavailable() or "")
 
 PORT = 7447
 LOCAL = f"tcp/127.0.0.1:{PORT}"
@@ -46,6 +45,9 @@ CLI = [sys.executable, "-m", "zenswarm.cli"]
 RUN = "mesh"
 SPLIT = {2: ["uav1", "uav2", "uav3", "uav4", "uav5"], 3: ["uav6", "uav7", "uav8", "uav9"]}
 """Which of paper-4's UAVs fly on which host."""
+LOST = r"clock: UAV (\w+) lost at tick (\d+) \(liveliness token gone\)"
+DETECT_S = 30.0
+"""A host cut off is named within this [s]: zenoh's lease (10 s) + the clock's grace per UAV."""
 
 
 class Hosts:
@@ -125,10 +127,11 @@ class Hosts:
                 proc.wait()
 
 
-def credentials(scenario: Path, out: Path) -> Path:
+def credentials(scenario: Path, out: Path, *, mesh: bool = True) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
     secrets = out / "secrets"
     made = subprocess.run(
-        [*CLI, "credentials", str(scenario), "--run-id", RUN, "--out", str(secrets), "--mesh"],
+        [*CLI, "credentials", str(scenario), "--run-id", RUN, "--out", str(secrets), *["--mesh"] * mesh],
         env=child_env(),
         capture_output=True,
         text=True,
@@ -149,6 +152,8 @@ def three_hosts(scenario: Path, tmp_path: Path) -> Iterator[Hosts]:
             hosts.stop()
 
 
+@pytest.mark.zenoh
+@netns
 def test_a_lockstep_run_over_three_hosts_equals_the_engine(tmp_path: Path) -> None:
     scenario = ROOT / "scenarios" / "paper-4.toml"
     started = time.monotonic()
@@ -167,6 +172,8 @@ def test_a_lockstep_run_over_three_hosts_equals_the_engine(tmp_path: Path) -> No
     print(f"three hosts, paper-4 lockstep: {wall:.1f} s wall")
 
 
+@pytest.mark.zenoh
+@netns
 def test_a_host_cut_off_mid_run_is_named_and_the_run_stops(tmp_path: Path) -> None:
     scenario = with_t_max(ROOT / "scenarios" / "paper-4.toml", 60.0, tmp_path)
     with three_hosts(scenario, tmp_path) as hosts:
@@ -178,6 +185,10 @@ def test_a_host_cut_off_mid_run_is_named_and_the_run_stops(tmp_path: Path) -> No
             time.sleep(0.1)  # polling the recording's growth
         hosts.lan.cut(3)
         cut_at = time.monotonic()
+        while len(re.findall(LOST, hosts.log("clock"))) < len(SPLIT[3]):  # polling the clock's log
+            assert time.monotonic() - cut_at < DETECT_S, hosts.log("clock")
+            time.sleep(0.1)
+        detected = time.monotonic() - cut_at
         codes = hosts.wait(["clock", *SPLIT[3]], timeout=120)
         clock_done = time.monotonic() - cut_at
         recorder = hosts.wait(["recorder"], timeout=60)["recorder"]
@@ -185,7 +196,7 @@ def test_a_host_cut_off_mid_run_is_named_and_the_run_stops(tmp_path: Path) -> No
             assert hosts.wait([u], timeout=30)[u] == 0, hosts.log(u)
     clock = hosts.log("clock")
     assert codes["clock"] == 1, clock
-    lost = re.findall(r"clock: UAV (\w+) lost at tick (\d+) \(liveliness token gone\)", clock)
+    lost = re.findall(LOST, clock)
     assert sorted(u for u, _ in lost) == SPLIT[3], clock
     summary = re.search(r"lost: (.*?); ", clock)
     assert summary is not None, clock
@@ -201,7 +212,9 @@ def test_a_host_cut_off_mid_run_is_named_and_the_run_stops(tmp_path: Path) -> No
         for u in SPLIT[3]
     }
     assert min(ticks.values()) >= 50
-    print(f"cut of host 3: clock done {clock_done:.1f} s after the cut; lost {lost}")
+    print(
+        f"cut of host 3: its UAVs named {detected:.1f} s after, clock done after {clock_done:.1f} s; {lost}"
+    )
 
 
 def recorded_tick(log: Path) -> int:
@@ -268,6 +281,8 @@ def probe_routers(lan: Lan, secrets: Path, leaf_config: Path, out: Path) -> dict
         hosts.stop()
 
 
+@pytest.mark.zenoh
+@netns
 def test_the_acl_holds_across_the_mesh_and_the_leaves_trust_only_the_hub(tmp_path: Path) -> None:
     scenario = ROOT / "scenarios" / "paper-4.toml"
     secrets = credentials(scenario, tmp_path)
@@ -283,3 +298,52 @@ def test_the_acl_holds_across_the_mesh_and_the_leaves_trust_only_the_hub(tmp_pat
         control = probe_routers(lan, secrets, blind, tmp_path / "control")
     assert got == {1: [own], 3: [own]}  # uav1's own state crossed both links; no forgery did
     assert control == {1: [], 3: []}
+
+
+def test_credentials_mesh_gives_every_router_the_router_principal_and_the_hub_id(tmp_path: Path) -> None:
+    secrets = credentials(ROOT / "scenarios" / "t1.toml", tmp_path)
+    config = json.loads((secrets / "router.json5").read_text())
+    usrpwd = config["transport"]["auth"]["usrpwd"]
+    assert usrpwd["user"] == ROUTER_USER and len(usrpwd["password"]) >= 40
+    assert f"{ROUTER_USER}:{usrpwd['password']}" in (secrets / "users.txt").read_text().splitlines()
+    assert not (secrets / f"{ROUTER_USER}.json").exists()  # no service runs as the router
+    acl = config["access_control"]
+    zid = hub_zid_of(config)
+    assert zid is not None and re.fullmatch(r"[1-9a-f][0-9a-f]{31}", zid)
+    assert acl == mesh_acl(
+        router_acl(RUN, [(u.swarm, u.id) for u in load_scenario(ROOT / "scenarios" / "t1.toml").uavs]),
+        RUN,
+        zid,
+    )
+    relay = next(r for r in acl["rules"] if r["id"] == "relay")
+    assert relay["flows"] == ["ingress"] and relay["key_exprs"] == [f"{keys.run_root(RUN)}/**"]
+    assert {"rules": ["relay", "deliver"], "subjects": ["routers", "hub"]} in acl["policies"]
+    plain = json.loads(
+        (
+            credentials(ROOT / "scenarios" / "t1.toml", tmp_path / "plain", mesh=False) / "router.json5"
+        ).read_text()
+    )
+    assert hub_zid_of(plain) is None and "user" not in plain["transport"]["auth"]["usrpwd"]
+
+
+def test_a_router_told_to_connect_with_a_config_without_a_mesh_exits_2_in_one_line(tmp_path: Path) -> None:
+    secrets = credentials(ROOT / "scenarios" / "t1.toml", tmp_path, mesh=False)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "zenswarm.router",
+            "--auth",
+            str(secrets / "router.json5"),
+            "--connect",
+            "tcp/x:1",
+        ],
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2
+    assert re.fullmatch(
+        r"router: error: \S+router.json5: no mesh in it \(--connect needs .*\)\n", done.stderr
+    )
