@@ -28,8 +28,8 @@ def unavailable() -> str | None:
     """Why namespaces cannot be made here (the reason to skip), or None."""
     if os.geteuid() != 0:
         return "network namespaces need root (ip netns add)"
-    if shutil.which("ip") is None:
-        return "network namespaces need iproute2 (the `ip` command)"
+    if shutil.which("ip") is None or shutil.which("ss") is None:
+        return "network namespaces need iproute2 (the `ip` and `ss` commands)"
     return None
 
 
