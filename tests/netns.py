@@ -7,13 +7,15 @@ Nothing is created in the root namespace (no device, no address, no route), so t
 iptables (a Docker daemon sets its FORWARD policy to DROP) never sees the traffic: bridged frames
 cross only the switch namespace, whose firewall is empty. Leaving the block, also on an error,
 kills what still runs in the namespaces (their own processes, by pid) and deletes them, which
-removes the veths and the bridge with them.
+removes the veths and the bridge with them; the namespaces of a run killed before it could are
+deleted by the next one.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -58,6 +60,7 @@ class Lan:
         return f"{self.subnet}.{i}"
 
     def __enter__(self) -> Lan:
+        _remove_orphans()
         try:
             for ns in (self.switch, *self.hosts):
                 ip("netns", "add", ns)
@@ -112,16 +115,32 @@ class Lan:
     def remove(self) -> None:
         """Kill every process left in our namespaces, then delete them (idempotent)."""
         for ns in (*self.hosts, self.switch):
-            if not Path(f"/run/netns/{ns}").exists():
-                continue
-            pids = subprocess.run(["ip", "netns", "pids", ns], capture_output=True, text=True).stdout.split()
-            for pid in pids:
-                with contextlib.suppress(ProcessLookupError, ValueError):
-                    os.kill(int(pid), signal.SIGKILL)
-            deadline = time.monotonic() + 10
-            while pids and time.monotonic() < deadline:  # a namespace in use cannot be deleted
-                pids = subprocess.run(
-                    ["ip", "netns", "pids", ns], capture_output=True, text=True
-                ).stdout.split()
-                time.sleep(0.05)
-            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=30)
+            _delete(ns)
+
+
+def _pids(ns: str) -> list[str]:
+    return subprocess.run(["ip", "netns", "pids", ns], capture_output=True, text=True).stdout.split()
+
+
+def _delete(ns: str) -> None:
+    """Kill what runs in namespace `ns` (by pid), then delete it; nothing if it does not exist."""
+    if not Path(f"/run/netns/{ns}").exists():
+        return
+    pids = _pids(ns)
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError, ValueError):
+            os.kill(int(pid), signal.SIGKILL)
+    deadline = time.monotonic() + 10
+    while pids and time.monotonic() < deadline:  # a namespace in use cannot be deleted
+        pids = _pids(ns)
+        time.sleep(0.05)
+    subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=30)
+
+
+def _remove_orphans() -> None:
+    """Delete the namespaces of a test run that was killed before it could (its pid is gone)."""
+    folder = Path("/run/netns")
+    for path in sorted(folder.glob("zs*-*")) if folder.is_dir() else []:
+        m = re.fullmatch(r"zs(\d+)-(sw|h\d+)", path.name)
+        if m and not Path(f"/proc/{m.group(1)}").exists():
+            _delete(path.name)

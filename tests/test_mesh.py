@@ -88,22 +88,25 @@ class Hosts:
         for host in (1, 2, 3):
             self.lan.wait_listening(host, PORT)
 
+    def creds(self, who: str) -> list[str]:
+        return ["--credentials", str(self.secrets / f"{who}.json")]
+
     def start_all(self) -> None:
+        """Routers, then the recorder and the clock on host 1 (at the hub), then the UAVs of
+        `SPLIT` on their hosts (each at its local router), as a user would by hand."""
         self.start_routers(self.secrets / "router.json5")
-        local = LOCAL
         common = ["--scenario", str(self.scenario), "--run-id", RUN]
-        creds = lambda who: ["--credentials", str(self.secrets / f"{who}.json")]  # noqa: E731
+        at_hub = [*common, "--connect", self.hub]
+        out = ["--out", str(self.out), "--no-plots"]
+        self.start(1, "recorder", "zenswarm.analysis", "record", *at_hub, *out, *self.creds("recorder"))
         self.start(
-            1, "recorder", "zenswarm.analysis", "record", *common, "--connect", self.hub,
-            "--out", str(self.out), "--no-plots", *creds("recorder"),
-        )  # fmt: skip
-        self.start(
-            1, "clock", "zenswarm.sim_clock", *common, "--connect", self.hub,
-            "--wait-for", "recorder/recorder", *creds("clock"),
-        )  # fmt: skip
+            1, "clock", "zenswarm.sim_clock", *at_hub, "--wait-for", "recorder/recorder", *self.creds("clock")
+        )
         for host, uavs in SPLIT.items():
             for u in uavs:
-                self.start(host, u, "zenswarm.agents", *common, "--connect", local, "--uav-id", u, *creds(u))
+                self.start(
+                    host, u, "zenswarm.agents", *common, "--connect", LOCAL, "--uav-id", u, *self.creds(u)
+                )
 
     def wait(self, names: list[str], timeout: float) -> dict[str, int]:
         deadline = time.monotonic() + timeout
@@ -153,13 +156,14 @@ def three_hosts(scenario: Path, tmp_path: Path) -> Iterator[Hosts]:
 
 
 @pytest.mark.zenoh
+@pytest.mark.slow
 @netns
 def test_a_lockstep_run_over_three_hosts_equals_the_engine(tmp_path: Path) -> None:
     scenario = ROOT / "scenarios" / "paper-4.toml"
     started = time.monotonic()
     with three_hosts(scenario, tmp_path) as hosts:
         uavs = [u for group in SPLIT.values() for u in group]
-        codes = hosts.wait(["clock", "recorder", *uavs], timeout=300)
+        codes = hosts.wait(["clock", "recorder", *uavs], timeout=240)
         wall = time.monotonic() - started
         assert codes == dict.fromkeys(codes, 0), {n: hosts.log(n)[-500:] for n, c in codes.items() if c}
     got = read_trajectory(hosts.out / "trajectory.npz")
@@ -173,6 +177,7 @@ def test_a_lockstep_run_over_three_hosts_equals_the_engine(tmp_path: Path) -> No
 
 
 @pytest.mark.zenoh
+@pytest.mark.slow
 @netns
 def test_a_host_cut_off_mid_run_is_named_and_the_run_stops(tmp_path: Path) -> None:
     scenario = with_t_max(ROOT / "scenarios" / "paper-4.toml", 60.0, tmp_path)
@@ -282,6 +287,7 @@ def probe_routers(lan: Lan, secrets: Path, leaf_config: Path, out: Path) -> dict
 
 
 @pytest.mark.zenoh
+@pytest.mark.slow
 @netns
 def test_the_acl_holds_across_the_mesh_and_the_leaves_trust_only_the_hub(tmp_path: Path) -> None:
     scenario = ROOT / "scenarios" / "paper-4.toml"
