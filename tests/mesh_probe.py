@@ -15,7 +15,7 @@ from zenswarm.access import Auth, load_credentials
 from zenswarm.bus import Bus
 
 
-async def sub(endpoint: str, creds: Path, key_expr: str, seconds: float) -> None:
+async def sub(endpoint: str, creds: Path, key_expr: str, seconds: float, until: str) -> None:
     async with Bus(endpoint, auth=Auth(load_credentials(creds))) as bus:
         subscription = bus.subscribe(key_expr)
         print("ready", flush=True)
@@ -26,6 +26,8 @@ async def sub(endpoint: str, creds: Path, key_expr: str, seconds: float) -> None
             try:
                 got.add((await subscription.next(left)).key)
             except TimeoutError:
+                break
+            if until in got:
                 break
     for key in sorted(got):
         print(key, flush=True)
@@ -41,7 +43,7 @@ async def pub(endpoint: str, creds: Path, seconds: float, keys: list[str]) -> No
 
 def main(argv: list[str]) -> None:
     if argv[0] == "sub":
-        asyncio.run(sub(argv[1], Path(argv[2]), argv[3], float(argv[4])))
+        asyncio.run(sub(argv[1], Path(argv[2]), argv[3], float(argv[4]), argv[5]))
     else:
         asyncio.run(pub(argv[1], Path(argv[2]), float(argv[3]), argv[4:]))
 

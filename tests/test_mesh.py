@@ -232,49 +232,36 @@ def recorded_tick(log: Path) -> int:
 
 def probe_routers(lan: Lan, secrets: Path, leaf_config: Path, out: Path) -> dict[int, list[str]]:
     """Hub on host 1, leaves on hosts 2 and 3 (with `leaf_config`); a subscriber on hosts 1 and 3
-    (recorder's credentials); on host 2 uav1's credentials put on its own state key, uav9's state
-    key and the clock's tick key. Returns the keys each subscriber received."""
+    (recorder's credentials); on host 2 uav1's credentials put, round after round, on uav9's state
+    key, the clock's tick key, its own state key and last its own stats key. Returns the keys each
+    subscriber received until it saw that last key (a link keeps order: what was put before it
+    had its chance) or its time ran out."""
     hosts = Hosts(lan, ROOT / "scenarios" / "paper-4.toml", secrets, out)
-    hub, local = hosts.hub, LOCAL
-    own, other, tick = keys.state(RUN, "A", "uav1"), keys.state(RUN, "C", "uav9"), keys.tick(RUN)
+    puts = [
+        keys.state(RUN, "C", "uav9"),
+        keys.tick(RUN),
+        keys.state(RUN, "A", "uav1"),
+        keys.stats(RUN, "uav1"),
+    ]
+    probe = [sys.executable, "-m", "tests.mesh_probe"]
     try:
         hosts.start_routers(secrets / "router.json5", leaf_config)
-        rec = str(secrets / "recorder.json")
+        rec, root = str(secrets / "recorder.json"), f"{keys.run_root(RUN)}/**"
         subs = {
             h: subprocess.Popen(
-                [
-                    *lan.exec(h),
-                    sys.executable,
-                    "-m",
-                    "tests.mesh_probe",
-                    "sub",
-                    ep,
-                    rec,
-                    f"{keys.run_root(RUN)}/**",
-                    "12",
-                ],
+                [*lan.exec(h), *probe, "sub", ep, rec, root, "25", puts[-1]],
                 env=child_env(),
                 stdout=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 text=True,
             )
-            for h, ep in ((1, hub), (3, local))
+            for h, ep in ((1, hosts.hub), (3, LOCAL))
         }
         for p in subs.values():
             assert p.stdout is not None
             assert p.stdout.readline().strip() == "ready", p.communicate(timeout=30)
-        puts = ["8", own, other, tick]
         pub = subprocess.run(
-            [
-                *lan.exec(2),
-                sys.executable,
-                "-m",
-                "tests.mesh_probe",
-                "pub",
-                local,
-                str(secrets / "uav1.json"),
-                *puts,
-            ],
+            [*lan.exec(2), *probe, "pub", LOCAL, str(secrets / "uav1.json"), "10", *puts],
             env=child_env(),
             capture_output=True,
             text=True,
@@ -302,7 +289,8 @@ def test_the_acl_holds_across_the_mesh_and_the_leaves_trust_only_the_hub(tmp_pat
         blind = tmp_path / "blind.json5"
         blind.write_text(json.dumps(config))
         control = probe_routers(lan, secrets, blind, tmp_path / "control")
-    assert got == {1: [own], 3: [own]}  # uav1's own state crossed both links; no forgery did
+    mine = sorted([own, keys.stats(RUN, "uav1")])
+    assert got == {1: mine, 3: mine}  # uav1's own keys crossed both links; no forgery did
     assert control == {1: [], 3: []}
 
 
