@@ -163,7 +163,7 @@ def router_overrides(
     acl = router_acl(run_id, uavs)
     if mesh is not None:
         usrpwd |= {"user": mesh.router.user, "password": mesh.router.password}
-        acl = mesh_acl(acl, run_id, mesh.hub_zid)
+        acl = mesh_acl(acl, run_id, mesh.hub_zid, certified=tls is not None)
     transport: dict[str, Any] = {"auth": {"usrpwd": usrpwd}}
     if tls is not None:
         transport["link"] = {
@@ -175,6 +175,8 @@ def router_overrides(
                 "enable_mtls": True,
             },
         }
+        if mesh is not None:  # a leaf presents the router's certificate on the link it opens
+            transport["link"]["tls"] |= {"connect_certificate": tls.cert, "connect_private_key": tls.key}
     return {"transport": transport, "access_control": acl}
 
 
@@ -296,19 +298,22 @@ def new_mesh() -> Mesh:
     return Mesh(Credentials(ROUTER_USER, secrets.token_urlsafe(PASSWORD_BYTES)), "a" + zid[1:])
 
 
-def mesh_acl(acl: dict[str, Any], run_id: str, hub_zid: str) -> dict[str, Any]:
+def mesh_acl(acl: dict[str, Any], run_id: str, hub_zid: str, *, certified: bool = False) -> dict[str, Any]:
     """`acl` (a `router_acl`) for every router of a star mesh: the links between routers relay
     everything under the run root, both ways. usrpwd authenticates only the side that opens a
     link, so the hub knows each leaf by its user (`ROUTER_USER`) and a leaf knows the hub, which
-    it connected to, by its Zenoh id (`hub_zid`). Each router still holds its own clients to
-    their own keys, so a UAV's credentials forge nothing on any router."""
+    it connected to, by its Zenoh id (`hub_zid`), which is claimed, not proven. `certified`
+    (mutual TLS): both subjects also need the router's certificate (its common name), which
+    proves the hub. Each router still holds its own clients to their own keys, so a UAV's
+    credentials forge nothing on any router."""
     root = f"{keys.run_root(run_id)}/**"
+    cert = {"cert_common_names": [ROUTER_USER]} if certified else {}
     return acl | {
         "rules": [*acl["rules"], _rule("relay", "ingress", DELIVER, [root])],
         "subjects": [
             *acl["subjects"],
-            {"id": "routers", "usernames": [ROUTER_USER]},
-            {"id": HUB_SUBJECT, "zids": [hub_zid]},
+            {"id": "routers", "usernames": [ROUTER_USER], **cert},
+            {"id": HUB_SUBJECT, "zids": [hub_zid], **cert},
         ],
         "policies": [
             *acl["policies"],

@@ -3,7 +3,8 @@
 `make_certs(folder, hosts, names)` writes, in a new folder of mode 0700 (keys 0600 from creation):
 
     ca.pem                      the CA certificate every side trusts (its key is not kept)
-    router.pem, router.key      the router's certificate, valid for `hosts` (DNS names or IPs)
+    router.pem, router.key      the router's certificate, valid for `hosts` (DNS names or IPs);
+                                also its client certificate on a mesh link (README "Several hosts")
     <name>.pem, <name>.key      a client certificate per principal, CN = the name (mutual TLS)
 
 ECDSA P-256 keys, PKCS#8 PEM, valid for `days`. The CA key is discarded once everything is
@@ -88,7 +89,9 @@ def make_certs(folder: Path, hosts: Sequence[str], names: Sequence[str], *, days
     _write(written[0], ca.public_bytes(serialization.Encoding.PEM), 0o644)
     for cn in (ROUTER, *names):
         key = _key()
-        usage = ExtendedKeyUsageOID.SERVER_AUTH if cn == ROUTER else ExtendedKeyUsageOID.CLIENT_AUTH
+        # a router serves its clients and, in a mesh, is the client of the hub on its link
+        client = ExtendedKeyUsageOID.CLIENT_AUTH
+        usage = [ExtendedKeyUsageOID.SERVER_AUTH, client] if cn == ROUTER else [client]
         cert = (
             x509.CertificateBuilder()
             .subject_name(_name(cn))
@@ -99,7 +102,7 @@ def make_certs(folder: Path, hosts: Sequence[str], names: Sequence[str], *, days
             .not_valid_after(end)
             .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
             .add_extension(_san(hosts if cn == ROUTER else [cn]), critical=False)
-            .add_extension(x509.ExtendedKeyUsage([usage]), critical=False)
+            .add_extension(x509.ExtendedKeyUsage(usage), critical=False)
             .sign(ca_key, hashes.SHA256())
         )
         pem, key_path = folder / f"{cn}.pem", folder / f"{cn}.key"
