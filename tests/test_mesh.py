@@ -53,14 +53,21 @@ DETECT_S = 30.0
 class Hosts:
     """The services of a three-host run on `lan`, started in its namespaces; all stopped at exit."""
 
-    def __init__(self, lan: Lan, scenario: Path, secrets: Path, out: Path) -> None:
+    def __init__(
+        self,
+        lan: Lan,
+        scenario: Path,
+        secrets: Path,
+        out: Path,
+        split: dict[int, list[str]] = SPLIT,
+        certs: Path | None = None,
+    ) -> None:
         self.lan, self.scenario, self.secrets, self.out = lan, scenario, secrets, out
+        self.split, self.certs = split, certs  # certs: every link over mutual TLS
         self.procs: dict[str, subprocess.Popen[str]] = {}
         (out / "logs").mkdir(parents=True, exist_ok=True)
-
-    @property
-    def hub(self) -> str:
-        return f"tcp/{self.lan.addr(1)}:{PORT}"
+        proto = "tcp" if certs is None else "tls"
+        self.hub, self.local = f"{proto}/{lan.addr(1)}:{PORT}", f"{proto}/127.0.0.1:{PORT}"
 
     def start(self, host: int, name: str, module: str, *args: str) -> subprocess.Popen[str]:
         log = open(self.out / "logs" / f"{name}.log", "w")  # noqa: SIM115 (closed with the process)
@@ -84,16 +91,17 @@ class Hosts:
         self.start(1, "router-1", "zenswarm.router", "--listen", self.hub, "--auth", str(config))
         leaf = ["--connect", self.hub, "--auth", str(leaf_config or config)]
         for host in (2, 3):
-            self.start(host, f"router-{host}", "zenswarm.router", "--listen", LOCAL, *leaf)
+            self.start(host, f"router-{host}", "zenswarm.router", "--listen", self.local, *leaf)
         for host in (1, 2, 3):
             self.lan.wait_listening(host, PORT)
 
     def creds(self, who: str) -> list[str]:
-        return ["--credentials", str(self.secrets / f"{who}.json")]
+        tls = [] if self.certs is None else ["--tls", str(self.certs)]
+        return ["--credentials", str(self.secrets / f"{who}.json"), *tls]
 
     def start_all(self) -> None:
         """Routers, then the recorder and the clock on host 1 (at the hub), then the UAVs of
-        `SPLIT` on their hosts (each at its local router), as a user would by hand."""
+        `split` on their hosts (each at its local router), as a user would by hand."""
         self.start_routers(self.secrets / "router.json5")
         common = ["--scenario", str(self.scenario), "--run-id", RUN]
         at_hub = [*common, "--connect", self.hub]
@@ -102,10 +110,18 @@ class Hosts:
         self.start(
             1, "clock", "zenswarm.sim_clock", *at_hub, "--wait-for", "recorder/recorder", *self.creds("clock")
         )
-        for host, uavs in SPLIT.items():
+        for host, uavs in self.split.items():
             for u in uavs:
                 self.start(
-                    host, u, "zenswarm.agents", *common, "--connect", LOCAL, "--uav-id", u, *self.creds(u)
+                    host,
+                    u,
+                    "zenswarm.agents",
+                    *common,
+                    "--connect",
+                    self.local,
+                    "--uav-id",
+                    u,
+                    *self.creds(u),
                 )
 
     def wait(self, names: list[str], timeout: float) -> dict[str, int]:
@@ -130,11 +146,12 @@ class Hosts:
                 proc.wait()
 
 
-def credentials(scenario: Path, out: Path, *, mesh: bool = True) -> Path:
+def credentials(scenario: Path, out: Path, *, mesh: bool = True, certs: Path | None = None) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     secrets = out / "secrets"
     made = subprocess.run(
-        [*CLI, "credentials", str(scenario), "--run-id", RUN, "--out", str(secrets), *["--mesh"] * mesh],
+        [*CLI, "credentials", str(scenario), "--run-id", RUN, "--out", str(secrets), *["--mesh"] * mesh]
+        + ([] if certs is None else ["--tls", str(certs)]),
         env=child_env(),
         capture_output=True,
         text=True,
@@ -174,6 +191,36 @@ def test_a_lockstep_run_over_three_hosts_equals_the_engine(tmp_path: Path) -> No
     assert got.arrival_time == engine.arrival_time
     assert "lost: none" in hosts.log("clock")
     print(f"three hosts, paper-4 lockstep: {wall:.1f} s wall")
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+@netns
+def test_over_mutual_tls_the_routers_prove_themselves_and_the_run_equals_the_engine(tmp_path: Path) -> None:
+    scenario = ROOT / "scenarios" / "t1.toml"
+    with Lan(3) as lan:
+        certs = tmp_path / "certs"
+        made = subprocess.run(
+            [*CLI, "certs", str(certs), "--scenario", str(scenario), "--hosts", f"{lan.addr(1)},127.0.0.1"],
+            env=child_env(),
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert made.returncode == 0, made.stderr
+        secrets = credentials(scenario, tmp_path, certs=certs)
+        subjects = json.loads((secrets / "router.json5").read_text())["access_control"]["subjects"]
+        for subject in (s for s in subjects if s["id"] in ("routers", "hub")):
+            assert subject["cert_common_names"] == [ROUTER_USER], subject
+        hosts = Hosts(lan, scenario, secrets, tmp_path / "run", {2: ["a1"], 3: ["b2"]}, certs)
+        try:
+            hosts.start_all()
+            codes = hosts.wait(["clock", "recorder", "a1", "b2"], timeout=240)
+        finally:
+            hosts.stop()
+    assert codes == dict.fromkeys(codes, 0), {n: hosts.log(n)[-500:] for n, c in codes.items() if c}
+    got = read_trajectory(hosts.out / "trajectory.npz")
+    assert np.array_equal(got.position, simulate(load_scenario(scenario)).position, equal_nan=True)
 
 
 @pytest.mark.zenoh
