@@ -42,7 +42,7 @@ def load_overrides(path: Path) -> dict[str, Any]:
     return data
 
 
-def _mesh_problem(path: Path, overrides: dict[str, Any], connect: list[str]) -> str | None:
+def _mesh_problem(path: Path, overrides: dict[str, Any], connect: str | None) -> str | None:
     """Why `--connect` cannot link this router with `path`'s config, or None."""
     if connect and hub_zid_of(overrides) is None:
         return f"{path}: no mesh in it (--connect needs a config from `zenswarm credentials --mesh`)"
@@ -69,10 +69,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--insecure", action="store_true", help="no authentication, no ACL")
     parser.add_argument(
         "--connect",
-        action="append",
-        default=[],
         metavar="ENDPOINT",
-        help="the hub router of a mesh to link with (zenswarm credentials --mesh); repeatable",
+        help="the hub router of a mesh to link with (zenswarm credentials --mesh)",
     )
     parser.add_argument(
         "--config",
@@ -121,7 +119,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from zenswarm.bus import run_router
 
     try:
-        run_router(args.listen, overrides, config=args.config, stop=stop, connect=args.connect)
+        connect = [args.connect] if args.connect else []
+        run_router(args.listen, overrides, config=args.config, stop=stop, connect=connect)
     except KeyboardInterrupt:
         return 0
     except ValueError as exc:
