@@ -26,10 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "the weights are scale-invariant), avoidance, default "
         "(default: w1,w2,w3,k_cpa,d_sep,D_safe2,tau_h,m_on,m_off,sin_min)",
     )
-    parser.add_argument("--generations", type=int, default=100, metavar="G", help="generation budget (100)")
-    parser.add_argument("--popsize", type=int, default=8, metavar="L", help="CMA-ES λ (8)")
+    parser.add_argument("--generations", type=int, default=100, metavar="G", help="generation budget")
+    parser.add_argument("--popsize", type=int, default=8, metavar="L", help="CMA-ES λ")
     parser.add_argument(
-        "--scenes", type=int, default=12, metavar="M", help="training scenes per generation (12)"
+        "--scenes", type=int, default=12, metavar="M", help="training scenes per generation"
     )
     parser.add_argument(
         "--mix",
@@ -37,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="mixed",
         help="scene kinds: single-swarm §4.3, multi-swarm encounters, or half each (default mixed)",
     )
-    parser.add_argument("--sigma0", type=float, default=0.3, help="initial step size in x units (0.3)")
+    parser.add_argument("--sigma0", type=float, default=0.3, help="initial step size in x units")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="W", help="processes")
     parser.add_argument(
         "--max-scene-s",
@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=20,
         metavar="P",
-        help="stop after P generations without a better best J (20, docs/spec/model.md §4.3); "
+        help="stop after P generations without a better best J (docs/spec/model.md §4.3); "
         "0 = run the whole budget",
     )
     parser.add_argument("--seed", type=int, default=1, metavar="S", help="base seed (generation g uses S+g)")

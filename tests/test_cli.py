@@ -1,0 +1,85 @@
+"""The command line's habits: `--version`, every default in `--help`, a `--help` that imports no
+numpy (it starts fast: benchmarks/README.md), each command's one-line help without importing it."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import subprocess
+import sys
+
+import pytest
+
+import zenswarm
+from tests.conftest import child_env
+from zenswarm.cli import COMMANDS, HELPS, HelpFormatter, build_parser, main
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out == f"zenswarm {zenswarm.__version__}\n"
+
+
+def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return dict(sub.choices)
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_every_default_is_in_the_help(name: str) -> None:
+    cmd = _subparsers(build_parser())[name]
+    assert cmd.formatter_class is HelpFormatter
+    text = " ".join(cmd.format_help().split())
+    for action in cmd._actions:
+        default = action.default
+        if default is None or default is False or default == argparse.SUPPRESS or not action.help:
+            continue
+        helped = " ".join(action.help.split())
+        assert helped in text
+        after = text.split(helped, 1)[1].lstrip()
+        assert "default" in helped.lower() or after.startswith(f"(default: {default})"), action.dest
+
+
+def test_a_default_is_shown_once() -> None:
+    text = " ".join(_subparsers(build_parser())["optimize"].format_help().split())
+    assert "generation budget (default: 100)" in text
+    assert "--workers W processes (default: " in text
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_the_cheap_help_is_the_commands_own(name: str) -> None:
+    assert HELPS.get(name) == importlib.import_module(COMMANDS[name]).HELP
+
+
+def test_help_imports_no_command_and_no_numpy() -> None:
+    code = (
+        "import sys\nfrom zenswarm.cli import main\n"
+        "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numpy', 'msgspec', 'zenoh', 'tqdm')"
+        " or m.startswith('zenswarm.commands.')), file=sys.stderr)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=child_env())
+    assert out.returncode == 0, out.stderr
+    assert out.stderr.strip() == "[]"
+    for name, text in HELPS.items():
+        assert name in out.stdout and text[:40] in " ".join(out.stdout.split())
+
+
+def test_a_command_imports_only_its_own_module() -> None:
+    code = (
+        "import sys\nfrom zenswarm.cli import main\n"
+        "try:\n    main(['report', '--help'])\nexcept SystemExit:\n    pass\n"
+        "print(sorted(m for m in sys.modules if m.startswith('zenswarm.commands.')), file=sys.stderr)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=child_env())
+    assert out.stderr.strip() == "['zenswarm.commands.report']"
+    assert "--no-plots" in out.stdout
+
+
+def test_an_unknown_command_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as stop:
+        main(["simulat"])
+    assert stop.value.code == 2
+    assert "invalid choice: 'simulat'" in capsys.readouterr().err
