@@ -7,11 +7,13 @@ import argparse
 import importlib
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 import zenswarm
-from tests.conftest import child_env
+from tests.conftest import child_env, free_endpoint
+from tests.helpers import SCENARIOS
 from zenswarm.cli import COMMANDS, HELPS, HelpFormatter, build_parser, main
 
 
@@ -83,3 +85,22 @@ def test_an_unknown_command_is_refused(capsys: pytest.CaptureFixture[str]) -> No
         main(["simulat"])
     assert stop.value.code == 2
     assert "invalid choice: 'simulat'" in capsys.readouterr().err
+
+
+@pytest.mark.zenoh
+def test_a_connect_to_a_dead_port_is_one_line_naming_the_endpoint_exit_2(tmp_path: Path) -> None:
+    endpoint = free_endpoint()  # nothing listens there
+    argv = ["launch", str(SCENARIOS / "t1.toml"), "--connect", endpoint, "--insecure"]
+    out = subprocess.run(
+        [sys.executable, "-m", "zenswarm.cli", *argv, "--out", str(tmp_path / "run")],
+        capture_output=True,
+        text=True,
+        env=child_env(),
+        timeout=60,
+    )
+    assert out.returncode == 2
+    lines = out.stderr.splitlines()
+    said = f"zenswarm: error: cannot connect to the zenoh router at {endpoint}: nothing accepts connections"
+    assert lines[-1] == f"{said} there"
+    assert [line for line in lines if "error" in line.lower()] == lines[-1:]
+    assert ".rs" not in out.stderr and "Traceback" not in out.stderr

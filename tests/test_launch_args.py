@@ -33,7 +33,8 @@ def test_rate_in_lockstep_mode_is_an_error(
     # --rate used to be ignored silently in lockstep mode (the clock paces nothing there)
     argv = ["launch", str(SCENARIOS / "t1.toml"), "--out", str(tmp_path), "--rate", "10", *mode]
     assert main(argv) == 2
-    assert capsys.readouterr().err == "zenswarm: --rate applies to --mode realtime only\n"
+    said = "zenswarm: error: --rate applies to --mode realtime only"
+    assert capsys.readouterr().err == f"{said} (a lockstep clock ticks as fast as the UAVs go)\n"
     assert launched == []
 
 
@@ -50,6 +51,6 @@ def test_strict_applies_to_realtime_only(
 ) -> None:
     t1 = str(SCENARIOS / "t1.toml")
     assert main(["launch", t1, "--out", str(tmp_path), "--strict"]) == 2
-    assert capsys.readouterr().err == "zenswarm: --strict applies to --mode realtime only\n"
+    assert capsys.readouterr().err == "zenswarm: error: --strict applies to --mode realtime only\n"
     assert main(["launch", t1, "--out", str(tmp_path), "--mode", "realtime", "--strict"]) == 0
     assert launched == ["realtime"]

@@ -12,7 +12,8 @@ subscribers yield `Presence(key, alive)`; waiting on a subscription that has clo
 `BusError` (so does iterating it: a subscription never just ends).
 
 `Bus(endpoint, auth=Auth(...))` authenticates (usrpwd and/or mutual TLS, `zenswarm.access`); a
-session the router refuses raises `AuthError` naming the endpoint and the user (exit code 2).
+session the router refuses raises `AuthError` naming the endpoint and the user, an endpoint where
+no router answers `ConnectError` naming it (both exit code 2).
 
 `run_router(endpoint, overrides)` runs the embedded router (a session in mode "router") until
 SIGTERM/SIGINT; `overrides` (top-level config sections: auth, ACL, TLS) go over `router.json5`.
@@ -67,6 +68,13 @@ class BusError(ServiceError):
     """The session could not be opened (router unreachable) or was used after close, or a
     subscription was waited on after it closed (the session was lost or closed). A service that
     meets one stops with it as its one-line error (`zenswarm.lifecycle.run_service`)."""
+
+
+class ConnectError(BusError):
+    """No router answered at the endpoint (nothing listens there, or it did not answer in time): bad
+    input, exit code 2; the message names the endpoint."""
+
+    exit_code = 2
 
 
 class AuthError(BusError):
@@ -389,18 +397,19 @@ class Bus:
             async with asyncio.timeout(OPEN_TIMEOUT_S):
                 self._session = await asyncio.to_thread(zenoh.open, conf)
         except TimeoutError:
-            raise BusError(
+            raise ConnectError(
                 f"no zenoh router answered at {self.connect} within {OPEN_TIMEOUT_S:.0f} s"
             ) from None
-        except zenoh.ZError as exc:
+        except zenoh.ZError:
             if await asyncio.to_thread(_accepts_connections, self.connect):
                 user = self.auth.user if self.auth is not None else "(none)"
                 raise AuthError(
                     f"the zenoh router at {self.connect} refused the session of user {user}"
                     " (wrong or unknown user or password, or a missing or untrusted certificate)"
                 ) from None
-            first = str(exc).split(" at /", 1)[0].strip()  # (no Rust source path)
-            raise BusError(f"cannot connect to the zenoh router at {self.connect}: {first}") from None
+            raise ConnectError(
+                f"cannot connect to the zenoh router at {self.connect}: nothing accepts connections there"
+            ) from None
         return self
 
     async def __aexit__(

@@ -6,7 +6,7 @@ and with `watch_parent` it also stops when the process that started it has died,
 launcher leaves no orphans: on Linux the kernel sends it SIGTERM at once (`die_with_parent`,
 prctl PR_SET_PDEATHSIG), elsewhere a poll of the parent's pid notices within `PARENT_POLL_S`. A
 `ServiceError` or a `BusError` (router unreachable, session lost) is printed as one line and gives
-its `exit_code` (1; 2 for a refused authentication or a `RunIdTaken`).
+its `exit_code` (1; 2 for a router that is not there, a refused authentication or a `RunIdTaken`).
 
 `run_id_conflict` decides whether a process may join a run, given the liveliness tokens already
 live under its run id: a launch starts a run only if it has no live member at all; a standalone

@@ -229,17 +229,16 @@ def run(args: argparse.Namespace) -> int:
     if scenario is None:
         return 2
     if args.rate is not None and args.mode != "realtime":
-        print("zenswarm: --rate applies to --mode realtime only", file=sys.stderr)
-        return 2
+        return bad_input(
+            "--rate applies to --mode realtime only (a lockstep clock ticks as fast as the UAVs go)"
+        )
     if args.strict and args.mode != "realtime":
-        print("zenswarm: --strict applies to --mode realtime only", file=sys.stderr)
-        return 2
+        return bad_input("--strict applies to --mode realtime only")
     problem = number_problem("--rate", args.rate, 0.0, MAX_RATE, open_lo=True)
     if problem is not None:
         return bad_input(problem)
     if args.listen and args.connect:
-        print("zenswarm: give --listen or --connect, not both", file=sys.stderr)
-        return 2
+        return bad_input("give --listen or --connect, not both")
     for flag, endpoint in (("--listen", args.listen), ("--connect", args.connect)):
         if endpoint is not None:
             problem = endpoint_problem(endpoint, tls=args.tls is not None)
@@ -249,8 +248,7 @@ def run(args: argparse.Namespace) -> int:
     if problem is not None:
         return bad_input(problem)
     if args.cpu_binding == "round-robin" and not usable_cpus():
-        print("zenswarm: --cpu-binding round-robin needs Linux (sched_setaffinity)", file=sys.stderr)
-        return 2
+        return bad_input("--cpu-binding round-robin needs Linux (sched_setaffinity)")
     from zenswarm import keys
 
     slug = re.sub(r"[^A-Za-z0-9_-]+", "-", scenario.name).strip("-")[:57] or "run"
@@ -296,7 +294,8 @@ def run(args: argparse.Namespace) -> int:
 
 async def _refuse_live_run(endpoint: str, run_id: str, auth: Auth | None) -> ServiceError | None:
     """Why run `run_id` cannot start on the router at `endpoint`: it has live members
-    (`RunIdTaken`, exit 2) or the router does not answer (`BusError`, exit 1); None if it can.
+    (`RunIdTaken`, exit 2), no router answers there (`ConnectError`, exit 2) or it refused the session
+    (`AuthError`, exit 2); None if it can.
     Runs before any child starts, and its session is closed by then."""
     from zenswarm.bus import Bus, BusError
     from zenswarm.lifecycle import RunIdTaken
