@@ -40,9 +40,9 @@ def test_rate_in_lockstep_mode_is_an_error(
 
 def test_rate_is_taken_in_realtime_mode_and_optional_in_both(launched: list[str], tmp_path: Path) -> None:
     t1 = str(SCENARIOS / "t1.toml")
-    assert main(["launch", t1, "--out", str(tmp_path), "--mode", "realtime", "--rate", "10"]) == 0
-    assert main(["launch", t1, "--out", str(tmp_path), "--mode", "realtime"]) == 0
-    assert main(["launch", t1, "--out", str(tmp_path)]) == 0
+    assert main(["launch", t1, "--out", str(tmp_path / "a"), "--mode", "realtime", "--rate", "10"]) == 0
+    assert main(["launch", t1, "--out", str(tmp_path / "b"), "--mode", "realtime"]) == 0
+    assert main(["launch", t1, "--out", str(tmp_path / "c")]) == 0
     assert launched == ["realtime", "realtime", "lockstep"]
 
 

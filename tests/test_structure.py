@@ -53,6 +53,8 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.lifecycle",
             "zenswarm.files",
             "zenswarm.access",
+            "zenswarm.manifest",
+            "zenswarm.progress",
         ],
     ),
     ("transport", 1, ["zenswarm.broker_config", "zenswarm.bus"]),

@@ -98,6 +98,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser(argv).parse_args(argv)
+    args._argv = ["zenswarm", *argv]  # for the run's manifest.json
     try:
         code: int = args._run(args)
     except KeyboardInterrupt:

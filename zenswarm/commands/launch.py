@@ -50,6 +50,8 @@ realtime run was overloaded (achieved < 90 % of --rate, or > 5 % of decisions st
 UAV-ticks coasted: metrics.json "realtime"); 130 interrupted (SIGINT, Ctrl-C), 143 terminated
 (SIGTERM)"""
 EXIT_OVERLOADED = 3
+OUTCOMES = {0: "ok", 1: "failed", EXIT_OVERLOADED: "overloaded", 130: "interrupted", 143: "terminated"}
+"""manifest.json's `outcome` of a launch, by exit code."""
 JOIN_TIMEOUT_S = 120.0
 FINISH_TIMEOUT_S = 120.0
 """After the clock's Stop: how long the recorder may take to write the outputs."""
@@ -220,9 +222,10 @@ def run(args: argparse.Namespace) -> int:
     from zenswarm.bounds import MAX_RATE, name_problem
     from zenswarm.commands.common import (
         bad_input,
+        claim_out,
         load_run_or_report,
         number_problem,
-        prepare_out,
+        scenario_manifest,
     )
 
     scenario = load_run_or_report(args)
@@ -263,10 +266,9 @@ def run(args: argparse.Namespace) -> int:
     except keys.KeyChunkError as exc:
         print(f"zenswarm: error: {exc}", file=sys.stderr)
         return 2
-    out = args.out or Path("runs") / scenario.name
-    if not prepare_out(out):
+    out = claim_out(args.out, Path("runs") / scenario.name, force=args.force)
+    if out is None:
         return 2
-    (out / "states.log").unlink(missing_ok=True)
     try:
         security = _security(args, scenario, run_id, out)
     except AccessError as exc:
@@ -285,9 +287,14 @@ def run(args: argparse.Namespace) -> int:
             if security.generated and security.secrets is not None:
                 remove_secrets(security.secrets.folder)
             return refused.exit_code
+    manifest = scenario_manifest(args, out, scenario, runtime=f"zenoh-{args.mode}", run_id=run_id)
+    outcome = "interrupted"
     try:
-        return asyncio.run(_launch(args, scenario, run_id, out, security))
+        code = asyncio.run(_launch(args, scenario, run_id, out, security))
+        outcome = OUTCOMES.get(code, f"exit {code}")
+        return code
     finally:
+        manifest.finish(outcome)
         if security.generated and security.secrets is not None:
             remove_secrets(security.secrets.folder)
 
@@ -455,11 +462,10 @@ async def _supervise(
     print(f"router {endpoint}; pids in {out / 'pids.json'}", flush=True)
 
     # only now (every child exec'd) open our own session: never fork after zenoh.open
-    from tqdm import tqdm
-
     from zenswarm import keys
     from zenswarm.bus import Bus, BusError
     from zenswarm.messages import Inbox, Lost, Metrics, Roster, Start, Stop
+    from zenswarm.progress import Progress as Bar
 
     inbox = Inbox(run_id, Roster.of(scenario))
     total = scenario.params.max_steps
@@ -473,7 +479,7 @@ async def _supervise(
             started = False
             join_deadline = time.monotonic() + JOIN_TIMEOUT_S
             finish_deadline: float | None = None
-            with tqdm(total=total, unit="tick", disable=None, leave=False, desc="joining") as bar:
+            with Bar(total, label="launch", unit="ticks") as bar:
                 while True:
                     for ev in alive.pending():
                         if (uav_id := ev.key.rsplit("/", 1)[-1]) in uavs:  # (not any token's id)
@@ -489,21 +495,22 @@ async def _supervise(
                             case Start():
                                 started = True
                                 progress.started_at = time.monotonic()
-                                bar.set_description(args.mode)
                             case Stop():
                                 progress.tick, progress.t = msg.tick, msg.t
                                 progress.stop_reason = msg.reason
                                 progress.stop_at = time.monotonic()
+                                bar.finish(msg.tick)  # (every swarm may have arrived before t_max)
+                                bar.phase("writing outputs (recorder)")
                             case Lost():
                                 lost.setdefault(msg.uav_id, msg.tick)
                             case _:
                                 pass
                     if not started:
-                        bar.set_postfix_str(f"{len(present)}/{len(uavs)} UAVs joined", refresh=False)
-                    else:
+                        bar.describe(f"{len(present)}/{len(uavs)} UAVs joined")
+                    elif progress.stop_at is None:
                         d = "-" if progress.min_inter is None else f"{progress.min_inter:.2f} m"
-                        bar.set_postfix_str(f"t={progress.t:.1f} s, min inter-swarm {d}", refresh=False)
-                    bar.update(progress.tick - bar.n)
+                        bar.describe(f"t={progress.t:.1f} s, min inter-swarm {d}")
+                        bar.moved_to(progress.tick)
 
                     failed = [c for c in sup.poll() if c.exit_code != 0]
                     if failed or lost:

@@ -11,6 +11,16 @@ import os
 from pathlib import Path
 
 HELP = "optimise parameters with CMA-ES (checkpointed; --resume continues)"
+OUTPUTS = (
+    "manifest.json",
+    "params.toml",
+    "best.toml",
+    "history.jsonl",
+    "convergence.png",
+    "summary.json",
+    "checkpoint.pkl",
+)
+"""What an optimisation writes into --out: a folder holding any of them holds an earlier run."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,9 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--generations", type=int, default=100, metavar="G", help="generation budget")
     parser.add_argument("--popsize", type=int, default=8, metavar="L", help="CMA-ES λ")
-    parser.add_argument(
-        "--scenes", type=int, default=12, metavar="M", help="training scenes per generation"
-    )
+    parser.add_argument("--scenes", type=int, default=12, metavar="M", help="training scenes per generation")
     parser.add_argument(
         "--mix",
         choices=["single", "multi", "mixed"],
@@ -55,14 +63,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "0 = run the whole budget",
     )
     parser.add_argument("--seed", type=int, default=1, metavar="S", help="base seed (generation g uses S+g)")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument(
+        "--out", type=Path, required=True, metavar="DIR", help="output folder (refused if it holds a run)"
+    )
     parser.add_argument("--resume", action="store_true", help="continue the run in DIR from its checkpoint")
+    from zenswarm.commands.common import add_force_argument
+
+    add_force_argument(parser, OUTPUTS)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
-    from zenswarm.commands.common import bad_input
-    from zenswarm.optimize.checkpoint import ResumeError
+    from zenswarm.commands.common import RunManifest, bad_input, claim_out
+    from zenswarm.manifest import MANIFEST_FILE
+    from zenswarm.optimize.checkpoint import CHECKPOINT, ResumeError
     from zenswarm.optimize.config import RunConfig, default_x0, fixed_params
     from zenswarm.optimize.runner import run as run_cma
     from zenswarm.optimize.space import Space, parse_names
@@ -102,15 +116,52 @@ def run(args: argparse.Namespace) -> int:
         max_scene_s=args.max_scene_s,
         patience=args.patience,
     )
+    if args.resume and args.force:
+        return bad_input("give --resume (continue the run in --out) or --force (replace it), not both")
+    out = args.out if args.resume else claim_out(args.out, args.out, force=args.force, outputs=OUTPUTS)
+    if out is None:
+        return 2
+    fresh = not args.resume
+    manifest = None
+    earlier = (out / MANIFEST_FILE).read_bytes() if (out / MANIFEST_FILE).is_file() else None
+    if fresh or (out / CHECKPOINT).is_file():  # (else the resume is refused below)
+        manifest = RunManifest(
+            args,
+            out,
+            parameters={"optimize": list(cfg.names), "base": base, "x0": list(cfg.x0), "sigma0": cfg.sigma0},
+            seeds={"seed": cfg.seed},
+            inputs=[args.params],
+            extra={
+                "resume": args.resume,
+                "generations": args.generations,
+                "popsize": cfg.popsize,
+                "scenes": cfg.scenes,
+                "mix": cfg.mix,
+                "patience": cfg.patience,
+                "max_scene_s": cfg.max_scene_s,
+                "workers": args.workers,
+            },
+        )
     try:
-        run_cma(
+        summary = run_cma(
             cfg,
-            args.out,
+            out,
             generations=args.generations,
             workers=args.workers,
             resume=args.resume,
             progress=not args.no_progress,
         )
     except (ResumeError, ValueError) as exc:
+        if manifest is not None:  # refused before it started: the folder is left as it was
+            if earlier is None:
+                (out / MANIFEST_FILE).unlink(missing_ok=True)
+            else:
+                (out / MANIFEST_FILE).write_bytes(earlier)
         return bad_input(str(exc))
+    except BaseException:
+        if manifest is not None:
+            manifest.finish("interrupted")
+        raise
+    if manifest is not None:
+        manifest.finish("ok", stop=summary.get("stop"))
     return 0

@@ -32,19 +32,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments shared by `simulate` and `launch`."""
     parser.add_argument("--params", type=Path, metavar="P", help="TOML file of parameter overrides (§7 keys)")
-    parser.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/<scenario>)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="output folder, refused if it holds an earlier run (default: runs/<scenario>, "
+        "or runs/<scenario>-N if that holds one)",
+    )
     parser.add_argument("--no-plots", action="store_true", help="skip the figures (no matplotlib import)")
+    from zenswarm.commands.common import add_force_argument
+
+    add_force_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from zenswarm.bounds import MAX_DISTANCE
     from zenswarm.commands.common import (
         bad_input,
+        claim_out,
         comm_summary,
         load_run_or_report,
         number_problem,
-        prepare_out,
         run_info,
+        scenario_manifest,
     )
 
     scenario = load_run_or_report(args)
@@ -56,14 +66,14 @@ def run(args: argparse.Namespace) -> int:
     seed = scenario.seed
     if args.jitter > 0:
         scenario = scenario.jittered(args.jitter, 0 if seed is None else seed)
-    out = args.out or Path("runs") / scenario.name
-    if not prepare_out(out):
+    out = claim_out(args.out, Path("runs") / scenario.name, force=args.force)
+    if out is None:
         return 2
-
-    from tqdm import tqdm
+    manifest = scenario_manifest(args, out, scenario, runtime="engine", jitter_m=args.jitter)
 
     from zenswarm.analysis.outputs import summary_line, write_outputs
     from zenswarm.engine import simulate
+    from zenswarm.progress import Progress
 
     n = len(scenario.uavs)
     print(
@@ -71,9 +81,12 @@ def run(args: argparse.Namespace) -> int:
         flush=True,
     )
     total = scenario.params.max_steps
-    with tqdm(total=total, unit="step", disable=None, leave=False) as bar:
+    with Progress(total, label="simulate", unit="steps") as bar:
         trajectory = simulate(scenario, neighbours=args.neighbours, on_step=lambda k, _n: bar.update(1))
-    metrics = write_outputs(trajectory, out, plots=not args.no_plots, run_info=run_info(scenario))
+        bar.finish()  # (every swarm may have arrived before t_max)
+        bar.phase("writing outputs")
+        metrics = write_outputs(trajectory, out, plots=not args.no_plots, run_info=run_info(scenario))
+    manifest.finish("ok", steps=int(metrics["steps"]))
     print(summary_line(metrics))
     print(f"wrote {out}/")
     return 0

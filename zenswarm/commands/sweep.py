@@ -3,8 +3,9 @@
 Writes DIR/sweep.json (the resolved plan), DIR/results.csv (one row per run, appended as runs
 finish: scenario, seed, the grid values and every scalar of metrics.json) and the figures
 (by-<key>.png per swept key, a heat map over two keys). A rerun into the same DIR flies only the
-runs that results.csv lacks. The sweep file format: `zenswarm.sweep.plan`; an example:
-scenarios/sweeps/example.toml. Exit 0 when every run flew, 1 if some failed, 2 on bad input.
+runs that results.csv lacks; each invocation writes DIR/manifest.json. The sweep file format:
+`zenswarm.sweep.plan`; an example: scenarios/sweeps/example.toml. Exit 0 when every run flew, 1 if
+some failed, 2 on bad input.
 """
 
 from __future__ import annotations
@@ -34,9 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from zenswarm.commands.common import bad_input
+    from zenswarm.commands.common import RunManifest, bad_input, prepare_out
     from zenswarm.sweep.execute import PLAN, RESULTS, execute, write_plan
-    from zenswarm.sweep.plan import SweepError, load_sweep
+    from zenswarm.sweep.plan import SweepError, format_value, load_sweep
 
     if args.workers < 1:
         return bad_input(f"--workers must be >= 1, got {args.workers}")
@@ -71,12 +72,32 @@ def run(args: argparse.Namespace) -> int:
             return bad_input(f"cannot write {args.out / PLAN}: {exc.strerror}")
         print(f"wrote {args.out / PLAN}")
         return 0
+    if not prepare_out(args.out):
+        return 2
+    manifest = RunManifest(
+        args,
+        args.out,
+        parameters={"grid": {k: [format_value(v) for v in vs] for k, vs in plan.grid.items()}},
+        seeds={"seeds": list(f.seeds)},
+        inputs=[args.sweep],
+        extra={"runs": len(plan.runs), "runtime": runtime, "workers": args.workers},
+    )
     try:
         outcome, rows = execute(plan, args.out, workers=args.workers)
     except SweepError as exc:
+        manifest.finish("refused")
         return bad_input(str(exc))
     except OSError as exc:
+        manifest.finish("failed")
         return bad_input(f"cannot write {args.out}: {exc.strerror}")
+    except BaseException:
+        manifest.finish("interrupted")
+        raise
+    manifest.finish(
+        "ok" if not outcome.failed else f"{outcome.failed} runs failed",
+        flown=outcome.flown,
+        skipped=outcome.skipped,
+    )
     steps = outcome.stats.agent_steps
     speed = (
         f", {steps / outcome.wall_s / 1e6:.2f} M agent-steps/s"

@@ -65,7 +65,8 @@ def run(
 ) -> dict[str, Any]:
     """Run (or resume) the optimisation into `out`; returns the summary written to summary.json."""
     import cma
-    from tqdm import tqdm
+
+    from zenswarm.progress import Progress
 
     out.mkdir(parents=True, exist_ok=True)
     if resume:
@@ -92,12 +93,12 @@ def run(
     evaluations = st.history[-1]["evaluations"] if st.history else 0
     with (
         worker_pool(workers) as pool,
-        tqdm(
-            total=generations,
-            initial=min(st.generation, generations),
-            unit="gen",
-            disable=not progress,
-            leave=False,
+        Progress(
+            generations,
+            label="optimize",
+            unit="generations",
+            done=min(st.generation, generations),
+            enabled=progress,
         ) as bar,
     ):
         while st.stop is None and st.generation < generations:
@@ -160,9 +161,11 @@ def run(
                 "total_s": t5 - t0,
             }
             save_checkpoint(out, cfg, st)
+            bar.describe(f"gen {g} best {js[b]:.4f} median {rec['median']:.4f} σ {sigma:.3f}")
             bar.update(1)
-            bar.set_postfix_str(f"gen {g} best {js[b]:.4f} median {rec['median']:.4f} σ {sigma:.3f}")
-    summary = finish(cfg, st, out)
+        bar.finish()  # (patience may stop it before the budget)
+        bar.phase("writing outputs")
+        summary = finish(cfg, st, out)
     log(
         f"generation {st.generation}: best J {st.best_J:.4f} (generation {st.best_gen}), "
         f"stop: {st.stop or 'generation budget'}; wrote {out / PARAMS_FILE}"

@@ -342,7 +342,7 @@ def launch_run(run: Run, folder: Path, mode: str, rate: float | None) -> dict[st
     """Fly `run` with `zenswarm launch` in `folder`; its metrics.json (raises RuntimeError on failure)."""
     scenario, params = launch_files(run, folder)
     out = folder / "run"
-    cmd = [sys.executable, "-m", "zenswarm.cli", "launch", str(scenario), "--out", str(out)]
+    cmd = [sys.executable, "-m", "zenswarm.cli", "launch", str(scenario), "--out", str(out), "--force"]
     cmd += ["--no-plots", "--mode", mode]
     if params is not None:
         cmd += ["--params", str(params)]
