@@ -26,6 +26,7 @@ at the end. The former format `ZSWLOG1` (no marker) is still read, resynchronisi
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import errno
 import itertools
@@ -311,6 +312,28 @@ def read_log(path: Path) -> LogContents:
     return log
 
 
+def header_mismatch(log: LogContents) -> str | None:
+    """Why the messages of `log` are not those of the run its header describes, or None. The
+    recorder takes only its own run's messages, and states only from the header's UAVs with their
+    swarms, so any other is a recording that was mixed up (another run appended, a file spliced)."""
+    h = log.header
+    if h is None:
+        return None
+    runs = collections.Counter(m.run_id for m in log.messages if m.run_id != h.run_id)
+    if runs:
+        (other, n), *_ = runs.most_common(1)
+        total = sum(runs.values())
+        return f"its header is of run {h.run_id!r}, but {total} messages are of another ({other!r}: {n})"
+    swarm_of = dict(zip(h.ids, h.swarm, strict=True))
+    strangers = sorted(
+        {m.sender for m in log.messages if isinstance(m, UavState) and swarm_of.get(m.sender) != m.swarm}
+    )
+    if strangers:
+        shown = ", ".join(strangers[:5]) + (", …" if len(strangers) > 5 else "")
+        return f"states of UAVs its header does not list, or in another swarm ({shown})"
+    return None
+
+
 def trajectory_from_log(path: Path | LogContents) -> Trajectory:
     """Rebuild the run's `Trajectory` from a recording (rows NaN where a UAV had no state). A state
     counts if its sender and swarm are the header's and its tick within the run (0..max_steps);
@@ -319,6 +342,10 @@ def trajectory_from_log(path: Path | LogContents) -> Trajectory:
     h = log.header
     if h is None:
         raise ValueError(f"{path}: no header record")
+    problem = header_mismatch(log)
+    if problem is not None:
+        where = path if isinstance(path, Path) else "the recording"
+        raise ValueError(f"{where}: {problem}; refusing to rebuild the run from it")
     params = msgspec.json.decode(h.params_json.encode(), type=Params)
     row = {u: n for n, u in enumerate(h.ids)}
     swarm_of = dict(zip(h.ids, h.swarm, strict=True))
@@ -422,6 +449,9 @@ def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     from zenswarm.analysis.realtime import realtime_section
 
     log = read_log(Path(out_dir) / LOG_FILE)
+    problem = header_mismatch(log)
+    if problem is not None:
+        raise ValueError(f"{Path(out_dir) / LOG_FILE}: {problem}; refusing to rebuild the run from it")
     traj = trajectory_from_log(log)
     realtime = None
     if log.header is not None and log.header.mode == "realtime":

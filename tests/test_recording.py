@@ -513,3 +513,25 @@ def test_a_full_disk_stops_the_writer_and_what_was_written_stays_readable(tmp_pa
         log = read_log(disk / LOG_FILE)
     assert len(log.messages) > 100 and log.messages == sent[: len(log.messages)]
     assert len(log.losses) <= 1  # at most a torn last record
+
+
+@pytest.mark.parametrize("mixed", ["another run", "a UAV the header does not list", "another swarm"])
+def test_report_refuses_a_recording_whose_messages_are_not_its_headers(
+    tmp_path: Path, mixed: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path, _rec, sc = record(tmp_path, 3)
+    stray = state(sc, 0, 3, seq=3)
+    if mixed == "another run":
+        stray = msgspec.structs.replace(stray, run_id="r2")
+    elif mixed == "a UAV the header does not list":
+        stray = msgspec.structs.replace(stray, sender="uav99")
+    else:
+        stray = msgspec.structs.replace(stray, swarm=sc.uavs[-1].swarm)
+    writer = LogWriter(path)
+    writer.append(encode(stray))
+    writer.close()
+    assert print_report(tmp_path, plots=False, prog="zenswarm") == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"zenswarm: error: {path}: ") and err.count("\n") == 1, err
+    assert err.endswith("; refusing to rebuild the run from it\n")
+    assert not (tmp_path / "metrics.json").exists()
