@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import subprocess
 import sys
 from pathlib import Path
 
+import msgspec
 import pytest
 
 import zenswarm
@@ -104,3 +106,41 @@ def test_a_connect_to_a_dead_port_is_one_line_naming_the_endpoint_exit_2(tmp_pat
     assert lines[-1] == f"{said} there"
     assert [line for line in lines if "error" in line.lower()] == lines[-1:]
     assert ".rs" not in out.stderr and "Traceback" not in out.stderr
+
+
+def test_params_lists_every_key_with_unit_default_bounds_and_meaning(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from zenswarm.avoidance import BUILTIN, resolve
+    from zenswarm.comm import CommParams
+    from zenswarm.params import Params
+
+    assert main(["params", "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    by_table: dict[str, set[str]] = {}
+    for row in rows:
+        assert row["unit"] not in ("", "?") and len(row["meaning"]) > 8 and row["valid"], row
+        by_table.setdefault(row["table"], set()).add(row["key"])
+    assert by_table["model"] == {f.name for f in msgspec.structs.fields(Params)}
+    assert by_table["comm"] == {f.name for f in msgspec.structs.fields(CommParams)}
+    for name in BUILTIN:
+        assert by_table[f"avoidance {name}"] == {
+            f.name for f in msgspec.structs.fields(resolve(name).params)
+        } - {"rule"}
+    assert len(rows) >= 60
+    d0 = next(r for r in rows if r["key"] == "d0")
+    assert (d0["unit"], d0["default"], d0["valid"]) == ("m", "15", "number in (0, 1e+06]")
+    mode = next(r for r in rows if r["key"] == "alignment_mode")
+    assert mode["valid"] == "friction | plain"
+    w1 = next(r for r in rows if r["key"] == "w1")
+    assert w1["search"] == "0.001..1000 (log)"
+
+
+def test_params_of_some_keys_and_an_unknown_one(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["params", "d0", "m_on"]) == 0
+    out = capsys.readouterr().out
+    assert "  d0 " in out and "  m_on " in out and "  w1 " not in out
+    assert main(["params", "d_0"]) == 2
+    assert capsys.readouterr().err == (
+        "zenswarm: error: no parameter key `d_0`; did you mean `d0`? (zenswarm params lists them)\n"
+    )

@@ -132,6 +132,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.commands.sweep",
             "zenswarm.commands.credentials",
             "zenswarm.commands.certs",
+            "zenswarm.commands.params",
             "zenswarm.conformance",
             "zenswarm.launch",
             "zenswarm.launch.supervisor",

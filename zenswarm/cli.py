@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "sweep": "zenswarm.commands.sweep",
     "credentials": "zenswarm.commands.credentials",
     "certs": "zenswarm.commands.certs",
+    "params": "zenswarm.commands.params",
 }
 
 HELPS: dict[str, str] = {
@@ -46,6 +47,7 @@ HELPS: dict[str, str] = {
     ),
     "credentials": "write a run's router config and per-service credentials (for docker or several hosts)",
     "certs": "make a throw-away CA, the router's and every principal's TLS certificates",
+    "params": "list every parameter key with its unit, default, bounds and meaning",
 }
 """Each command's one-line help for `zenswarm --help` (its module's `HELP`), without importing it;
 a command missing here is imported to read it."""

@@ -36,8 +36,10 @@ same whatever the batch shape. UAV indices are the canonical order of the scenar
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from types import MappingProxyType
+from typing import Annotated, ClassVar, Literal
 
 import msgspec
 import numpy as np
@@ -81,6 +83,22 @@ class CommParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     timeout: NonNegativeDuration | None = None
     """Age [s] beyond which a peer's freshest state is ignored (the peer is forgotten until a
     fresher one arrives); None: never."""
+
+    docs: ClassVar[Mapping[str, tuple[str, str]]] = MappingProxyType(
+        {
+            "delay": ("s", "mean delay of a message"),
+            "delay_jitter": ("s", "half-width of the per-message delay (uniform in delay ± jitter, ≥ 0)"),
+            "loss": ("-", "probability that a message is lost, independently"),
+            "loss_ratio": ("-", "distance-dependent loss: min(1, loss_ratio·(d/loss_distance)²)"),
+            "loss_distance": ("m", "distance scale of loss_ratio; required when loss_ratio > 0"),
+            "range": ("m", "communication range: a message over a longer distance is never received"),
+            "noise": ("m", "standard deviation of the noise on each position component of a received state"),
+            "velocity_noise": ("m/s", "standard deviation of the noise on each velocity component"),
+            "period": ("ticks", "a UAV broadcasts its state every period ticks"),
+            "prediction": ("-", "a held peer state as is, or moved at its velocity to the decision's tick"),
+            "timeout": ("s", "a peer whose freshest state is older than this is forgotten"),
+        }
+    )
 
     def __post_init__(self) -> None:
         for name in ("delay", "delay_jitter", "loss_distance", "range", "noise", "velocity_noise", "timeout"):

@@ -152,6 +152,44 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
         return params_from_dict(merge_tables(params_table(self), overrides), source=source)
 
 
+PARAM_DOCS: dict[str, tuple[str, str]] = {
+    "dt": ("s", "time step"),
+    "t_max": ("s", "hard cap on the run length; reaching it counts as a failure"),
+    "d0": ("m", "safe separation distance between UAVs of different swarms (a scenario's top-level d0)"),
+    "goal_radius": ("m", "a swarm has arrived when its centroid is this close to its end point"),
+    "v0": ("m/s", "cruise speed of fixed-wing UAVs, speed cap of quadrotors"),
+    "theta_max": ("rad/step", "largest turn between two consecutive velocities"),
+    "a_max": ("m/s²", "quadrotor acceleration cap"),
+    "pitch_max": ("rad", "upper flight-path-angle bound A"),
+    "pitch_min": ("rad", "lower flight-path-angle bound B"),
+    "tau_c": ("s", "velocity-command lag; 0 applies eq 13 literally, 1.0 smooths"),
+    "w1": ("-", "weight of separation and the CPA force (eq 15)"),
+    "w2": ("-", "weight of alignment (eq 15)"),
+    "w3": ("1/s", "weight of cohesion (eq 15)"),
+    "w4": ("-", "weight of the target term (eq 15)"),
+    "k": ("m^½·m/s", "repulsion gain (eq 5-6)"),
+    "d_sep": ("m", "intra-swarm repulsion range"),
+    "r_min": ("m", "distance floor of the 1/√r law"),
+    "D_safe1": ("m", "flocking-neighbour range"),
+    "alignment_mode": ("-", "alignment form: velocity friction (eq 7-10) or plain averaging"),
+    "C_tor": ("-", "alignment friction coefficient C^tor"),
+    "v_tor": ("m/s", "velocity-difference slack v^tor of the friction term"),
+    "k_tor": ("1/s", "gain k^tor of the braking curve"),
+    "a_tor": ("m/s²", "acceleration a^tor of the braking curve"),
+    "r0_tor": ("m", "offset r_0^tor of the braking curve"),
+    "target_mode": ("-", "target term: unit direction or raw offset (eq 12)"),
+    "D_safe2": ("m", "inter-swarm range: other-swarm UAVs closer than this reach the avoidance rule"),
+    "tau_h": ("s", "look-ahead horizon of the avoidance rules"),
+    "combine": ("-", "exclusive: while a UAV has threats, only repulsion and what its rule keeps (Alg. 1)"),
+    "inter_sep_net": ("bool", "other-swarm UAVs closer than d0 that the rule names enter the repulsion"),
+    "avoidance": ("-", "the inter-swarm avoidance rule and its parameters (the tables below)"),
+    "d_col": ("m", "fitness: danger-zone distance of ξ_col (eq 16)"),
+    "a_up": ("-", "fitness: tolerance of the collision term F_col = F2(ξ_col, a_up) (eq 24)"),
+    "v_flock": ("m/s", "fitness: designated flocking speed (eq 19, 24)"),
+    "v_up": ("m/s", "fitness: speed tolerance of F_speed (eq 24)"),
+}
+"""Unit ("-": none) and meaning of every key of `Params` (`zenswarm params` lists them)."""
+
 PAPER_METHOD: dict[str, Any] = {"avoidance": "paper"}
 """Overrides that select the paper's method (with the published weights, the §7 defaults)."""
 

@@ -29,7 +29,8 @@ import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol, runtime_checkable
 
 import msgspec
 import numpy as np
@@ -61,6 +62,9 @@ class AvoidanceParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     """
 
     rule: str
+
+    docs: ClassVar[Mapping[str, tuple[str, str]]] = MappingProxyType({})
+    """Unit ("-": none) and meaning of each parameter but `rule` (`zenswarm params` lists them)."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -11,8 +11,9 @@ ordinary repulsion (the safety net).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, ClassVar, Literal
 
 import msgspec
 import numpy as np
@@ -44,6 +45,18 @@ class PaperParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fie
     """Diagnostic ablation: 'h_only' is the paper-literal eq 32 direction without fallbacks."""
     magnitude: Literal["psi", "eq32_literal"] = "psi"
     """Diagnostic ablation: 'eq32_literal' multiplies by sin α · d_line / |p| (collides)."""
+
+    docs: ClassVar[Mapping[str, tuple[str, str]]] = MappingProxyType(
+        {
+            "m_on": ("m", "margin over d0 that switches the CPA force on"),
+            "m_off": ("m", "margin over d0 that keeps a latched CPA force on (hysteresis)"),
+            "sin_min": ("-", "sin of the angle below which an encounter is head-on/overtaking, not crossing"),
+            "overtake_miss_min": ("m", "perpendicular miss below which overtaking uses the label tie-break"),
+            "k_cpa": ("m^½·m/s", "CPA force gain; unset: the repulsion gain k"),
+            "direction": ("-", "diagnostic ablation: h_only is the paper-literal eq 32 direction"),
+            "magnitude": ("-", "diagnostic ablation: eq32_literal multiplies by sin α · d_line / |p|"),
+        }
+    )
 
     def __post_init__(self) -> None:
         if self.m_off < self.m_on:

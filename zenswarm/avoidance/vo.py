@@ -52,7 +52,7 @@ import math
 from collections.abc import Mapping
 from functools import lru_cache
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Annotated, Final, Literal, cast
+from typing import TYPE_CHECKING, Annotated, ClassVar, Final, Literal, cast
 
 import msgspec
 import numpy as np
@@ -107,6 +107,27 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
     k_noise: NonNegative = 2.0
     """Noise allowance k_noise·sigma [m] added to the protected distance of a peer state of age
     a > 0 (a state that came over a link); 0 turns it off."""
+
+    docs: ClassVar[Mapping[str, tuple[str, str]]] = MappingProxyType(
+        {
+            "aim": ("-", "steer for the swarm's end point (own) or that plus the member's offset (swarm)"),
+            "b_on": ("m", "buffer over d0 of the planned miss; a pair latches below d0 + b_on"),
+            "b_off": ("m", "buffer over d0 that keeps a latched pair latched (hysteresis)"),
+            "yaw_step": ("rad", "yaw spacing of the candidate grid"),
+            "yaw_count": ("-", "candidate yaw offsets per side"),
+            "pitch_step": ("rad", "flight-path-angle spacing of the grid (clipped to the pitch limits)"),
+            "pitch_count": ("-", "candidate flight-path angles per side"),
+            "w_dev": ("-", "cost weight of 1 − cos(angle to the target direction)"),
+            "w_smooth": ("-", "cost weight of 1 − cos(turn from the current velocity)"),
+            "w_port": ("1/rad", "cost per rad of yaw offset to port (prefer starboard)"),
+            "w_pitch": ("1/rad²", "cost per rad² of flight-path angle"),
+            "w_unsafe": ("-", "cost of a candidate whose joint miss is below d0 + b_on"),
+            "k_unsafe": ("1/m", "extra cost per metre of that shortfall"),
+            "k_age": ("-", "scale of the drift allowance of a stale peer state; 0: off"),
+            "sigma": ("m", "assumed standard deviation of a received peer position, per component"),
+            "k_noise": ("-", "noise allowance k_noise·sigma for a peer state that came over a link; 0: off"),
+        }
+    )
 
     def __post_init__(self) -> None:
         if self.b_off < self.b_on:
