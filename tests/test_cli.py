@@ -144,3 +144,52 @@ def test_params_of_some_keys_and_an_unknown_one(capsys: pytest.CaptureFixture[st
     assert capsys.readouterr().err == (
         "zenswarm: error: no parameter key `d_0`; did you mean `d0`? (zenswarm params lists them)\n"
     )
+
+
+@pytest.mark.parametrize(
+    ("where", "old", "new", "said"),
+    [
+        ("scenario", "name = ", "nme = ", "Object contains unknown field `nme`; did you mean `name`?"),
+        (
+            "scenario",
+            'label = "',
+            'lable = "',
+            "field `swarm[0]`: Object contains unknown field `lable`; did you mean `label`?",
+        ),
+        (
+            "scenario",
+            'uav_type = "fixed_wing"',
+            'uav_type = "fixedwing"',
+            "`swarm[0].uav_type`: Invalid enum value 'fixedwing'; expected one of 'fixed_wing', 'quadrotor'",
+        ),
+        ("params", "", "D_safe = 100.0\n", "Object contains unknown field `D_safe`; did you mean `D_safe2`?"),
+        ("params", "", 'combine = "both"\n', "expected one of 'additive', 'exclusive'"),
+        (
+            "params",
+            "",
+            '[avoidance]\nrule = "vo"\nb_onn = 1.0\n',
+            "unknown field `b_onn`; did you mean `b_on`?",
+        ),
+        (
+            "params",
+            "",
+            'avoidance = "voo"\n',
+            'use "paper", "vo" or "package.module:name"; did you mean "vo"?',
+        ),
+    ],
+)
+def test_unknown_keys_get_a_did_you_mean_and_enums_their_values(
+    where: str, old: str, new: str, said: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scene = tmp_path / "s.toml"
+    text = (SCENARIOS / "t1.toml").read_text()
+    scene.write_text(text.replace(old, new, 1) if where == "scenario" else text)
+    params = tmp_path / "p.toml"
+    params.write_text(new)
+    argv = ["simulate", str(scene), "--out", str(tmp_path / "o")]
+    assert main(argv + (["--params", str(params)] if where == "params" else [])) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(
+        f"zenswarm: error: {scene if where == 'scenario' else params}: "
+    )
+    assert said in err, err

@@ -9,12 +9,15 @@ where a large value would make a run absurd declare a tighter upper bound of the
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import msgspec
+import msgspec.inspect as mi
 
 LIMIT = 1e9
 """No number of a scenario, parameter, link-condition or sweep file is larger in magnitude: it
@@ -109,3 +112,52 @@ def where_and_what(message: str) -> tuple[str, str]:
     text = explain(message)
     what, where = text.rsplit(" - at `$", 1) if " - at `$" in text else (text, "")
     return where.rstrip("`").lstrip("."), what
+
+
+_UNKNOWN = re.compile(r"Object contains unknown field `([^`]+)`(?: - at `\$([^`]*)`)?")
+_ENUM = re.compile(r"Invalid enum value (\S+)(?: - at `\$([^`]*)`)?")
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """ "; did you mean `x`?" for the choice closest to `word` (difflib), or ""."""
+    close = difflib.get_close_matches(word, sorted(choices), n=1, cutoff=0.6)
+    return f"; did you mean `{close[0]}`?" if close else ""
+
+
+def _type_at(info: Any, path: str) -> Any:
+    """The `msgspec.inspect` type at a validation path (`.swarm[0].uav`) of type `info`, or None."""
+    for part in re.findall(r"\.([^.\[]+)|\[\d+\]", path):
+        while isinstance(info, mi.UnionType):  # an optional value: the one that is not None
+            info = next((t for t in info.types if not isinstance(t, mi.NoneType)), None)
+        if part:
+            if not isinstance(info, mi.StructType):
+                return None
+            info = next((f.type for f in info.fields if f.encode_name == part), None)
+        elif isinstance(info, (mi.ListType, mi.VarTupleType, mi.SetType, mi.FrozenSetType)):
+            info = info.item_type
+        elif isinstance(info, mi.DictType):
+            info = info.value_type
+        else:
+            return None
+    while isinstance(info, mi.UnionType):
+        info = next((t for t in info.types if not isinstance(t, mi.NoneType)), None)
+    return info
+
+
+def hint(message: str, root: type, extra_keys: Iterable[str] = ()) -> str:
+    """What to add to msgspec's validation `message` of a value of type `root`: "did you mean" for
+    an unknown key (the closest key of its table, or of `extra_keys` at the top), the allowed values
+    for an invalid enum value; "" otherwise."""
+    unknown = _UNKNOWN.search(message)
+    if unknown is not None:
+        info = _type_at(mi.type_info(root), unknown.group(2) or "")
+        if not isinstance(info, mi.StructType):
+            return ""
+        keys = [f.encode_name for f in info.fields]
+        return did_you_mean(unknown.group(1), [*keys, *(extra_keys if not unknown.group(2) else ())])
+    enum = _ENUM.search(message)
+    if enum is not None:
+        info = _type_at(mi.type_info(root), enum.group(2) or "")
+        if isinstance(info, mi.LiteralType):
+            return f"; expected one of {', '.join(repr(v) for v in info.values)}"
+    return ""

@@ -30,6 +30,7 @@ from zenswarm.bounds import (
     Speed,
     TimeStep,
     explain,
+    hint,
 )
 from zenswarm.files import read_input
 
@@ -243,7 +244,8 @@ def params_from_dict(table: dict[str, Any], *, source: str) -> Params:
     try:
         return msgspec.convert(table, Params, strict=False)
     except (msgspec.ValidationError, ValueError) as exc:
-        raise ParamsError(f"{source}: {_describe(exc)}{_rule_hint(exc)}") from None
+        more = _rule_hint(exc) or ("" if str(exc).startswith("avoidance") else hint(str(exc), Params))
+        raise ParamsError(f"{source}: {_describe(exc)}{more}") from None
 
 
 def _rule_hint(exc: Exception) -> str:

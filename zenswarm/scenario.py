@@ -43,6 +43,7 @@ from zenswarm.bounds import (
     Name,
     Seed,
     TimeStep,
+    hint,
     where_and_what,
 )
 from zenswarm.comm import CommParams
@@ -190,7 +191,7 @@ def parse_scenario(
     try:
         doc = msgspec.toml.decode(raw, type=ScenarioFile)
     except msgspec.ValidationError as exc:
-        raise ScenarioError(f"{source}: {_field_message(exc)}") from None
+        raise ScenarioError(f"{source}: {_field_message(exc)}{hint(str(exc), ScenarioFile)}") from None
     except msgspec.DecodeError as exc:
         raise ScenarioError(f"{source}: not valid TOML ({exc})") from None
     return _validate(doc, source, overrides)

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol, runtime_chec
 import msgspec
 import numpy as np
 
-from zenswarm.bounds import Bound, NonNegative, Positive, explain
+from zenswarm.bounds import Bound, NonNegative, Positive, did_you_mean, explain, hint
 from zenswarm.vectors import F64, I64, Bool, dot
 
 if TYPE_CHECKING:
@@ -155,7 +155,10 @@ def resolve(spec: str) -> AvoidanceRule:
     module_name, sep, attr = target.partition(":")
     if not sep or not module_name or not attr:
         known = ", ".join(f'"{n}"' for n in BUILTIN)
-        raise RuleError(f'unknown avoidance rule "{spec}": use {known} or "package.module:name"')
+        raise RuleError(
+            f'unknown avoidance rule "{spec}": use {known} or "package.module:name"'
+            + did_you_mean(spec, BUILTIN).replace("`", '"')
+        )
     if os.getcwd() not in sys.path:
         sys.path.append(os.getcwd())
     try:
@@ -202,10 +205,11 @@ def rule_params(value: object) -> AvoidanceParams:
         return msgspec.convert(table, rule.params, strict=False)
     except msgspec.ValidationError as exc:
         text = explain(str(exc))
+        more = hint(str(exc), rule.params)
         if " - at `$." in text:
             what, where = text.rsplit(" - at `$.", 1)
-            raise ValueError(f"avoidance.{where.rstrip('`')}: {what}") from None
-        raise ValueError(f"avoidance ({rule.name}): {text.removesuffix(' - at `$`')}") from None
+            raise ValueError(f"avoidance.{where.rstrip('`')}: {what}{more}") from None
+        raise ValueError(f"avoidance ({rule.name}): {text.removesuffix(' - at `$`')}{more}") from None
 
 
 def params_table(q: AvoidanceParams) -> dict[str, Any]:
