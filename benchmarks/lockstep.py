@@ -52,7 +52,7 @@ def env() -> dict[str, str]:
 
 def scenario_toml(n: int, ticks: int) -> str:
     """N UAVs in swarms of up to 10, swarms 3 km apart (no inter-swarm interaction), flying +x."""
-    lines = [f'name = "bench-{n}"', "dt = 0.1", f"t_max = {ticks * 0.1:.1f}", "safe_distance = 15.0", ""]
+    lines = [f'name = "bench-{n}"', "dt = 0.1", f"t_max = {ticks * 0.1:.1f}", "d0 = 15.0", ""]
     for s in range((n + 9) // 10):
         y = 3000.0 * s
         lines += [

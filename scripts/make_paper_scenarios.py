@@ -26,7 +26,7 @@ def _scenario(
         f'description = "{description}"',
         "dt = 0.1",
         f"t_max = {t_max!r}",
-        "safe_distance = 15.0",
+        "d0 = 15.0",
         "seed = 0",
         "",
     ]

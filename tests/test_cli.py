@@ -193,3 +193,21 @@ def test_unknown_keys_get_a_did_you_mean_and_enums_their_values(
         f"zenswarm: error: {scene if where == 'scenario' else params}: "
     )
     assert said in err, err
+
+
+def test_the_safe_distance_is_d0_and_the_former_name_reads_with_a_note(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = (SCENARIOS / "t1.toml").read_text()
+    assert "\nd0 = 15.0\n" in text
+    old = tmp_path / "old.toml"
+    old.write_text(text.replace("\nd0 = 15.0\n", "\nsafe_distance = 12.0\n"))
+    assert main(["simulate", str(old), "--out", str(tmp_path / "a"), "--no-plots"]) == 0
+    err = capsys.readouterr().err
+    assert f"zenswarm: note: {old}: `safe_distance` is the former name of `d0`; write `d0 = 12.0`\n" in err
+    assert json.loads((tmp_path / "a" / "metrics.json").read_text())["safe_distance_m"] == 12.0
+    both = tmp_path / "both.toml"
+    both.write_text(text.replace("\nd0 = 15.0\n", "\nd0 = 15.0\nsafe_distance = 12.0\n"))
+    assert main(["simulate", str(both), "--out", str(tmp_path / "b")]) == 2
+    said = "`safe_distance` is the former name of `d0`: give `d0` only"
+    assert capsys.readouterr().err == f"zenswarm: error: {both}: field `safe_distance`: {said}\n"

@@ -81,7 +81,7 @@ def test_params_file_overrides_the_scenario(tmp_path: Path):
         (lambda s: s.replace('"quadrotor"', '"blimp"'), "swarm[1].uav_type", "Invalid enum value 'blimp'"),
         (lambda s: s.replace('name = "two"\n', ""), "", "missing required field `name`"),
         (lambda s: s.replace("k = 25.0", "k = -1.0"), "", "`k`"),
-        (lambda s: s.replace("k = 25.0", "d0 = 12.0"), "params.d0", "safe_distance"),
+        (lambda s: s.replace("k = 25.0", "d0 = 12.0"), "params.d0", "the top-level `d0`"),
         (lambda s: s.replace("dt = 0.1", "dt = 0.0"), "dt", "> 0"),
         (lambda s: s.replace("[5.0, 0.0, 0.0]", "[3.0, 0.0, 0.0]"), "swarm[0].uav[0].velocity", "v0"),
         (lambda s: s.replace("[-4.0, 0.0, 0.0]", "[-2.0, 0.0, 4.0]"), "swarm[1].uav[0].velocity", "pitch"),

@@ -350,7 +350,7 @@ def _build(
         f"description = {json.dumps(desc, ensure_ascii=False)}",
         f"dt = {_f(cfg.dt)}",
         f"t_max = {_f(t_max)}",
-        f"safe_distance = {_f(cfg.d0)}",
+        f"d0 = {_f(cfg.d0)}",
     ]
     if seed is not None:
         lines.append(f"seed = {int(seed)}")

@@ -2,7 +2,7 @@
 
 Units are SI (m, s, m/s, rad); `theta_max` is per step of `dt`. The same names are used in TOML
 (`[params]` tables and `--params FILE.toml`), in code and in the CMA-ES vector order. Run-level
-values that a scenario sets at its top level (`dt`, `t_max`, `safe_distance` = `d0`) live here too,
+values that a scenario sets at its top level (`dt`, `t_max`, `d0`) live here too,
 so that one frozen struct is everything the model needs.
 """
 
@@ -156,7 +156,7 @@ class Params(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=Tr
 PARAM_DOCS: dict[str, tuple[str, str]] = {
     "dt": ("s", "time step"),
     "t_max": ("s", "hard cap on the run length; reaching it counts as a failure"),
-    "d0": ("m", "safe separation distance between UAVs of different swarms (a scenario's top-level d0)"),
+    "d0": ("m", "safe separation distance between UAVs of different swarms (formerly `safe_distance`)"),
     "goal_radius": ("m", "a swarm has arrived when its centroid is this close to its end point"),
     "v0": ("m/s", "cruise speed of fixed-wing UAVs, speed cap of quadrotors"),
     "theta_max": ("rad/step", "largest turn between two consecutive velocities"),
@@ -204,7 +204,7 @@ def params_table(p: Params) -> dict[str, Any]:
 
 
 RUN_KEYS: tuple[str, ...] = ("dt", "t_max", "d0")
-"""Run-level values: a scenario sets them at its top level (`dt`, `t_max`, `safe_distance`)."""
+"""Run-level values: a scenario sets them at its top level (`dt`, `t_max`, `d0`)."""
 
 
 def params_toml(p: Params, comments: list[str] = []) -> str:  # noqa: B006 (never mutated)

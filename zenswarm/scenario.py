@@ -6,7 +6,7 @@ Schema (units SI, frame as in `zenswarm.model`)::
     description = "..."             # optional
     dt = 0.1                        # s
     t_max = 250.0                   # s
-    safe_distance = 15.0            # m (d0)
+    d0 = 15.0                       # m, the safe distance (formerly `safe_distance`, still read)
     seed = 0                        # optional; seeds the communication model (default 0)
     [params]                        # optional overrides, keys of docs/spec/model.md §7
     [comm]                          # optional link conditions (`zenswarm.comm.CommParams`)
@@ -57,7 +57,9 @@ Point3 = tuple[Coordinate, Coordinate, Coordinate]
 Velocity3 = tuple[Finite, Finite, Finite]
 
 # Run-level keys that belong at the scenario's top level, not in its [params] table.
-_TOP_LEVEL_ONLY = {"dt": "dt", "t_max": "t_max", "d0": "safe_distance"}
+_TOP_LEVEL_ONLY = ("dt", "t_max", "d0")
+OLD_D0 = "safe_distance"
+"""The former name of the top-level `d0`: still read, with a note (`Scenario.notes`)."""
 
 
 class ScenarioError(ValueError):
@@ -83,7 +85,8 @@ class ScenarioFile(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     description: Annotated[str, msgspec.Meta(max_length=10_000)] = ""
     dt: TimeStep = 0.1
     t_max: Duration = 250.0
-    safe_distance: Distance = 15.0
+    d0: Distance | None = None
+    safe_distance: Distance | None = None
     seed: Seed | None = None
     params: dict[str, Any] = msgspec.field(default_factory=dict)
     comm: CommParams = CommParams()
@@ -113,6 +116,8 @@ class Scenario:
     source: str = "<memory>"
     comm: CommParams = field(default_factory=CommParams)
     """Link conditions of the distributed decisions (perfect by default)."""
+    notes: tuple[str, ...] = ()
+    """What the file should change though it is valid (a deprecated key), for the CLI to print."""
 
     @property
     def comm_seed(self) -> int:
@@ -208,16 +213,21 @@ def _validate(doc: ScenarioFile, source: str, overrides: ParamOverrides | None) 
 
     if not doc.name.strip():
         raise fail("name", "must not be empty")
-    for key in ("dt", "t_max", "safe_distance"):
-        value = getattr(doc, key)
+    notes: list[str] = []
+    if doc.d0 is not None and doc.safe_distance is not None:
+        raise fail(OLD_D0, f"`{OLD_D0}` is the former name of `d0`: give `d0` only")
+    d0 = doc.d0 if doc.d0 is not None else doc.safe_distance if doc.safe_distance is not None else 15.0
+    if doc.safe_distance is not None:
+        notes.append(f"{source}: `{OLD_D0}` is the former name of `d0`; write `d0 = {d0!r}`")
+    for key, value in (("dt", doc.dt), ("t_max", doc.t_max), ("d0", d0)):
         if not math.isfinite(value) or value <= 0:
             raise fail(key, f"must be a finite number > 0, got {value!r}")
-    for key, top in _TOP_LEVEL_ONLY.items():
+    for key in _TOP_LEVEL_ONLY:
         if key in doc.params:
-            raise fail(f"params.{key}", f"set it once, as the top-level `{top}`")
+            raise fail(f"params.{key}", f"set it once, as the top-level `{key}`")
     if not doc.swarm:
         raise fail("swarm", "at least one [[swarm]] is required")
-    table = {"dt": doc.dt, "t_max": doc.t_max, "d0": doc.safe_distance, **doc.params}
+    table = {"dt": doc.dt, "t_max": doc.t_max, "d0": d0, **doc.params}
     try:
         params = params_from_dict(table, source="")
     except ParamsError as exc:
@@ -258,6 +268,7 @@ def _validate(doc: ScenarioFile, source: str, overrides: ParamOverrides | None) 
         seed=doc.seed,
         source=source,
         comm=doc.comm,
+        notes=tuple(notes),
     )
 
 

@@ -212,10 +212,13 @@ def scenario_manifest(args: argparse.Namespace, out: Path, scenario: Scenario, *
 def load_or_report(path: Path, params_path: Path | None) -> Scenario | None:
     """`zenswarm.scenario.load_run_scenario`, or None after printing `zenswarm: error: …` to stderr."""
     try:
-        return load_run_scenario(path, params_path)
+        scenario = load_run_scenario(path, params_path)
     except (ScenarioError, ParamsError) as exc:
         print(f"zenswarm: error: {exc}", file=sys.stderr)
         return None
+    for note in scenario.notes:
+        print(f"zenswarm: note: {note}", file=sys.stderr)
+    return scenario
 
 
 COMM_FLAGS: dict[str, tuple[str, type, str]] = {
