@@ -7,6 +7,7 @@ as in a checkout), so the build never writes build/ or *.egg-info into the repos
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -111,3 +112,39 @@ def test_evaluate_paper_runs_from_an_installed_wheel(site: Path, tmp_path: Path)
     done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert "paper 1-4" in done.stdout
+
+
+def _pins(name: str) -> dict[str, str]:
+    lines = (REPO / name).read_text().splitlines()
+    pins = [line.split("==") for line in lines if line and not line.startswith("#")]
+    assert all(len(p) == 2 for p in pins), f"{name}: every line pins one exact version"
+    return {canonicalize(p[0]): p[1] for p in pins}
+
+
+def canonicalize(name: str) -> str:
+    return name.lower().replace("_", "-").replace(".", "-")
+
+
+def test_the_locks_pin_every_dependency_and_agree() -> None:
+    """requirements.lock (scripts/paper) holds every run-time dependency and no dev tool;
+    requirements-dev.lock (scripts/test) holds it all at the same versions, and the dev tools."""
+    import tomllib
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    runtime, dev = _pins("requirements.lock"), _pins("requirements-dev.lock")
+    direct = {canonicalize(re.split(r"[<>=!~ ;\[]", r)[0]) for r in project["dependencies"]}
+    tools = {
+        canonicalize(re.split(r"[<>=!~ ;\[]", r)[0]) for r in project["optional-dependencies"]["dev"]
+    } - {"zenswarm"}
+    assert direct <= set(runtime) and not tools & set(runtime)
+    assert tools <= set(dev)
+    assert {k: dev[k] for k in runtime} == runtime
+    assert "zenswarm" not in runtime and "zenswarm" not in dev
+
+
+def test_the_main_job_installs_the_runtime_lock_and_the_tests_the_dev_lock() -> None:
+    paper = (REPO / "scripts" / "paper").read_text()
+    bootstrap = (REPO / "scripts" / "bootstrap").read_text()
+    assert "scripts/bootstrap runtime\n" in paper
+    assert "runtime) lock=requirements.lock" in bootstrap and "dev) lock=requirements-dev.lock" in bootstrap
+    assert 'pip install -q -r "$lock"' in bootstrap and 'pip install -q --no-deps -e ".$extra"' in bootstrap
