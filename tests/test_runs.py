@@ -147,3 +147,17 @@ def test_progress_lines_every_ten_percent_or_ten_seconds() -> None:
     with Progress(10, label="x", unit="steps", stream=quiet, enabled=False) as bar:
         bar.update(10)
     assert quiet.getvalue() == ""
+
+
+def test_battery_refuses_an_earlier_battery_and_force_leaves_no_stale_scene(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "bat"
+    args = ["battery", "--seed", "5", "--out", str(out), "--swarms", "2", "--uavs", "3"]
+    assert main([*args, "--count", "3"]) == 0
+    assert main([*args, "--count", "2"]) == 2
+    assert "holds an earlier run (manifest.json, enc-s5-0000.toml" in capsys.readouterr().err
+    assert main([*args, "--count", "2", "--force"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["enc-s5-0000.toml", "enc-s5-0001.toml", "manifest.json"]
+    m = _manifest(out)
+    assert m["command"] == "battery" and m["seeds"] == {"seed": 5} and m["outcome"] == "ok"

@@ -28,7 +28,12 @@ def _range(text: str) -> tuple[int, int]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--count", type=int, required=True, metavar="N", help="number of scenes")
     parser.add_argument("--seed", type=int, required=True, metavar="S", help="battery seed")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument(
+        "--out", type=Path, required=True, metavar="DIR", help="output folder (refused if it holds a battery)"
+    )
+    from zenswarm.commands.common import add_force_argument
+
+    add_force_argument(parser, ["manifest.json", "enc-s*-*.toml"])
     parser.add_argument(
         "--swarms", type=_range, default=(2, 6), metavar="MIN-MAX", help="swarms per scene (default 2-6)"
     )
@@ -68,11 +73,32 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"zenswarm: error: {exc}", file=sys.stderr)
         return 2
+    from zenswarm.commands.common import RunManifest, claim_out
+    from zenswarm.manifest import MANIFEST_FILE
+
+    earlier = sorted(p.name for p in args.out.glob("enc-s*-*.toml")) if args.out.is_dir() else []
+    out = claim_out(args.out, args.out, force=args.force, outputs=[MANIFEST_FILE, *earlier])
+    if out is None:
+        return 2
+    manifest = RunManifest(
+        args,
+        out,
+        parameters={
+            "count": args.count,
+            "swarms": list(args.swarms),
+            "uavs": list(args.uavs),
+            "uav_type": args.uav_type,
+            "start_distance_m": list(args.start_distance),
+        },
+        seeds={"seed": args.seed},
+    )
     try:
-        paths = write_battery(encounters, args.out)
+        paths = write_battery(encounters, out)
     except OSError as exc:
+        manifest.finish("failed")
         print(f"zenswarm: error: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
         return 2
+    manifest.finish("ok", scenes=len(paths))
     uavs = sum(len(e.scenario.uavs) for e in encounters)
     print(f"wrote {len(paths)} scenes ({uavs} UAVs in total, seed {args.seed}) to {args.out}/")
     return 0
