@@ -119,7 +119,7 @@ def _launch(scenario: Scenario, workdir: Path) -> F64:
     )
     out = workdir / "launch"
     cmd = [sys.executable, "-m", "zenswarm.cli", "launch", scenario.source, "--params", str(params)]
-    cmd += ["--out", str(out), "--no-plots", "--mode", "lockstep"]
+    cmd += ["--out", str(out), "--no-plots", "--mode", "lockstep", "--force"]  # (its own folder)
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=LAUNCH_TIMEOUT_S, env=env, check=False)
     if done.returncode != 0:
