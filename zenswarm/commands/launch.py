@@ -66,7 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
     parser.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep", help="clock mode")
     parser.add_argument(
-        "--rate", type=float, help="realtime only: sim seconds per wall second (default: the clock's, 1)"
+        "--rate",
+        type=float,
+        help="realtime only (refused in lockstep): sim seconds per wall second (default: the clock's, 1)",
     )
     parser.add_argument(
         "--strict",
