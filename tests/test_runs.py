@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -161,3 +163,26 @@ def test_battery_refuses_an_earlier_battery_and_force_leaves_no_stale_scene(
     assert sorted(p.name for p in out.iterdir()) == ["enc-s5-0000.toml", "enc-s5-0001.toml", "manifest.json"]
     m = _manifest(out)
     assert m["command"] == "battery" and m["seeds"] == {"seed": 5} and m["outcome"] == "ok"
+
+
+@pytest.mark.zenoh
+def test_a_failed_launch_over_an_earlier_run_keeps_none_of_it_and_its_manifest_names_the_failure(
+    tmp_path: Path,
+) -> None:
+    from tests.test_distributed import launching, pids_of, recorded_ticks, wait_for
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"scenario": "an earlier run"}')
+    with launching("t1", out, "--force") as proc:
+        wait_for(lambda: recorded_ticks(out) >= 20, 60, "20 recorded ticks")
+        m = _manifest(out)
+        assert m["outcome"] == "running" and m["wall_s"] is None  # written when it starts
+        pid = pids_of(out)["uav-a1"]
+        os.kill(pid, signal.SIGKILL)
+        _stdout, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
+    m = _manifest(out)
+    assert m["outcome"] == "failed" and f"UAV a1 (pid {pid}) died with signal KILL" in str(m["error"])
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["scenario"] == "t1" and metrics["steps"] >= 20  # rebuilt from this run's recording

@@ -43,6 +43,7 @@ from zenswarm.scenario import Scenario
 
 if TYPE_CHECKING:
     from zenswarm.bus import Bus
+    from zenswarm.commands.common import RunManifest
 
 HELP = "run a scenario distributed: router, clock, recorder and one process per UAV"
 EPILOG = """exit codes: 0 ok; 1 the run failed (a process died, ...); 2 bad input; 3 (--strict) the
@@ -292,7 +293,7 @@ def run(args: argparse.Namespace) -> int:
     manifest = scenario_manifest(args, out, scenario, runtime=f"zenoh-{args.mode}", run_id=run_id)
     outcome = "interrupted"
     try:
-        code = asyncio.run(_launch(args, scenario, run_id, out, security))
+        code = asyncio.run(_launch(args, scenario, run_id, out, security, manifest))
         outcome = OUTCOMES.get(code, f"exit {code}")
         return code
     finally:
@@ -318,7 +319,12 @@ async def _refuse_live_run(endpoint: str, run_id: str, auth: Auth | None) -> Ser
 
 
 async def _launch(
-    args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path, security: Security
+    args: argparse.Namespace,
+    scenario: Scenario,
+    run_id: str,
+    out: Path,
+    security: Security,
+    manifest: RunManifest,
 ) -> int:
     n_processes = len(scenario.uavs) + 2 + int(not args.connect)  # UAVs, clock, recorder (, router)
     sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes))
@@ -361,6 +367,7 @@ async def _launch(
         sup.stop_all()
         _salvage(out, args)
         print(f"zenswarm: error: {exc}; recorded data kept in {out}/", file=sys.stderr)
+        manifest.extra["error"] = str(exc)
         return 1
     finally:
         sup.stop_all()
