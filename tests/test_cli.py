@@ -211,3 +211,24 @@ def test_the_safe_distance_is_d0_and_the_former_name_reads_with_a_note(
     assert main(["simulate", str(both), "--out", str(tmp_path / "b")]) == 2
     said = "`safe_distance` is the former name of `d0`: give `d0` only"
     assert capsys.readouterr().err == f"zenswarm: error: {both}: field `safe_distance`: {said}\n"
+
+
+def test_a_sweep_file_gets_a_did_you_mean_and_its_enum_values(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = (SCENARIOS / "sweeps" / "example.toml").read_text()
+    for old, new, said in [
+        ("\nseeds = ", "\nseed = ", "unknown field (known: "),
+        ("\nseeds = ", "\nseed = ", "; did you mean `seeds`?\n"),
+        (
+            'runtime = "engine"',
+            'runtime = "engin"',
+            "Invalid enum value 'engin'; expected one of 'engine', 'launch'\n",
+        ),
+    ]:
+        sweep = tmp_path / "sweeps" / "s.toml"  # (beside the paper scenarios it names: ../paper-?.toml)
+        sweep.parent.mkdir(exist_ok=True)
+        sweep.write_text(text.replace(old, new, 1))
+        assert main(["sweep", str(sweep), "--out", str(tmp_path / "o"), "--dry-run"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and said in err, err

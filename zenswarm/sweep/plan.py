@@ -54,7 +54,7 @@ import msgspec
 
 from zenswarm.avoidance import RuleError, resolve
 from zenswarm.battery import generate_battery
-from zenswarm.bounds import MAX_RATE, Seed, explain, where_and_what
+from zenswarm.bounds import MAX_RATE, Seed, explain, hint, where_and_what
 from zenswarm.comm import CommParams
 from zenswarm.files import read_input
 from zenswarm.params import PARAM_NAMES, Params, ParamsError, load_params, merge_tables
@@ -229,7 +229,7 @@ def load_sweep(path: str | Path) -> Plan:
     try:
         doc = msgspec.toml.decode(raw, type=SweepFile)
     except msgspec.ValidationError as exc:
-        raise SweepError(f"{path}: {_field_message(exc)}") from None
+        raise SweepError(f"{path}: {_field_message(exc)}{hint(_one_line(exc), SweepFile)}") from None
     except msgspec.DecodeError as exc:
         raise SweepError(f"{path}: not valid TOML ({_one_line(exc)})") from None
     return resolve_plan(doc, path)
