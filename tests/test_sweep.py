@@ -278,8 +278,8 @@ def test_progress_prints_plain_lines_in_a_log():
     progress.update(20)
     progress.close()
     lines = stream.getvalue().splitlines()
-    assert lines[0].startswith("sweep: 120/600 runs, ") and lines[0].endswith(" s")
-    assert lines[-1].startswith("sweep: 120/600 runs")
+    assert lines[0].startswith("sweep: 120/600 runs (20 %), ") and lines[0].endswith(" s")
+    assert lines[-1].startswith("sweep: 120/600 runs (20 %), ") and lines[-1].endswith(", done")
 
 
 @pytest.mark.parametrize(

@@ -43,6 +43,7 @@ from typing import Any, TextIO
 import msgspec
 import numpy as np
 
+from zenswarm import progress
 from zenswarm.optimize.batch import BatchStats, run_blocks, stack_key
 from zenswarm.scenario import Scenario
 from zenswarm.sweep.plan import Plan, Run, SweepError, format_value, run_key
@@ -147,40 +148,12 @@ class Results:
 # --- progress --------------------------------------------------------------------------------------
 
 
-class Progress:
-    """A tqdm bar when stderr is a terminal, else a line `sweep: 120/600 runs, 35 s` every 10 s."""
+class Progress(progress.Progress):
+    """The sweep's runs (`zenswarm.progress`): a tqdm bar on a terminal, else a line
+    `sweep: 120/600 runs (20 %), 35 s` every 10 % or 10 s."""
 
     def __init__(self, total: int, done: int, stream: TextIO | None = None, every_s: float = LOG_EVERY_S):
-        self.stream = stream or sys.stderr
-        self.total, self.done = total, done
-        self.every_s = every_s
-        self.t0 = time.monotonic()
-        self.last = self.t0
-        self.bar: Any = None
-        if self.stream.isatty():
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, initial=done, unit="run", leave=False, file=self.stream)
-
-    def update(self, n: int) -> None:
-        self.done += n
-        if self.bar is not None:
-            self.bar.update(n)
-            return
-        now = time.monotonic()
-        if now - self.last >= self.every_s:
-            self.last = now
-            self.line()
-
-    def line(self) -> None:
-        print(f"sweep: {self.done}/{self.total} runs, {time.monotonic() - self.t0:.0f} s", file=self.stream)
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-        else:
-            self.line()
+        super().__init__(total, label="sweep", unit="runs", done=done, stream=stream, every_s=every_s)
 
 
 # --- the engine runtime ----------------------------------------------------------------------------
