@@ -43,6 +43,7 @@ from zenswarm.scenario import Scenario
 
 if TYPE_CHECKING:
     from zenswarm.bus import Bus
+    from zenswarm.commands.common import RunManifest
 
 HELP = "run a scenario distributed: router, clock, recorder and one process per UAV"
 EPILOG = """exit codes: 0 ok; 1 the run failed (a process died, ...); 2 bad input; 3 (--strict) the
@@ -50,6 +51,8 @@ realtime run was overloaded (achieved < 90 % of --rate, or > 5 % of decisions st
 UAV-ticks coasted: metrics.json "realtime"); 130 interrupted (SIGINT, Ctrl-C), 143 terminated
 (SIGTERM)"""
 EXIT_OVERLOADED = 3
+OUTCOMES = {0: "ok", 1: "failed", EXIT_OVERLOADED: "overloaded", 130: "interrupted", 143: "terminated"}
+"""manifest.json's `outcome` of a launch, by exit code."""
 JOIN_TIMEOUT_S = 120.0
 FINISH_TIMEOUT_S = 120.0
 """After the clock's Stop: how long the recorder may take to write the outputs."""
@@ -64,7 +67,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_run_arguments(parser)
     parser.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep", help="clock mode")
     parser.add_argument(
-        "--rate", type=float, help="realtime only: sim seconds per wall second (default: the clock's, 1)"
+        "--rate",
+        type=float,
+        help="realtime only (refused in lockstep): sim seconds per wall second (default: the clock's, 1)",
     )
     parser.add_argument(
         "--strict",
@@ -220,26 +225,26 @@ def run(args: argparse.Namespace) -> int:
     from zenswarm.bounds import MAX_RATE, name_problem
     from zenswarm.commands.common import (
         bad_input,
+        claim_out,
         load_run_or_report,
         number_problem,
-        prepare_out,
+        scenario_manifest,
     )
 
     scenario = load_run_or_report(args)
     if scenario is None:
         return 2
     if args.rate is not None and args.mode != "realtime":
-        print("zenswarm: --rate applies to --mode realtime only", file=sys.stderr)
-        return 2
+        return bad_input(
+            "--rate applies to --mode realtime only (a lockstep clock ticks as fast as the UAVs go)"
+        )
     if args.strict and args.mode != "realtime":
-        print("zenswarm: --strict applies to --mode realtime only", file=sys.stderr)
-        return 2
+        return bad_input("--strict applies to --mode realtime only")
     problem = number_problem("--rate", args.rate, 0.0, MAX_RATE, open_lo=True)
     if problem is not None:
         return bad_input(problem)
     if args.listen and args.connect:
-        print("zenswarm: give --listen or --connect, not both", file=sys.stderr)
-        return 2
+        return bad_input("give --listen or --connect, not both")
     for flag, endpoint in (("--listen", args.listen), ("--connect", args.connect)):
         if endpoint is not None:
             problem = endpoint_problem(endpoint, tls=args.tls is not None)
@@ -249,8 +254,7 @@ def run(args: argparse.Namespace) -> int:
     if problem is not None:
         return bad_input(problem)
     if args.cpu_binding == "round-robin" and not usable_cpus():
-        print("zenswarm: --cpu-binding round-robin needs Linux (sched_setaffinity)", file=sys.stderr)
-        return 2
+        return bad_input("--cpu-binding round-robin needs Linux (sched_setaffinity)")
     from zenswarm import keys
 
     slug = re.sub(r"[^A-Za-z0-9_-]+", "-", scenario.name).strip("-")[:57] or "run"
@@ -265,10 +269,9 @@ def run(args: argparse.Namespace) -> int:
     except keys.KeyChunkError as exc:
         print(f"zenswarm: error: {exc}", file=sys.stderr)
         return 2
-    out = args.out or Path("runs") / scenario.name
-    if not prepare_out(out):
+    out = claim_out(args.out, Path("runs") / scenario.name, force=args.force)
+    if out is None:
         return 2
-    (out / "states.log").unlink(missing_ok=True)
     try:
         security = _security(args, scenario, run_id, out)
     except AccessError as exc:
@@ -287,16 +290,22 @@ def run(args: argparse.Namespace) -> int:
             if security.generated and security.secrets is not None:
                 remove_secrets(security.secrets.folder)
             return refused.exit_code
+    manifest = scenario_manifest(args, out, scenario, runtime=f"zenoh-{args.mode}", run_id=run_id)
+    outcome = "interrupted"
     try:
-        return asyncio.run(_launch(args, scenario, run_id, out, security))
+        code = asyncio.run(_launch(args, scenario, run_id, out, security, manifest))
+        outcome = OUTCOMES.get(code, f"exit {code}")
+        return code
     finally:
+        manifest.finish(outcome)
         if security.generated and security.secrets is not None:
             remove_secrets(security.secrets.folder)
 
 
 async def _refuse_live_run(endpoint: str, run_id: str, auth: Auth | None) -> ServiceError | None:
     """Why run `run_id` cannot start on the router at `endpoint`: it has live members
-    (`RunIdTaken`, exit 2) or the router does not answer (`BusError`, exit 1); None if it can.
+    (`RunIdTaken`, exit 2), no router answers there (`ConnectError`, exit 2) or it refused the session
+    (`AuthError`, exit 2); None if it can.
     Runs before any child starts, and its session is closed by then."""
     from zenswarm.bus import Bus, BusError
     from zenswarm.lifecycle import RunIdTaken
@@ -310,7 +319,12 @@ async def _refuse_live_run(endpoint: str, run_id: str, auth: Auth | None) -> Ser
 
 
 async def _launch(
-    args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path, security: Security
+    args: argparse.Namespace,
+    scenario: Scenario,
+    run_id: str,
+    out: Path,
+    security: Security,
+    manifest: RunManifest,
 ) -> int:
     n_processes = len(scenario.uavs) + 2 + int(not args.connect)  # UAVs, clock, recorder (, router)
     sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes))
@@ -353,6 +367,7 @@ async def _launch(
         sup.stop_all()
         _salvage(out, args)
         print(f"zenswarm: error: {exc}; recorded data kept in {out}/", file=sys.stderr)
+        manifest.extra["error"] = str(exc)
         return 1
     finally:
         sup.stop_all()
@@ -456,11 +471,10 @@ async def _supervise(
     print(f"router {endpoint}; pids in {out / 'pids.json'}", flush=True)
 
     # only now (every child exec'd) open our own session: never fork after zenoh.open
-    from tqdm import tqdm
-
     from zenswarm import keys
     from zenswarm.bus import Bus, BusError
     from zenswarm.messages import Inbox, Lost, Metrics, Roster, Start, Stop
+    from zenswarm.progress import Progress as Bar
 
     inbox = Inbox(run_id, Roster.of(scenario))
     total = scenario.params.max_steps
@@ -474,7 +488,7 @@ async def _supervise(
             started = False
             join_deadline = time.monotonic() + JOIN_TIMEOUT_S
             finish_deadline: float | None = None
-            with tqdm(total=total, unit="tick", disable=None, leave=False, desc="joining") as bar:
+            with Bar(total, label="launch", unit="ticks") as bar:
                 while True:
                     for ev in alive.pending():
                         if (uav_id := ev.key.rsplit("/", 1)[-1]) in uavs:  # (not any token's id)
@@ -490,21 +504,22 @@ async def _supervise(
                             case Start():
                                 started = True
                                 progress.started_at = time.monotonic()
-                                bar.set_description(args.mode)
                             case Stop():
                                 progress.tick, progress.t = msg.tick, msg.t
                                 progress.stop_reason = msg.reason
                                 progress.stop_at = time.monotonic()
+                                bar.finish(msg.tick)  # (every swarm may have arrived before t_max)
+                                bar.phase("writing outputs (recorder)")
                             case Lost():
                                 lost.setdefault(msg.uav_id, msg.tick)
                             case _:
                                 pass
                     if not started:
-                        bar.set_postfix_str(f"{len(present)}/{len(uavs)} UAVs joined", refresh=False)
-                    else:
+                        bar.describe(f"{len(present)}/{len(uavs)} UAVs joined")
+                    elif progress.stop_at is None:
                         d = "-" if progress.min_inter is None else f"{progress.min_inter:.2f} m"
-                        bar.set_postfix_str(f"t={progress.t:.1f} s, min inter-swarm {d}", refresh=False)
-                    bar.update(progress.tick - bar.n)
+                        bar.describe(f"t={progress.t:.1f} s, min inter-swarm {d}")
+                        bar.moved_to(progress.tick)
 
                     failed = [c for c in sup.poll() if c.exit_code != 0]
                     if failed or lost:
