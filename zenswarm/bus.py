@@ -37,6 +37,7 @@ import zenoh
 from zenswarm import broker_config, keys
 from zenswarm.access import Auth, client_tls
 from zenswarm.lifecycle import RunIdTaken, ServiceError, run_id_conflict
+from zenswarm.messages import wire_encoding
 
 T = TypeVar("T")
 OPEN_TIMEOUT_S = 10.0
@@ -120,6 +121,18 @@ def _accepts_connections(endpoint: str) -> bool:
             return True
     except (OSError, ValueError):
         return False
+
+
+_ENCODINGS: dict[str, zenoh.Encoding] = {}
+
+
+def _encoding(payload: bytes) -> zenoh.Encoding:
+    """The zenoh `Encoding` of a message payload (one object per distinct encoding)."""
+    name = wire_encoding(payload)
+    enc = _ENCODINGS.get(name)
+    if enc is None:
+        enc = _ENCODINGS[name] = zenoh.Encoding(name)
+    return enc
 
 
 class _Bridge(Generic[T]):
@@ -437,7 +450,9 @@ class Bus:
         return self._session is not None and bool(self._session.info.routers_zid())
 
     def publish(self, key: str, payload: bytes) -> None:
-        """Put `payload` on `key` through a declared publisher (reliable: congestion BLOCK; batched)."""
+        """Put `payload` on `key` through a declared publisher (reliable: congestion BLOCK; batched),
+        with the zenoh encoding that names its format and schema (`messages.wire_encoding`), so
+        any zenoh subscriber can tell what it receives."""
         pub = self._publishers.get(key)
         if pub is None:
             # not `express`: an express message bypasses batching and goes out as its own frame,
@@ -446,7 +461,7 @@ class Bus:
             # of once per burst; in lockstep fan-out that divides the tick rate by about 3
             pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
             self._publishers[key] = pub
-        pub.put(payload)
+        pub.put(payload, encoding=_encoding(payload))
 
     def subscribe(
         self, key_expr: str, *, remote_only: bool = False, wake_on: tuple[str, ...] = ()

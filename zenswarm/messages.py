@@ -492,3 +492,42 @@ class Inbox:
         if isinstance(raw, list) and len(raw) > 1 and isinstance(raw[1], int) and raw[1] != SCHEMA_VERSION:
             return "schema_version"
         return "malformed"
+
+
+WIRE_FORMAT: Final = "application/msgpack"
+"""The payload format of every message (zenoh's predefined encoding of that name)."""
+SCHEMA_PREFIX: Final = "zenswarm"
+
+
+def schema(tag: str) -> str:
+    """The schema name a sample of message `tag` carries: `zenswarm/{tag}/{SCHEMA_VERSION}`."""
+    return f"{SCHEMA_PREFIX}/{tag}/{SCHEMA_VERSION}"
+
+
+def wire_encoding(payload: bytes) -> str:
+    """The zenoh encoding of an encoded message, `application/msgpack;zenswarm/{tag}/{v}`, read
+    from the payload's head (a msgpack array whose first item is the tag); a payload that is not
+    one of ours gets the bare format. Costs a few byte comparisons, no decoding."""
+    n = len(payload)
+    if n < 2:
+        return WIRE_FORMAT
+    head = payload[0]
+    at = 1 if 0x90 <= head <= 0x9F else 3 if head == 0xDC else 5 if head == 0xDD else 0
+    if at == 0 or at >= n or not 0xA0 <= payload[at] <= 0xBF:
+        return WIRE_FORMAT
+    size = payload[at] & 0x1F
+    tag = payload[at + 1 : at + 1 + size]
+    if len(tag) != size or tag.decode("ascii", "replace") not in TAGS:
+        return WIRE_FORMAT
+    return f"{WIRE_FORMAT};{schema(tag.decode('ascii'))}"
+
+
+TAGS: Final = frozenset(
+    str(t.__struct_config__.tag) for t in (*Control.__args__, UavState, Tick, Metrics, UavStats)
+)
+"""The wire names of every message type."""
+
+
+def to_json_dict(msg: Message) -> dict[str, object]:
+    """A message as a JSON-ready mapping: its `type` (the tag) then its fields by name."""
+    return {"type": msg.__struct_config__.tag, **msgspec.structs.asdict(msg)}
