@@ -135,6 +135,8 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.launch.supervisor",
             "zenswarm.launch.secrets",
             "zenswarm.launch.certs",
+            "zenswarm.commands.observe",
+            "zenswarm.commands.echo",
         ],
     ),
 ]

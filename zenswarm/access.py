@@ -1,6 +1,6 @@
 """Who may do what on a run's router: principals, per-run credentials and the router's ACL (pure).
 
-A run has one Zenoh user per UAV (its id) plus `clock`, `recorder` and `launcher`. Each gets a
+A run has one Zenoh user per UAV (its id) plus `clock`, `recorder`, `launcher` and `observer`. Each gets a
 random password (`new_credentials`); the router checks them (usrpwd) and enforces `router_acl`:
 default deny; every principal may subscribe and query under the run root; each may put only on
 the keys it owns (`owned_keys`) and declare only its own liveliness token. Zenoh's ACL has no
@@ -26,8 +26,9 @@ import msgspec
 from zenswarm import keys
 from zenswarm.files import read_input
 
-SERVICES: Final = ("clock", "recorder", "launcher")
-"""The principals that are not UAVs (each its own Zenoh user)."""
+SERVICES: Final = ("clock", "recorder", "launcher", "observer")
+"""The principals that are not UAVs (each its own Zenoh user). `observer` (the live view, `echo`)
+only reads: it owns no key and no token."""
 PASSWORD_BYTES: Final = 32
 """Entropy of a generated password (bytes; URL-safe base64, so no ':' for the dictionary)."""
 READ: Final = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
@@ -107,6 +108,7 @@ def owned_keys(run_id: str, uavs: Sequence[tuple[str, str]]) -> dict[str, tuple[
         [keys.alive(run_id, "recorder", "recorder")],
     )
     owned["launcher"] = ([keys.control(run_id, "launcher", "launcher")], [])
+    owned["observer"] = ([], [])
     return owned
 
 
@@ -131,6 +133,8 @@ def router_acl(run_id: str, uavs: Sequence[tuple[str, str]]) -> dict[str, Any]:
     subjects: list[dict[str, Any]] = [{"id": "everyone", "usernames": everyone}]
     policies: list[dict[str, Any]] = [{"rules": ["read", "deliver"], "subjects": ["everyone"]}]
     for n, (user, (puts, tokens)) in enumerate(owned.items()):
+        if not puts and not tokens:  # (a reader: the `everyone` policy is all it has)
+            continue
         subject, mine = f"p{n}", []
         for kind, key_exprs in (("put", puts), ("liveliness_token", tokens)):
             if key_exprs:
