@@ -69,6 +69,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.analysis.plots",
             "zenswarm.analysis.outputs",
             "zenswarm.analysis.battery_run",
+            "zenswarm.analysis.live",
         ],
     ),
     (
@@ -87,6 +88,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.analysis.recorder",
             "zenswarm.analysis.__main__",
             "zenswarm.router",
+            "zenswarm.analysis.viewer",
         ],
     ),
     (
@@ -137,6 +139,8 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.launch.certs",
             "zenswarm.commands.observe",
             "zenswarm.commands.echo",
+            "zenswarm.commands.view",
+            "zenswarm.commands.live",
         ],
     ),
 ]
@@ -145,6 +149,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
 RESTRICTED = {
     "zenoh": {"zenswarm.bus"},
     "matplotlib": {"zenswarm.analysis.plots", "zenswarm.optimize.convergence", "zenswarm.sweep.figures"},
+    "rerun": {"zenswarm.analysis.viewer"},
 }
 PURE = ["zenswarm.model", "zenswarm.params", "zenswarm.scenario", "zenswarm.engine", "zenswarm.trajectory"]
 HEAVY = ["zenoh", "asyncio", "matplotlib", "cma", "tqdm"]

@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "credentials": "zenswarm.commands.credentials",
     "certs": "zenswarm.commands.certs",
     "echo": "zenswarm.commands.echo",
+    "view": "zenswarm.commands.view",
 }
 
 

@@ -108,6 +108,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from zenswarm.commands.common import add_comm_arguments
 
     add_comm_arguments(parser)
+    from zenswarm.commands.live import add_port_arguments
+
+    parser.add_argument(
+        "--view",
+        action="store_true",
+        help="serve a live view of the run for a browser on this host (zenswarm view; needs zenswarm[view])",
+    )
+    add_port_arguments(parser)
 
 
 def free_loopback_endpoint(tls: bool = False) -> str:
@@ -248,6 +256,12 @@ def run(args: argparse.Namespace) -> int:
     problem = _auth_problem(args)
     if problem is not None:
         return bad_input(problem)
+    if args.view:
+        from zenswarm.commands.live import view_problem
+
+        problem = view_problem(args)
+        if problem is not None:
+            return bad_input(problem)
     if args.cpu_binding == "round-robin" and not usable_cpus():
         print("zenswarm: --cpu-binding round-robin needs Linux (sched_setaffinity)", file=sys.stderr)
         return 2
@@ -312,7 +326,7 @@ async def _refuse_live_run(endpoint: str, run_id: str, auth: Auth | None) -> Ser
 async def _launch(
     args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path, security: Security
 ) -> int:
-    n_processes = len(scenario.uavs) + 2 + int(not args.connect)  # UAVs, clock, recorder (, router)
+    n_processes = len(scenario.uavs) + 2 + int(not args.connect) + int(args.view)  # (+ view)
     sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes))
     interrupted: list[signal.Signals] = []
     loop = asyncio.get_running_loop()
@@ -444,6 +458,10 @@ async def _supervise(
     )
     rec_args += security.child_args("recorder")
     sup.start("recorder", "recorder", "zenswarm.analysis", ["record", *rec_args])
+    if args.view:
+        from zenswarm.commands.live import start_view
+
+        start_view(sup, args, endpoint, run_id, security.child_args("observer") or ["--insecure"])
     rate = [] if args.rate is None else ["--rate", str(args.rate)]
     clock_args = [*joined, "--mode", args.mode, *rate, "--wait-for", "recorder/recorder"]
     clock_args += security.child_args("clock")

@@ -26,8 +26,8 @@ from typing import IO, Literal
 from zenswarm.files import atomic_write
 from zenswarm.lifecycle import PARENT_ENV
 
-Role = Literal["router", "recorder", "clock", "uav"]
-STOP_ORDER: tuple[Role, ...] = ("uav", "clock", "recorder", "router")
+Role = Literal["router", "recorder", "clock", "uav", "view"]
+STOP_ORDER: tuple[Role, ...] = ("view", "uav", "clock", "recorder", "router")
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
 
