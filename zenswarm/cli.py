@@ -29,6 +29,8 @@ COMMANDS: dict[str, str] = {
     "credentials": "zenswarm.commands.credentials",
     "certs": "zenswarm.commands.certs",
     "params": "zenswarm.commands.params",
+    "echo": "zenswarm.commands.echo",
+    "view": "zenswarm.commands.view",
 }
 
 HELPS: dict[str, str] = {
@@ -48,6 +50,8 @@ HELPS: dict[str, str] = {
     "credentials": "write a run's router config and per-service credentials (for docker or several hosts)",
     "certs": "make a throw-away CA, the router's and every principal's TLS certificates",
     "params": "list every parameter key with its unit, default, bounds and meaning",
+    "echo": "print a run's live messages as JSON lines (like ros2 topic echo)",
+    "view": "serve a live 3D view of a run in the browser (rerun's web viewer)",
 }
 """Each command's one-line help for `zenswarm --help` (its module's `HELP`), without importing it;
 a command missing here is imported to read it."""
