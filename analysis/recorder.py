@@ -36,7 +36,7 @@ import sys
 import time
 import zlib
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, Final, NamedTuple
@@ -275,27 +275,37 @@ def _resync(data: bytes, pos: int, sync: bytes) -> Loss:
     return Loss(pos, nxt - pos, records)
 
 
-def read_log(path: Path) -> LogContents:
-    """Every intact record of a `states.log`; unreadable spans are skipped and listed
-    (`LogContents.losses`), never raised. ValueError if the file is not a recording."""
-    data = Path(path).read_bytes()
+def iter_records(path: Path, data: bytes | None = None) -> Iterator[tuple[int, _Record | Loss]]:
+    """(offset, record) of every record of a `states.log` in file order, a `Loss` for each
+    unreadable span (see `read_log`). ValueError if the file is not a recording."""
+    data = Path(path).read_bytes() if data is None else data
     if data.startswith(MAGIC):
         sync, pos = SYNC, len(MAGIC)
     elif data.startswith(MAGIC_V1):
         sync, pos = b"", len(MAGIC_V1)
     else:
         raise ValueError(f"{path}: not a zenswarm recording (bad magic)")
-    log = LogContents(None, [], size=len(data))
-    wall = math.nan
     while pos < len(data):
         got = _record_at(data, pos, sync)
         if got is None:
             loss = _resync(data, pos, sync)
-            log.losses.append(loss)
+            yield pos, loss
             pos += loss.size
             continue
-        rec, pos = got
-        if isinstance(rec, LogHeader):
+        yield pos, got[0]
+        pos = got[1]
+
+
+def read_log(path: Path) -> LogContents:
+    """Every intact record of a `states.log`; unreadable spans are skipped and listed
+    (`LogContents.losses`), never raised. ValueError if the file is not a recording."""
+    data = Path(path).read_bytes()
+    log = LogContents(None, [], size=len(data))
+    wall = math.nan
+    for _offset, rec in iter_records(path, data):
+        if isinstance(rec, Loss):
+            log.losses.append(rec)
+        elif isinstance(rec, LogHeader):
             if log.header is None:
                 log.header = rec
         elif isinstance(rec, Received):

@@ -69,6 +69,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.analysis.plots",
             "zenswarm.analysis.outputs",
             "zenswarm.analysis.battery_run",
+            "zenswarm.analysis.timeseries",
         ],
     ),
     (
@@ -112,6 +113,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.sweep.figures",
         ],
     ),
+    ("export", 3, ["zenswarm.export", "zenswarm.export.tables", "zenswarm.export.foxglove"]),
     (
         "cli",
         4,
@@ -135,6 +137,8 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.launch.supervisor",
             "zenswarm.launch.secrets",
             "zenswarm.launch.certs",
+            "zenswarm.commands.export",
+            "zenswarm.commands.dump",
         ],
     ),
 ]

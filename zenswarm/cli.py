@@ -24,6 +24,8 @@ COMMANDS: dict[str, str] = {
     "sweep": "zenswarm.commands.sweep",
     "credentials": "zenswarm.commands.credentials",
     "certs": "zenswarm.commands.certs",
+    "export": "zenswarm.commands.export",
+    "dump": "zenswarm.commands.dump",
 }
 
 
