@@ -9,7 +9,13 @@ Layout of `out_dir` (created if missing)::
                       scenario, engine (0-d str); params_json, arrival_time_json (0-d str, JSON)
     trajectories.png  3D trajectories (only with plots=True)
     distances.png     pairwise distances (only with plots=True)
+    timeseries.png    per-UAV speed, turn rate, pitch, nearest distances, avoidance (plots=True)
     realtime.png      a realtime run: stale decisions and achieved rate (plots=True, realtime runs)
+    animation.gif     the top view animated (only when asked: `FigureOptions.animate_every`),
+                      and animation.mp4 where ffmpeg is on PATH
+
+The figures are PNG unless `FigureOptions.fmt` says pdf or svg (the suffix follows), at the
+screen size or a paper width (`FigureOptions.size`: column, page).
 
 matplotlib is imported only inside the functions that draw, so `plots=False` never imports it.
 Every file is written atomically (`zenswarm.files.atomic_write`).
@@ -19,6 +25,8 @@ from __future__ import annotations
 
 import io
 import json
+import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +41,8 @@ from zenswarm.trajectory import Trajectory
 
 METRICS_FILE = "metrics.json"
 TRAJECTORY_FILE = "trajectory.npz"
-FIGURE_FILES = ("trajectories.png", "distances.png")
+FIGURE_FILES = ("trajectories.png", "distances.png", "timeseries.png")
+ANIMATION_FILE = "animation.gif"
 REALTIME_FIGURE = "realtime.png"
 NPZ_FORMAT = 1
 """Version of the trajectory.npz layout (stored as `format`)."""
@@ -85,15 +94,54 @@ def read_trajectory(npz_path: Path) -> Trajectory:
         )
 
 
-def write_figures(traj: Trajectory, out_dir: Path) -> list[Path]:
-    """Render trajectories.png and distances.png into `out_dir` (imports matplotlib)."""
+@dataclass(frozen=True, slots=True)
+class FigureOptions:
+    """How a run's figures are written: `fmt` png | pdf | svg, `size` default | column | page
+    (`analysis.plots.WIDTHS`), and an animation of every `animate_every`-th sample at `fps`
+    frames per second (None: none)."""
+
+    fmt: str = "png"
+    size: str = "default"
+    animate_every: int | None = None
+    fps: int = 10
+
+
+def write_figures(traj: Trajectory, out_dir: Path, options: FigureOptions | None = None) -> list[Path]:
+    """Render the run's figures (`FIGURE_FILES`, in `options.fmt`) and the animation if asked into
+    `out_dir` (imports matplotlib)."""
     from zenswarm.analysis.plots import plot_all
 
+    opt = options or FigureOptions()
     written = []
-    for name, png in plot_all(traj).items():
+    for name, data in plot_all(traj, fmt=opt.fmt, size=opt.size).items():  # type: ignore[arg-type]
         path = out_dir / name
-        atomic_write(path, png)
+        atomic_write(path, data)
         written.append(path)
+    if opt.animate_every is not None:
+        written += write_animation(traj, out_dir, opt)
+    return written
+
+
+def write_animation(traj: Trajectory, out_dir: Path, options: FigureOptions) -> list[Path]:
+    """animation.gif, and animation.mp4 where ffmpeg is on PATH: one frame per sampled step
+    (`analysis.plots.animation_frames`). Each is written to a temporary name and renamed."""
+    from zenswarm.analysis.plots import animate, close, save_animation
+
+    assert options.animate_every is not None
+    anim = animate(traj, options.animate_every, size=options.size)  # type: ignore[arg-type]
+    written = []
+    try:
+        for name in [ANIMATION_FILE, *(["animation.mp4"] if shutil.which("ffmpeg") else [])]:
+            path = out_dir / name
+            part = path.with_name(f".{name}.part{path.suffix}")
+            try:
+                save_animation(anim, part, options.fps)
+                part.replace(path)
+            finally:
+                part.unlink(missing_ok=True)
+            written.append(path)
+    finally:
+        close(anim._fig)
     return written
 
 
@@ -108,6 +156,7 @@ def write_outputs(
     plots: bool = True,
     run_info: dict[str, Any] | None = None,
     realtime: tuple[dict[str, Any], RealtimeSeries] | None = None,
+    figures: FigureOptions | None = None,
 ) -> dict[str, Any]:
     """Write metrics.json, trajectory.npz and (if `plots`) the figures; returns the metrics dict.
 
@@ -122,19 +171,22 @@ def write_outputs(
     atomic_write(out_dir / TRAJECTORY_FILE, trajectory_npz(traj))
     atomic_write(out_dir / METRICS_FILE, metrics_json(metrics))
     if plots:
-        write_figures(traj, out_dir)
+        write_figures(traj, out_dir, figures)
         if realtime is not None:
-            from zenswarm.analysis.plots import close, figure_png, plot_realtime
+            from zenswarm.analysis.plots import close, figure_bytes, plot_realtime
 
+            fmt = (figures or FigureOptions()).fmt
             fig = plot_realtime(realtime[1], traj.scenario)
             try:
-                atomic_write(out_dir / REALTIME_FIGURE, figure_png(fig))
+                atomic_write(out_dir / REALTIME_FIGURE.replace(".png", f".{fmt}"), figure_bytes(fig, fmt))  # type: ignore[arg-type]
             finally:
                 close(fig)
     return metrics
 
 
-def render_report(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
+def render_report(
+    out_dir: Path, *, plots: bool = True, figures: FigureOptions | None = None
+) -> dict[str, Any]:
     """Recompute metrics.json and (if `plots`) redraw the figures from `out_dir`/trajectory.npz.
 
     Raises FileNotFoundError if the folder holds no trajectory.npz."""
@@ -150,7 +202,7 @@ def render_report(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
         metrics.update({k: previous[k] for k in RUN_INFO_KEYS if k in previous})
     atomic_write(out_dir / METRICS_FILE, metrics_json(metrics))
     if plots:
-        write_figures(traj, out_dir)
+        write_figures(traj, out_dir, figures)
     return metrics
 
 

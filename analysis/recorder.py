@@ -39,7 +39,7 @@ from collections import defaultdict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Final, NamedTuple
+from typing import TYPE_CHECKING, Any, BinaryIO, Final, NamedTuple
 
 import msgspec
 import numpy as np
@@ -67,6 +67,9 @@ from zenswarm.model import natural_key
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from zenswarm.analysis.outputs import FigureOptions
 
 MAGIC: Final = b"ZSWLOG2\n"
 MAGIC_V1: Final = b"ZSWLOG1\n"
@@ -424,7 +427,7 @@ def recording_warning(metrics: dict[str, object]) -> str | None:
     return "warning: recording " + "; ".join(parts) + " (metrics.json 'recording')"
 
 
-def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
+def finalize(out_dir: Path, *, plots: bool = True, figures: FigureOptions | None = None) -> dict[str, Any]:
     """Write metrics.json, trajectory.npz (and figures) from `out_dir/states.log`; metrics get a
     `recording` section (`recording_section`), a realtime run's a `realtime` section and its
     figures `realtime.png` (`analysis.realtime`)."""
@@ -440,10 +443,10 @@ def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     if log.rejected is not None:
         info["rejected"] = dict(sorted(log.rejected.items()))
     info["recording"] = recording_section(log, traj)
-    return write_outputs(traj, Path(out_dir), plots=plots, run_info=info, realtime=realtime)
+    return write_outputs(traj, Path(out_dir), plots=plots, run_info=info, realtime=realtime, figures=figures)
 
 
-def report_dir(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
+def report_dir(out_dir: Path, *, plots: bool = True, figures: FigureOptions | None = None) -> dict[str, Any]:
     """Rebuild `out_dir`'s metrics.json, trajectory.npz and figures from its recording.
 
     A folder written by `zenswarm launch` holds `states.log` (every message as recorded); the
@@ -454,10 +457,10 @@ def report_dir(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     """
     log = Path(out_dir) / LOG_FILE
     if log.is_file():
-        return finalize(out_dir, plots=plots)
+        return finalize(out_dir, plots=plots, figures=figures)
     from zenswarm.analysis.outputs import render_report
 
-    return render_report(out_dir, plots=plots)
+    return render_report(out_dir, plots=plots, figures=figures)
 
 
 def resumable(path: Path, header: LogHeader) -> LogContents | None:
@@ -777,13 +780,13 @@ async def run_recorder(cfg: RecorderConfig, *, watch_parent: bool = False) -> in
     return await run_service("recorder", lambda: record_run(cfg), watch_parent=watch_parent)
 
 
-def print_report(out_dir: Path, *, plots: bool, prog: str) -> int:
+def print_report(out_dir: Path, *, plots: bool, prog: str, figures: FigureOptions | None = None) -> int:
     """Rebuild `out_dir` from its recording (`report_dir`) and print the summary; the exit code
     (2 with a one-line error starting with `prog` if the folder has nothing to rebuild from)."""
     from zenswarm.analysis.outputs import summary_line
 
     try:
-        metrics = report_dir(out_dir, plots=plots)
+        metrics = report_dir(out_dir, plots=plots, figures=figures)
     except (FileNotFoundError, ValueError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
