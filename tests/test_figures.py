@@ -1,0 +1,176 @@
+"""The run figures as a reader of a paper sees them: sizes and formats, the top view's aspect,
+ids on the tracks, distinct pair colours, intra-swarm dips and recording gaps marked, the
+time-series figure, and an animation with one frame per sampled step."""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.colors import to_rgb
+from PIL import Image
+
+from tests.helpers import PAPER, with_t_max
+from zenswarm.analysis import plots
+from zenswarm.analysis.outputs import write_outputs
+from zenswarm.cli import main
+from zenswarm.engine import simulate
+from zenswarm.scenario import load_scenario
+from zenswarm.trajectory import Trajectory
+
+
+@pytest.fixture(scope="module")
+def paper_4(tmp_path_factory: pytest.TempPathFactory) -> Trajectory:
+    return simulate(load_scenario(with_t_max(PAPER[3], 60.0, tmp_path_factory.mktemp("sc"))))
+
+
+@pytest.fixture(scope="module")
+def short_4(tmp_path_factory: pytest.TempPathFactory) -> Trajectory:
+    return simulate(load_scenario(with_t_max(PAPER[3], 20.0, tmp_path_factory.mktemp("sc"))))
+
+
+@pytest.fixture(scope="module")
+def paper_1(tmp_path_factory: pytest.TempPathFactory) -> Trajectory:
+    return simulate(load_scenario(with_t_max(PAPER[0], 60.0, tmp_path_factory.mktemp("sc"))))
+
+
+def png_size(data: bytes) -> tuple[int, int]:
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    width, height = struct.unpack(">II", data[16:24])
+    return width, height
+
+
+@pytest.mark.slow
+def test_an_animation_has_one_frame_per_sampled_step(tmp_path: Path, short_4: Trajectory) -> None:
+    run = tmp_path / "run"
+    write_outputs(short_4, run, plots=False)
+    assert main(["report", str(run), "--no-plots"]) == 0  # no figures, no animation
+    assert not (run / "animation.gif").exists()
+    assert main(["report", str(run), "--animate", "--animate-every", "10"]) == 0
+    with Image.open(run / "animation.gif") as gif:
+        frames = gif.n_frames
+    samples = len(short_4.t)  # 201: frames at 0, 10, …, 200
+    assert frames == len(range(0, samples, 10)) == len(plots.animation_frames(short_4, 10)) == 21
+    assert plots.animation_frames(short_4, 7)[-1] == samples - 1  # the last sample always shown
+
+
+@pytest.mark.parametrize(("flag", "value"), [("--animate-every", "0"), ("--fps", "0")])
+def test_a_bad_animation_flag_is_one_line(tmp_path: Path, capsys, flag: str, value: str) -> None:
+    assert main(["report", str(tmp_path), "--animate", flag, value]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and flag in err
+
+
+@pytest.mark.slow
+def test_formats_and_paper_sizes(tmp_path: Path, short_4: Trajectory) -> None:
+    run = tmp_path / "run"
+    write_outputs(short_4, run, plots=False)
+    assert main(["report", str(run), "--format", "pdf", "--figsize", "page"]) == 0
+    assert main(["report", str(run), "--format", "svg"]) == 0
+    for name in ("trajectories", "distances", "timeseries"):
+        assert (run / f"{name}.pdf").read_bytes().startswith(b"%PDF")
+        assert b"<svg" in (run / f"{name}.svg").read_bytes()[:500]
+    for size, width in (("column", 3.5), ("page", 7.16)):
+        out = plots.plot_all(short_4, size=size)
+        for data in out.values():
+            assert png_size(data)[0] == round(width * plots.PAPER_DPI)
+    fig = plots.plot_timeseries(short_4, size="column")
+    try:
+        assert all(t.get_fontsize() <= 8.0 for ax in fig.axes for t in ax.get_yticklabels())
+    finally:
+        plots.close(fig)
+
+
+def test_the_top_view_is_at_equal_aspect_or_says_how_much_it_is_stretched(
+    paper_1: Trajectory, paper_4: Trajectory
+) -> None:
+    fig = plots.plot_trajectories(paper_4)  # a crossing swarm: the tracks span both axes
+    try:
+        top = fig.axes[1]
+        assert top.get_aspect() == 1.0 and "equal aspect" in top.get_title()
+        texts = {t.get_text() for t in top.texts}
+        assert set(paper_4.ids) <= texts  # every track carries its UAV id
+    finally:
+        plots.close(fig)
+    fig = plots.plot_trajectories(paper_1)  # head-on along x: a few tens of metres in y
+    try:
+        top = fig.axes[1]
+        assert top.get_aspect() == "auto" and "stretched ×" in top.get_title()
+        x0, x1 = top.get_xlim()
+        y0, y1 = top.get_ylim()
+        box = top.get_window_extent()
+        stretch = (box.height / (y1 - y0)) / (box.width / (x1 - x0))
+        assert stretch > plots.TOP_VIEW_MAX_STRETCH and f"×{stretch:.0f}" in top.get_title()
+    finally:
+        plots.close(fig)
+
+
+@pytest.mark.parametrize("n", [3, 8, 9, 15, 18, 28])
+def test_pair_colours_are_distinct_and_never_grey_or_black(n: int) -> None:
+    colours = [to_rgb(c) for c in plots.pair_colours(n)]
+    assert len(set(colours)) == n
+    for r, g, b in colours:
+        assert max(r, g, b) - min(r, g, b) > 0.1  # not a grey (intra-swarm) nor black (closest)
+
+
+def with_intra_dip_and_gap(traj: Trajectory) -> Trajectory:
+    """`traj` with uav1 pushed within 5 m of uav2 over 30-35 s and no state at all in 45-47 s."""
+    pos = traj.position.copy()
+    t = traj.t
+    dip = (t >= 30) & (t <= 35)
+    pos[dip, 0] = pos[dip, 1] + np.array([0.0, 5.0, 0.0])
+    pos[(t >= 45) & (t <= 47)] = np.nan
+    vel = traj.velocity.copy()
+    vel[(t >= 45) & (t <= 47)] = np.nan
+    return dataclasses.replace(traj, position=pos, velocity=vel)
+
+
+def colours_of(fig, colour: str) -> int:
+    rgb = to_rgb(colour)
+    return sum(1 for ax in fig.axes for line in ax.get_lines() if to_rgb(line.get_color()) == rgb)
+
+
+def test_intra_swarm_dips_and_gaps_are_marked(paper_4: Trajectory) -> None:
+    marked = with_intra_dip_and_gap(paper_4)
+    assert plots.gaps(marked) == [(45.0, 47.0)]
+    assert plots.gaps(paper_4) == []
+    for make in (plots.plot_distances, plots.plot_timeseries):
+        clean, fig = make(paper_4), make(marked)
+        try:
+            assert colours_of(clean, plots.INTRA_DIP_COLOUR) == 0
+            assert colours_of(fig, plots.INTRA_DIP_COLOUR) > 0
+            spans = [
+                p
+                for ax in fig.axes
+                for p in ax.patches
+                if to_rgb(p.get_facecolor()[:3]) == to_rgb(plots.GAP_COLOUR)
+            ]
+            assert spans and all(abs(p.get_x() - 44.95) < 1e-9 for p in spans)
+            labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+            assert "no state recorded (gap)" in labels
+        finally:
+            plots.close(clean)
+            plots.close(fig)
+
+
+def test_the_time_series_figure_has_a_panel_per_series(paper_4: Trajectory) -> None:
+    fig = plots.plot_timeseries(paper_4)
+    try:
+        labels = [ax.get_ylabel() for ax in fig.axes]
+        assert labels == [
+            "speed (m/s)",
+            "turn rate (°/s)",
+            "pitch (°)",
+            "nearest other-\nswarm UAV (m)",
+            "nearest same-\nswarm UAV (m)",
+            "avoidance\nactive",
+        ]
+        ticks = [t.get_text() for t in fig.axes[-1].get_yticklabels()]
+        assert sorted(ticks) == sorted(paper_4.ids)
+        assert fig.axes[-1].collections  # paper-4's encounter makes the rule act
+        assert len(fig.axes[0].get_lines()) == len(paper_4.ids)
+    finally:
+        plots.close(fig)
