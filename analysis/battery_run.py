@@ -8,7 +8,10 @@ The per-scene numbers (`scene_metrics`):
   (arrived, removed UAVs excluded), as in metrics.json (`analysis.separation`);
 * `violating_pairs`: number of distinct inter-swarm UAV pairs that came closer than d0 (metrics.json's
   `violations` counts pair-steps instead);
-* `max_path_overhead`: max over UAVs of docs/spec/model.md A4, `(L_i + |p_i(T_i) − g_i|)/|p_i(0) − g_i| − 1`.
+* `max_path_overhead`: max over UAVs of docs/spec/model.md A4, `(L_i + |p_i(T_i) − g_i|)/|p_i(0) − g_i| − 1`;
+* `min_intra_swarm_distance_m`: min over same-swarm pairs at t ≥ 20 s (acceptance A2), as in metrics.json.
+
+`zenswarm battery-run --figure FILE` draws the rows (`analysis.plots.plot_battery`).
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ def scene_metrics(traj: Trajectory, d0: float, separation: Separation | None = N
         "all_arrived": arrived,
         "max_path_overhead": round(max(overheads), 5),
         "t_end_s": round(float(traj.t[-1]), 2),
+        "min_intra_swarm_distance_m": round(sep.intra.distance, 4) if sep.intra.pair else None,
     }
 
 

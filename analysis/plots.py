@@ -715,6 +715,97 @@ def save_animation(anim: Any, path: Path, fps: int) -> None:
     anim.save(str(path), writer=writer, dpi=100)
 
 
+# ---------------------------------------------------------------------------------------------------
+# (e) a battery
+
+
+INTER_KEY = "min_inter_swarm_distance_m"
+INTRA_KEY = "min_intra_swarm_distance_m"
+
+
+def plot_battery(rows: list[dict[str, Any]], title: str, *, size: Size = "default") -> Figure:
+    """A battery's scenes (`analysis.battery_run` rows) in two panels: the minimum inter-swarm
+    distance (left) and the minimum intra-swarm distance at t ≥ 20 s (right, acceptance A2) of each
+    scene, grouped by its number of swarms: every scene a dot (failed scenes red ×, jittered
+    sideways), the median a bar; d0 dashed, the count below d0 per group written under it."""
+    with style(size) as k:
+        ok = [r for r in rows if "error" not in r]
+        groups = sorted({int(r["swarms"]) for r in ok})
+        d0s = sorted({float(r["d0"]) for r in ok})
+        fig, axes = plt.subplots(
+            1,
+            2,
+            figsize=figsize((11, 4.8), size, 0.75 if size == "column" else 0.45),
+            layout="constrained",
+            sharey=True,
+        )
+        rng = np.random.default_rng(0)
+        for ax, key, name in (
+            (axes[0], INTER_KEY, "min inter-swarm distance (m)"),
+            (axes[1], INTRA_KEY, f"min intra-swarm distance, t ≥ {INTRA_SETTLE_S:g} s (m)"),
+        ):
+            below_counts = []
+            for g_i, g in enumerate(groups):
+                vals = [
+                    (r[key], bool(r["passed"]))
+                    for r in ok
+                    if int(r["swarms"]) == g and r.get(key) is not None
+                ]
+                if not vals:
+                    below_counts.append("")
+                    continue
+                d = np.array([v for v, _ in vals], dtype=np.float64)
+                passed = np.array([p for _, p in vals], dtype=np.bool_)
+                x = g_i + rng.uniform(-0.18, 0.18, len(d))
+                ax.plot(x[passed], d[passed], "o", ms=4 * k, color="#1f77b4", alpha=0.7, mec="none")
+                ax.plot(x[~passed], d[~passed], "x", ms=5 * k, color="#d62728", mew=1.2 * k)
+                med = float(np.median(d))
+                ax.plot([g_i - 0.3, g_i + 0.3], [med, med], color="k", lw=2 * k)
+                below = int((d < min(d0s)).sum())
+                below_counts.append(f"{below}/{len(d)} < d0")
+            for d0 in d0s:
+                ax.axhline(d0, color="r", ls="--", lw=1.2 * k)
+            ax.set_xticks(
+                range(len(groups)), [f"{g} swarms\n{c}" for g, c in zip(groups, below_counts, strict=True)]
+            )
+            ax.set_ylabel(name)
+            ax.grid(True, axis="y", lw=0.4, alpha=0.5)
+        values = [float(r[key]) for r in ok for key in (INTER_KEY, INTRA_KEY) if r.get(key) is not None]
+        if values:
+            lo, hi = min([*values, *d0s]), max([*values, *d0s])
+            axes[0].set_ylim(lo - 0.08 * (hi - lo) - 0.5, hi + 0.08 * (hi - lo) + 0.5)
+        handles = [
+            Line2D(
+                [],
+                [],
+                ls="",
+                marker="o",
+                color="#1f77b4",
+                label="scene passed (inter-swarm ≥ d0, all arrived)",
+            ),
+            Line2D([], [], ls="", marker="x", color="#d62728", label="scene failed"),
+            Line2D([], [], color="k", lw=2 * k, label="median"),
+            Line2D(
+                [],
+                [],
+                color="r",
+                ls="--",
+                lw=1.2 * k,
+                label="d0 = " + ", ".join(f"{d:g}" for d in d0s) + " m",
+            ),
+        ]
+        fig.legend(
+            handles=handles,
+            loc="outside lower center",
+            ncol=4 if size != "column" else 2,
+            fontsize="small",
+            frameon=False,
+        )
+        passed_n = sum(1 for r in rows if r.get("passed"))
+        fig.suptitle(f"{title}: {len(rows)} scenes, {passed_n} passed", fontsize="large")
+        return fig
+
+
 def plot_all(traj: Trajectory, *, fmt: Format = "png", size: Size = "default") -> dict[str, bytes]:
     """The run's figures as bytes of `fmt`: {'trajectories.png': …, 'distances.png': …,
     'timeseries.png': …} (the suffix is `fmt`), each at `size`."""
@@ -739,6 +830,7 @@ __all__ = [
     "figure_bytes",
     "figure_png",
     "plot_all",
+    "plot_battery",
     "plot_distances",
     "plot_realtime",
     "plot_timeseries",

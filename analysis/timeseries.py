@@ -18,13 +18,15 @@ its swarm has left):
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from zenswarm.analysis.metrics import pitch_angle, speed, turn_angle
-from zenswarm.model import F64, Fleet, decide, dense_pairs
+from zenswarm.engine import candidate_pairs
+from zenswarm.model import F64, I64, Decision, Fleet, decide
 from zenswarm.trajectory import Trajectory
 
 Bool = np.ndarray[Any, np.dtype[np.bool_]]
@@ -61,27 +63,34 @@ def nearest(position: F64, swarm: list[str]) -> tuple[F64, F64]:
     return inter, intra
 
 
-def avoidance_active(traj: Trajectory) -> Bool:
-    """(T, N): the rule saw a threat in the decision that led to each sample (see the module)."""
+def replay(traj: Trajectory) -> Iterator[tuple[int, I64, Decision]]:
+    """(k, UAVs present at sample k, the decision `zenswarm.model.decide` makes from sample k) for
+    every sample but the last, with the CPA latches carried from step to step as the engine does.
+    Under perfect links the decisions' velocities are the run's velocities of sample k + 1."""
     pos, vel = traj.position, traj.velocity
     n_t, n = pos.shape[:2]
     labels = sorted(set(traj.swarm))
     codes = np.array([labels.index(s) for s in traj.swarm], dtype=np.int64)
     fixed_wing = np.array([u == "fixed_wing" for u in traj.uav_type], dtype=np.bool_)
-    out = np.zeros((n_t, n), dtype=np.bool_)
-    latched_keys: set[int] = set()
+    latched_keys = np.empty(0, dtype=np.int64)
     for k in range(n_t - 1):
         g = np.flatnonzero(np.isfinite(pos[k, :, 0]) & np.isfinite(vel[k, :, 0]))
         if len(g) == 0:
-            latched_keys = set()
+            latched_keys = latched_keys[:0]
             continue
         fleet = Fleet(pos[k, g], vel[k, g], codes[g], traj.target[g], fixed_wing[g])
         focal = np.arange(len(g), dtype=np.int64)
-        pi, pj = dense_pairs(len(g), focal)
+        pi, pj = candidate_pairs(fleet.pos, traj.params)  # as the engine: dense, or a KD-tree above 64
         keys = g[pi] * n + g[pj]
-        latched = np.array([int(x) in latched_keys for x in keys], dtype=np.bool_)
-        d = decide(fleet, focal, pi, pj, latched, traj.params)
-        latched_keys = {int(x) for x in keys[d.latched]}
+        d = decide(fleet, focal, pi, pj, np.isin(keys, latched_keys), traj.params)
+        latched_keys = keys[d.latched]
+        yield k, g, d
+
+
+def avoidance_active(traj: Trajectory) -> Bool:
+    """(T, N): the rule saw a threat in the decision that led to each sample (see the module)."""
+    out = np.zeros(traj.position.shape[:2], dtype=np.bool_)
+    for k, g, d in replay(traj):
         out[k + 1, g] = d.threats > 0
     return out
 

@@ -26,7 +26,7 @@ from zenswarm.analysis.recorder import (
     read_log,
     trajectory_from_log,
 )
-from zenswarm.analysis.timeseries import series
+from zenswarm.analysis.timeseries import replay, series
 from zenswarm.cli import main
 from zenswarm.engine import simulate
 from zenswarm.export.foxglove import SCHEMAS
@@ -246,3 +246,15 @@ def test_avoidance_is_never_active_without_another_swarm_and_active_in_an_encoun
     # the rule looks only at other-swarm UAVs within D_safe2 (150 m) of the decision's state
     active = head_on.avoidance[1:]
     assert (head_on.min_inter[:-1][active] < 150.0).all()
+
+
+@pytest.mark.parametrize("scenario", [PAPER[0], PAPER[3]], ids=["paper-1", "paper-4"])
+def test_the_avoidance_replay_makes_the_runs_own_decisions(tmp_path: Path, scenario: Path) -> None:
+    """Under perfect links, replaying decide on the recorded states gives the recorded next
+    velocities bit for bit, so the avoidance flags are the run's own (latches included)."""
+    traj = simulate(load_scenario(with_t_max(scenario, 60.0, tmp_path)))
+    steps = 0
+    for k, g, d in replay(traj):
+        assert np.array_equal(d.vel, traj.velocity[k + 1, g]), f"sample {k + 1}"
+        steps += 1
+    assert steps == len(traj.t) - 1

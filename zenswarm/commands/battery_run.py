@@ -24,6 +24,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--params", type=Path, metavar="P", help="TOML file of docs/spec/model.md §7 parameter overrides"
     )
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the per-scene results as JSON")
+    parser.add_argument(
+        "--figure",
+        type=Path,
+        metavar="FILE",
+        help="also draw the min inter- and intra-swarm distance of every scene (.png, .pdf or .svg)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,6 +38,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.workers < 1:
         print(f"zenswarm: error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
+        return 2
+    if args.figure is not None and args.figure.suffix not in (".png", ".pdf", ".svg"):
+        print(
+            f"zenswarm: error: --figure {args.figure}: the name must end in .png, .pdf or .svg",
+            file=sys.stderr,
+        )
         return 2
     if not args.dir.is_dir():
         print(f"zenswarm: error: {args.dir}: not a folder", file=sys.stderr)
@@ -84,4 +96,18 @@ def run(args: argparse.Namespace) -> int:
             print(f"zenswarm: error: cannot write {args.json}: {exc.strerror}", file=sys.stderr)
             return 2
         print(f"wrote {args.json}")
+    if args.figure is not None:
+        from zenswarm.analysis.plots import close, figure_bytes, plot_battery
+        from zenswarm.files import atomic_write
+
+        fig = plot_battery(rows, args.dir.name)
+        try:
+            args.figure.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(args.figure, figure_bytes(fig, args.figure.suffix[1:]))
+        except OSError as exc:
+            print(f"zenswarm: error: cannot write {args.figure}: {exc.strerror}", file=sys.stderr)
+            return 2
+        finally:
+            close(fig)
+        print(f"wrote {args.figure}")
     return 1 if summary["errors"] else 0
