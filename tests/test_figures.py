@@ -174,3 +174,50 @@ def test_the_time_series_figure_has_a_panel_per_series(paper_4: Trajectory) -> N
         assert len(fig.axes[0].get_lines()) == len(paper_4.ids)
     finally:
         plots.close(fig)
+
+
+def battery_rows() -> list[dict[str, object]]:
+    rows: list[dict[str, object]] = []
+    for n, (swarms, inter, intra) in enumerate(
+        [(2, 19.0, 21.0), (2, 12.0, 20.0), (3, 18.0, 9.0), (3, 17.5, None)]
+    ):
+        passed = inter >= 15.0
+        rows.append(
+            {
+                "scene": f"s{n}",
+                "swarms": swarms,
+                "d0": 15.0,
+                "passed": passed,
+                "min_inter_swarm_distance_m": inter,
+                "min_intra_swarm_distance_m": intra,
+            }
+        )
+    rows.append({"scene": "crashed", "error": "RuntimeError: x", "passed": False})
+    return rows
+
+
+def test_the_battery_figure_shows_every_scene_by_swarm_count() -> None:
+    fig = plots.plot_battery(battery_rows(), "b")
+    try:
+        inter, intra = fig.axes
+        assert [t.get_text() for t in inter.get_xticklabels()] == ["2 swarms\n1/2 < d0", "3 swarms\n0/2 < d0"]
+        assert [t.get_text() for t in intra.get_xticklabels()] == ["2 swarms\n0/2 < d0", "3 swarms\n1/1 < d0"]
+        failed = [line for line in inter.get_lines() if line.get_marker() == "x"]
+        assert sum(len(line.get_ydata()) for line in failed) == 1 and failed[0].get_ydata()[0] == 12.0
+        assert "5 scenes, 3 passed" in fig._suptitle.get_text()  # type: ignore[union-attr]
+    finally:
+        plots.close(fig)
+
+
+def test_battery_rows_carry_the_runs_min_intra_swarm_distance(paper_4: Trajectory) -> None:
+    from zenswarm.analysis.battery_run import scene_metrics
+    from zenswarm.analysis.metrics import run_metrics
+
+    row = scene_metrics(paper_4, 15.0)
+    assert row["min_intra_swarm_distance_m"] == round(run_metrics(paper_4)["min_intra_swarm_distance_m"], 4)
+
+
+def test_battery_run_refuses_a_figure_of_an_unknown_format(tmp_path: Path, capsys) -> None:
+    assert main(["battery-run", str(tmp_path), "--figure", str(tmp_path / "f.jpg")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--figure" in err and ".png" in err
