@@ -180,6 +180,15 @@ def test_export_of_a_folder_that_is_no_run_is_one_line(tmp_path: Path, capsys) -
     assert main(["export", str(tmp_path), "--format", "csv"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and str(tmp_path) in err and "states.log" in err
+    (tmp_path / LOG_FILE).write_bytes(b"ZSWLOG2\n")  # a recording without its header
+    assert main(["export", str(tmp_path), "--format", "csv"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"zenswarm: error: {tmp_path / LOG_FILE}: no header record\n"
+    (tmp_path / "trajectory.npz").write_bytes(b"not an npz")
+    (tmp_path / LOG_FILE).unlink()
+    assert main(["export", str(tmp_path), "--format", "csv"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "trajectory.npz: unreadable" in err
 
 
 def test_dump_prints_every_record_as_json_lines(tmp_path: Path, capsys) -> None:

@@ -40,12 +40,14 @@ def run(args: argparse.Namespace) -> int:
 
     folder: Path = args.dir
     log, npz = folder / LOG_FILE, folder / TRAJECTORY_FILE
+    if not log.is_file() and not npz.is_file():
+        return bad_input(f"{folder}: neither {LOG_FILE} nor {TRAJECTORY_FILE} (not a zenswarm run folder?)")
     try:
         traj = trajectory_from_log(log) if log.is_file() else read_trajectory(npz)
-    except FileNotFoundError:
-        return bad_input(f"{folder}: neither {LOG_FILE} nor {TRAJECTORY_FILE} (not a zenswarm run folder?)")
-    except (ValueError, KeyError, OSError) as exc:
-        return bad_input(f"{log if log.is_file() else npz}: {exc}")
+    except ValueError as exc:
+        return bad_input(str(exc) if log.is_file() else f"{npz}: unreadable ({exc})")  # read_log names it
+    except (KeyError, OSError, EOFError) as exc:
+        return bad_input(f"{log if log.is_file() else npz}: unreadable ({exc})")
     out: Path = args.out or folder / f"states.{args.format}"
     data = {"mcap": mcap_bytes, "csv": csv_bytes, "parquet": parquet_bytes}[args.format](traj)
     try:
