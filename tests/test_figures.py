@@ -5,7 +5,9 @@ time-series figure, and an animation with one frame per sampled step."""
 from __future__ import annotations
 
 import dataclasses
+import shutil
 import struct
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -221,3 +223,58 @@ def test_battery_run_refuses_a_figure_of_an_unknown_format(tmp_path: Path, capsy
     assert main(["battery-run", str(tmp_path), "--figure", str(tmp_path / "f.jpg")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--figure" in err and ".png" in err
+
+
+def test_an_mp4_is_written_only_where_ffmpeg_is_on_path(
+    tmp_path: Path, short_4: Trajectory, monkeypatch
+) -> None:
+    from zenswarm.analysis import outputs
+
+    saved: list[str] = []
+
+    def fake_save(anim: object, path: Path, fps: int) -> None:
+        saved.append(path.suffix)
+        path.write_bytes(b"x")
+        anim._draw_was_started = True  # type: ignore[attr-defined]  # (matplotlib warns of an unsaved animation)
+
+    monkeypatch.setattr(plots, "save_animation", fake_save)
+    options = outputs.FigureOptions(animate_every=50)
+    monkeypatch.setattr(outputs.shutil, "which", lambda name: None)
+    assert [p.name for p in outputs.write_animation(short_4, tmp_path, options)] == ["animation.gif"]
+    monkeypatch.setattr(outputs.shutil, "which", lambda name: "/usr/bin/ffmpeg" if name == "ffmpeg" else None)
+    assert [p.name for p in outputs.write_animation(short_4, tmp_path, options)] == [
+        "animation.gif",
+        "animation.mp4",
+    ]
+    assert saved == [".gif", ".gif", ".mp4"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "animation.gif",
+        "animation.mp4",
+    ]  # no partial files
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("ffmpeg") is None, reason="ffmpeg is not on PATH")
+def test_a_real_mp4_has_one_frame_per_sampled_step(tmp_path: Path, short_4: Trajectory) -> None:
+    from zenswarm.analysis.outputs import FigureOptions, write_animation
+
+    write_animation(short_4, tmp_path, FigureOptions(animate_every=20))
+    probe = subprocess.run(
+        [
+            "ffprobe",
+            "-v",
+            "error",
+            "-count_frames",
+            "-select_streams",
+            "v:0",
+            "-show_entries",
+            "stream=nb_read_frames",
+            "-of",
+            "csv=p=0",
+            str(tmp_path / "animation.mp4"),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert int(probe.stdout.strip()) == len(plots.animation_frames(short_4, 20)) == 11
