@@ -679,7 +679,12 @@ def animate(traj: Trajectory, every: int, *, size: Size = "default", tail_s: flo
             pos[0, :, 0], pos[0, :, 1], c=cols, s=25 * k * k, edgecolors="k", linewidths=0.4 * k, zorder=4
         )
         tails = [ax.plot([], [], color=cols[u], lw=1.4 * k)[0] for u in range(len(traj.ids))]
-        labels = [ax.text(0, 0, uid, fontsize="x-small", color=cols[u]) for u, uid in enumerate(traj.ids)]
+        labels = [
+            ax.annotate(
+                uid, (0, 0), xytext=(3, 3), textcoords="offset points", fontsize="x-small", color=cols[u]
+            )
+            for u, uid in enumerate(traj.ids)
+        ]
         title = ax.set_title("", fontsize="medium")
         handles = [
             Line2D([], [], ls="", marker="o", color=colour[lab], label=f"swarm {lab}")
@@ -697,7 +702,7 @@ def animate(traj: Trajectory, every: int, *, size: Size = "default", tail_s: flo
             dots.set_offsets(np.where(here[:, None], pos[kk, :, :2], np.nan))
             for u, line in enumerate(tails):
                 line.set_data(pos[max(0, kk - tail) : kk + 1, u, 0], pos[max(0, kk - tail) : kk + 1, u, 1])
-                labels[u].set_position((pos[kk, u, 0], pos[kk, u, 1]))
+                labels[u].xy = (pos[kk, u, 0], pos[kk, u, 1])
                 labels[u].set_visible(bool(here[u]))
             d = running[kk]
             closest = f", min inter-swarm so far {d:.2f} m" if math.isfinite(d) else ""

@@ -59,9 +59,9 @@ def test_an_animation_has_one_frame_per_sampled_step(tmp_path: Path, short_4: Tr
     assert plots.animation_frames(short_4, 7)[-1] == samples - 1  # the last sample always shown
 
 
-@pytest.mark.parametrize(("flag", "value"), [("--animate-every", "0"), ("--fps", "0")])
-def test_a_bad_animation_flag_is_one_line(tmp_path: Path, capsys, flag: str, value: str) -> None:
-    assert main(["report", str(tmp_path), "--animate", flag, value]) == 2
+@pytest.mark.parametrize(("flag", "value"), [("--animate-every", "0"), ("--fps", "0"), ("--no-plots", None)])
+def test_a_bad_animation_flag_is_one_line(tmp_path: Path, capsys, flag: str, value: str | None) -> None:
+    assert main(["report", str(tmp_path), "--animate", flag, *([value] if value else [])]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and flag in err
 

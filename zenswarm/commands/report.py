@@ -48,6 +48,8 @@ def run(args: argparse.Namespace) -> int:
     from zenswarm.analysis.recorder import print_report
     from zenswarm.commands.common import bad_input
 
+    if args.animate and args.no_plots:
+        return bad_input("--animate draws a figure: it cannot go with --no-plots")
     if args.animate_every < 1:
         return bad_input(f"--animate-every must be >= 1, got {args.animate_every}")
     if not 1 <= args.fps <= 100:
