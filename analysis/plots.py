@@ -251,6 +251,7 @@ def _plot_trajectories(traj: Trajectory, path: Path | None, size: Size, k: float
             ax3.text(g[0], g[1], g[2] + 3, f"  target {lab}", fontsize="small")
 
     closest = _closest_inter(traj)
+    notes: list[tuple[Axes, tuple[float, float], str]] = []
     if closest is not None:
         k_c, i_c, j_c, d = closest
         seg = pos[k_c][[i_c, j_c]]
@@ -262,21 +263,8 @@ def _plot_trajectories(traj: Trajectory, path: Path | None, size: Size, k: float
         side.axvline(t_c, color="k", ls=":", lw=0.8 * k)
         note = f"closest: {traj.ids[i_c]}–{traj.ids[j_c]} {d:.2f} m at {traj.t[k_c]:.1f} s"
         for ax, axis in ((top, 1), (side, 2)):
-            xy = (float(seg[:, 0].mean()) if axis == 1 else t_c, float(seg[:, axis].mean()))
-            y_lo, y_hi = ax.get_ylim()
-            x_lo, x_hi = ax.get_xlim()
-            up = xy[1] < 0.5 * (y_lo + y_hi)
-            right = xy[0] < 0.6 * x_lo + 0.4 * x_hi
-            ax.annotate(
-                note,
-                xy=xy,
-                xytext=((20 if right else -20) * k, (22 if up else -22) * k),
-                ha="left" if right else "right",
-                va="bottom" if up else "top",
-                textcoords="offset points",
-                fontsize="small",
-                arrowprops={"arrowstyle": "-", "color": "k", "lw": 0.6 * k},
-                bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.6", "alpha": 0.9},
+            notes.append(
+                (ax, (float(seg[:, 0].mean()) if axis == 1 else t_c, float(seg[:, axis].mean())), note)
             )
 
     if ax3 is not None:
@@ -296,6 +284,22 @@ def _plot_trajectories(traj: Trajectory, path: Path | None, size: Size, k: float
     top.set_ylabel("y (m)")
     top.set_title(_top_view_aspect(fig, top), fontsize="medium")
     spread_labels(fig, id_labels, 4 * k)
+    for ax, xy, text in notes:  # in the corner away from the point, inside the panel
+        (x_lo, x_hi), (y_lo, y_hi) = ax.get_xlim(), ax.get_ylim()
+        right = (xy[0] - x_lo) / (x_hi - x_lo) < 0.5
+        up = (xy[1] - y_lo) / (y_hi - y_lo) < 0.5
+        ax.annotate(
+            text,
+            xy=xy,
+            xytext=(0.98 if right else 0.02, 0.95 if up else 0.05),
+            textcoords="axes fraction",
+            ha="right" if right else "left",
+            va="top" if up else "bottom",
+            fontsize="small",
+            arrowprops={"arrowstyle": "-", "color": "k", "lw": 0.6 * k},
+            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.6", "alpha": 0.9},
+            zorder=6,
+        )
     spans = gaps(traj)
     shade_gaps(side, spans, traj.params.dt)
     side.set_title("altitude over time", fontsize="medium")
