@@ -573,7 +573,7 @@ def _plot_timeseries(traj: Trajectory, s: Series, path: Path | None, size: Size,
     d0 = traj.params.d0
     colours = _member_colours(traj)
     n = len(traj.ids)
-    heights = (1, 1, 1, 1.2, 1.2, 0.25 + 0.09 * n)
+    heights = (1, 1, 1, 1.2, 1.2, 0.25 + 0.09 * min(n, 40))
     fig, axes = plt.subplots(
         6,
         1,
@@ -619,7 +619,9 @@ def _plot_timeseries(traj: Trajectory, s: Series, path: Path | None, size: Size,
         intra.set_ylim(0.0, 1.1 * max(float(np.percentile(fin_intra, 99)), 2 * d0))
     for a in (inter, intra):
         a.axhline(d0, color="r", ls="--", lw=1.2 * k, zorder=3)
-    avoid.set_yticks(range(n), [traj.ids[n - 1 - u] for u in range(n)], fontsize="x-small")
+    every = math.ceil(n / 40)  # at most 40 id labels
+    rows = range(n - 1, -1, -every)
+    avoid.set_yticks(list(rows), [traj.ids[n - 1 - r] for r in rows], fontsize="x-small")
     avoid.set_ylim(-0.6, n - 0.4)
     avoid.set_ylabel("avoidance\nactive")
     avoid.set_xlabel("t (s)")
