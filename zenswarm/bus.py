@@ -12,7 +12,8 @@ subscribers yield `Presence(key, alive)`; waiting on a subscription that has clo
 `BusError` (so does iterating it: a subscription never just ends).
 
 `Bus(endpoint, auth=Auth(...))` authenticates (usrpwd and/or mutual TLS, `zenswarm.access`); a
-session the router refuses raises `AuthError` naming the endpoint and the user (exit code 2).
+session the router refuses raises `AuthError` naming the endpoint and the user, an endpoint where
+no router answers `ConnectError` naming it (both exit code 2).
 
 `run_router(endpoint, overrides)` runs the embedded router (a session in mode "router") until
 SIGTERM/SIGINT; `overrides` (top-level config sections: auth, ACL, TLS) go over `router.json5`.
@@ -29,6 +30,7 @@ import signal
 import socket
 import threading
 import time
+from collections.abc import Sequence
 from types import TracebackType
 from typing import Any, Generic, NamedTuple, Self, TypeVar
 
@@ -67,6 +69,13 @@ class BusError(ServiceError):
     """The session could not be opened (router unreachable) or was used after close, or a
     subscription was waited on after it closed (the session was lost or closed). A service that
     meets one stops with it as its one-line error (`zenswarm.lifecycle.run_service`)."""
+
+
+class ConnectError(BusError):
+    """No router answered at the endpoint (nothing listens there, or it did not answer in time): bad
+    input, exit code 2; the message names the endpoint."""
+
+    exit_code = 2
 
 
 class AuthError(BusError):
@@ -389,18 +398,19 @@ class Bus:
             async with asyncio.timeout(OPEN_TIMEOUT_S):
                 self._session = await asyncio.to_thread(zenoh.open, conf)
         except TimeoutError:
-            raise BusError(
+            raise ConnectError(
                 f"no zenoh router answered at {self.connect} within {OPEN_TIMEOUT_S:.0f} s"
             ) from None
-        except zenoh.ZError as exc:
+        except zenoh.ZError:
             if await asyncio.to_thread(_accepts_connections, self.connect):
                 user = self.auth.user if self.auth is not None else "(none)"
                 raise AuthError(
                     f"the zenoh router at {self.connect} refused the session of user {user}"
                     " (wrong or unknown user or password, or a missing or untrusted certificate)"
                 ) from None
-            first = str(exc).split(" at /", 1)[0].strip()  # (no Rust source path)
-            raise BusError(f"cannot connect to the zenoh router at {self.connect}: {first}") from None
+            raise ConnectError(
+                f"cannot connect to the zenoh router at {self.connect}: nothing accepts connections there"
+            ) from None
         return self
 
     async def __aexit__(
@@ -567,13 +577,17 @@ def run_router(
     config: str = "router.json5",
     ready: threading.Event | None = None,
     stop: threading.Event | None = None,
+    connect: Sequence[str] = (),
 ) -> None:
     """Run a zenoh router on `listen` until SIGTERM/SIGINT (or `stop` is set, when given);
-    `overrides` are top-level config sections (`transport`, `access_control`) over `config`.
+    `overrides` are top-level config sections (`transport`, `access_control`) over `config`;
+    `connect`: other routers to link with (zenoh retries until they answer).
     Raises ValueError for a config zenoh refuses, RuntimeError when it cannot listen."""
     _init_log()
     try:
         conf = _config(config, overrides, listen=listen)
+        if connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     except (zenoh.ZError, ValueError) as exc:
         raise ValueError(f"invalid router config: {str(exc).split(' at /', 1)[0]}") from None
     stop = stop or threading.Event()
