@@ -72,6 +72,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.analysis.outputs",
             "zenswarm.analysis.battery_run",
             "zenswarm.analysis.live",
+            "zenswarm.analysis.timeseries",
         ],
     ),
     (
@@ -116,6 +117,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.sweep.figures",
         ],
     ),
+    ("export", 3, ["zenswarm.export", "zenswarm.export.tables", "zenswarm.export.foxglove"]),
     (
         "cli",
         4,
@@ -144,6 +146,8 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.commands.echo",
             "zenswarm.commands.view",
             "zenswarm.commands.live",
+            "zenswarm.commands.export",
+            "zenswarm.commands.dump",
         ],
     ),
 ]

@@ -31,6 +31,8 @@ COMMANDS: dict[str, str] = {
     "params": "zenswarm.commands.params",
     "echo": "zenswarm.commands.echo",
     "view": "zenswarm.commands.view",
+    "export": "zenswarm.commands.export",
+    "dump": "zenswarm.commands.dump",
 }
 
 HELPS: dict[str, str] = {
@@ -52,6 +54,8 @@ HELPS: dict[str, str] = {
     "params": "list every parameter key with its unit, default, bounds and meaning",
     "echo": "print a run's live messages as JSON lines (like ros2 topic echo)",
     "view": "serve a live 3D view of a run in the browser (rerun's web viewer)",
+    "export": "export a run as MCAP (Foxglove), CSV or Parquet",
+    "dump": "print a run's states.log as JSON lines",
 }
 """Each command's one-line help for `zenswarm --help` (its module's `HELP`), without importing it;
 a command missing here is imported to read it."""
