@@ -38,8 +38,9 @@ from numpy.typing import NDArray
 
 from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
 from zenswarm.comm import CommParams, predicted_position, timed_out, transmit
+from zenswarm.compiled import decide
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState, vec3
-from zenswarm.model import Fleet, canonical_order, decide, dense_pairs
+from zenswarm.model import Fleet, canonical_order, dense_pairs
 from zenswarm.params import Params
 from zenswarm.scenario import Uav
 

@@ -45,6 +45,9 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.avoidance.vo",
             "zenswarm.scenario",
             "zenswarm.views",
+            "zenswarm.kernel_layout",
+            "zenswarm.kernels",
+            "zenswarm.compiled",
             "zenswarm.engine",
             "zenswarm.trajectory",
             "zenswarm.messages",
@@ -142,6 +145,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
 # third-party package → the only modules that may import it (at any depth)
 RESTRICTED = {
     "zenoh": {"zenswarm.bus"},
+    "numba": {"zenswarm.kernels"},  # the compiled step; the core stays importable without it
     "matplotlib": {"zenswarm.analysis.plots", "zenswarm.optimize.convergence", "zenswarm.sweep.figures"},
 }
 PURE = ["zenswarm.model", "zenswarm.params", "zenswarm.scenario", "zenswarm.engine", "zenswarm.trajectory"]

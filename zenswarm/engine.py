@@ -22,7 +22,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
-from zenswarm.model import F64, I64, Bool, Fleet, decide, dense_pairs
+from zenswarm.compiled import decide, default_path
+from zenswarm.model import F64, I64, Bool, Fleet, dense_pairs
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
@@ -81,8 +82,9 @@ class Engine:
     latched pairs, so the memory is O(latched pairs), not O(N²).
     """
 
-    def __init__(self, scenario: Scenario, neighbours: Neighbours = "auto") -> None:
+    def __init__(self, scenario: Scenario, neighbours: Neighbours = "auto", path: str | None = None) -> None:
         self.scenario = scenario
+        self.path = default_path() if path is None else path  # the step: "compiled" or "numpy"
         self.params = scenario.params
         self.neighbours: Neighbours = neighbours
         fleet = scenario.fleet()
@@ -167,7 +169,7 @@ class Engine:
         pos, vel = (self.pos, self.vel) if self._all_active else (self.pos[g], self.vel[g])
         sub = Fleet(pos, vel, *self._static)
         pi, pj, keys = self._pairs(pos)
-        decision = decide(sub, self._focal, pi, pj, self._latched_of(keys), p)
+        decision = decide(sub, self._focal, pi, pj, self._latched_of(keys), p, path=self.path)
         self.latch_keys = keys[decision.latched]
         new_pos = pos + decision.vel * p.dt
         if self._all_active:
@@ -191,7 +193,7 @@ class Engine:
         fleet = Fleet(blocks.pos, blocks.vel, f.swarm[uav], f.goal[uav], f.fixed_wing[uav], blocks.age)
         pi, pj = blocks.pairs()
         keys = uav[pi] * n + uav[pj]
-        decision = decide(fleet, blocks.own_row, pi, pj, self._latched_of(keys), p)
+        decision = decide(fleet, blocks.own_row, pi, pj, self._latched_of(keys), p, path=self.path)
         self.latch_keys = keys[decision.latched]
         g = blocks.receiver
         self.vel[g] = decision.vel
@@ -245,9 +247,12 @@ def simulate(
     *,
     neighbours: Neighbours = "auto",
     on_step: Callable[[int, int], None] | None = None,
+    path: str | None = None,
 ) -> Trajectory:
-    """Run `scenario` to arrival of every swarm or `t_max`; `on_step(step, total)` reports progress."""
-    engine = Engine(scenario, neighbours)
+    """Run `scenario` to arrival of every swarm or `t_max`; `on_step(step, total)` reports progress.
+
+    `path` is the step ("compiled" or "numpy"; `zenswarm.compiled.default_path` if None)."""
+    engine = Engine(scenario, neighbours, path)
     p = scenario.params
     total = engine.max_steps
     n = len(engine.pos)

@@ -38,7 +38,8 @@ import numpy as np
 
 from zenswarm.arrival import swarm_goal_distance
 from zenswarm.comm import CommParams
-from zenswarm.model import F64, I64, Fleet, Gains, decide, dense_pairs
+from zenswarm.compiled import decide
+from zenswarm.model import F64, I64, Fleet, Gains, dense_pairs
 from zenswarm.params import Params, steps_of
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory

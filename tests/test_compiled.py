@@ -1,0 +1,140 @@
+"""The compiled step (`zenswarm.compiled`) against the NumPy reference (`zenswarm.model.decide`).
+
+(a) one decision: bit-equal for every rule and model variant of tests/test_model_equivalence.py on
+    random fleets and exact reversals, except the command-lag turn (`tau_c` > 0: arccos/cos/sin,
+    libm against NumPy's SIMD loops), whose velocities are bounded within 1e-14 m/s, same latches;
+(b) one focal UAV (a UAV process) equals all focal on the compiled path too, bit for bit;
+(c) whole runs: engine, batched engine and imperfect links give bit-equal trajectories on both paths;
+(d) the switch: ZENSWARM_ENGINE=numpy selects the reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from benchmarks.scenes import grid_scene
+from tests.test_model_equivalence import TYPES, VARIANTS, random_fleet
+from zenswarm import compiled
+from zenswarm.comm import CommParams
+from zenswarm.engine import simulate
+from zenswarm.model import Fleet, decide, dense_pairs
+from zenswarm.optimize.batch import run_blocks
+from zenswarm.params import Params
+from zenswarm.scenario import Scenario
+from zenswarm.trajectory import Trajectory
+
+pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
+
+TRANSCENDENTAL = {"tau_c", "vo_tau_c", "agile"}
+"""Variants with a command lag: the fixed-wing turn calls arccos/cos/sin (module docstring)."""
+LAG_BOUND = 1e-14
+"""|Δv| bound [m/s] of one decision on the command-lag path (observed: ≤ 9e-16)."""
+
+
+def both(fleet: Fleet, focal: np.ndarray, latch: np.ndarray, p: Params) -> tuple[object, object]:
+    n = len(fleet.pos)
+    pi, pj = dense_pairs(n, focal)
+    lat = latch[pi, pj]
+    return decide(fleet, focal, pi, pj, lat, p), compiled.compiled_decide(fleet, focal, pi, pj, lat, p)
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+@pytest.mark.parametrize("types", TYPES)
+def test_compiled_decision_equals_numpy(variant: str, types: str) -> None:
+    p = Params().with_overrides(VARIANTS[variant], source="test")
+    assert compiled.supports(p)
+    rng = np.random.default_rng([sorted(VARIANTS).index(variant), TYPES.index(types), 17])
+    threats = 0
+    for _ in range(4):
+        fleet = random_fleet(rng, types)
+        n = len(fleet.pos)
+        ref, got = both(fleet, np.arange(n, dtype=np.int64), rng.random((n, n)) < 0.3, p)
+        assert np.array_equal(ref.latched, got.latched)  # type: ignore[attr-defined]
+        assert np.array_equal(ref.threats, got.threats)  # type: ignore[attr-defined]
+        if variant in TRANSCENDENTAL:
+            assert np.abs(ref.vel - got.vel).max() <= LAG_BOUND  # type: ignore[attr-defined]
+        else:
+            assert np.array_equal(ref.vel, got.vel), np.abs(ref.vel - got.vel).max()  # type: ignore[attr-defined]
+        threats += int(ref.threats.sum())  # type: ignore[attr-defined]
+    assert threats > 0
+
+
+@pytest.mark.parametrize("variant", sorted(set(VARIANTS) - TRANSCENDENTAL))
+def test_compiled_decision_equals_numpy_on_exact_reversals(variant: str) -> None:
+    p = Params().with_overrides(VARIANTS[variant], source="test")
+    fleet = Fleet(
+        pos=np.array([[0.0, 0.0, 0.0], [40.0, 5.0, 0.0], [0.0, 90.0, 3.0], [60.0, 60.0, 0.0]]),
+        vel=np.array([[5.0, 0.0, 0.0], [-5.0, 0.0, 0.0], [0.0, 0.0, 5.0], [0.0, 0.0, 0.0]]),
+        swarm=np.array([0, 1, 2, 3], dtype=np.int64),
+        goal=np.array([[-1000.0, 0.0, 0.0], [1040.0, 5.0, 0.0], [0.0, 90.0, -1000.0], [60.0, 60.0, 0.0]]),
+        fixed_wing=np.array([True, False, True, False]),
+    )
+    ref, got = both(fleet, np.arange(4, dtype=np.int64), np.zeros((4, 4), dtype=bool), p)
+    assert np.array_equal(ref.vel, got.vel)  # type: ignore[attr-defined]
+    assert np.array_equal(ref.latched, got.latched)  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("variant", ["paper", "vo", "vo_exclusive", "tau_c"])
+def test_one_focal_equals_all_focal_on_the_compiled_path(variant: str) -> None:
+    p = Params().with_overrides(VARIANTS[variant], source="test")
+    rng = np.random.default_rng(5)
+    fleet = random_fleet(rng, "mixed")
+    n = len(fleet.pos)
+    latch = rng.random((n, n)) < 0.3
+    pi, pj = dense_pairs(n, np.arange(n, dtype=np.int64))
+    every = compiled.compiled_decide(fleet, np.arange(n, dtype=np.int64), pi, pj, latch[pi, pj], p)
+    for i in range(n):
+        ii, jj = dense_pairs(n, np.array([i], dtype=np.int64))
+        one = compiled.compiled_decide(fleet, np.array([i], dtype=np.int64), ii, jj, latch[ii, jj], p)
+        assert np.array_equal(one.vel[0], every.vel[i])
+        assert np.array_equal(one.latched, every.latched[pi == i])
+
+
+def _same(a: Trajectory, b: Trajectory) -> bool:
+    return (
+        np.array_equal(a.position, b.position, equal_nan=True)
+        and np.array_equal(a.velocity, b.velocity, equal_nan=True)
+        and a.arrival_time == b.arrival_time
+    )
+
+
+def _scene(rule: str, n: int = 80, comm: CommParams | None = None) -> Scenario:
+    sc = grid_scene(n, quadrotor_every=3, seed=2)
+    sc = sc.with_params(sc.params.with_overrides({"t_max": 15.0, "avoidance": rule}, source="test"))
+    if comm is not None:
+        sc = sc.with_comm(comm, 7)
+    return sc
+
+
+@pytest.mark.parametrize("rule", ["paper", "vo"])
+def test_engine_runs_are_bit_equal_on_both_paths(rule: str) -> None:
+    sc = _scene(rule)
+    ref = simulate(sc, path="numpy")
+    assert _same(ref, simulate(sc, path="compiled"))
+    assert _same(ref, simulate(sc, path="compiled", neighbours="dense"))
+
+
+def test_engine_runs_under_imperfect_links_are_bit_equal_on_both_paths() -> None:
+    sc = _scene("vo", 24, CommParams(delay=0.2, loss=0.1, noise=0.5))
+    assert _same(simulate(sc, path="numpy"), simulate(sc, path="compiled"))
+
+
+def test_batched_runs_equal_the_engine_on_the_compiled_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    sc = _scene("paper", 20)
+    heavier = sc.params.with_overrides({"w1": 1.3, "k": 9.0}, source="test")
+    monkeypatch.setenv(compiled.ENV, "compiled")
+    got = run_blocks([(sc, sc.params), (sc, heavier)])
+    monkeypatch.setenv(compiled.ENV, "numpy")
+    assert _same(got[0], simulate(sc))
+    assert _same(got[1], simulate(sc.with_params(heavier)))
+
+
+def test_the_switch_selects_the_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(compiled.ENV, "numpy")
+    assert compiled.default_path() == "numpy"
+    monkeypatch.setenv(compiled.ENV, "compiled")
+    assert compiled.default_path() == "compiled"
+    monkeypatch.setenv(compiled.ENV, "fortran")
+    with pytest.raises(ValueError, match="ZENSWARM_ENGINE"):
+        compiled.default_path()

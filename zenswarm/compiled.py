@@ -1,0 +1,282 @@
+"""The compiled step: `zenswarm.model.decide` transcribed to numba, one scalar function per NumPy one.
+
+Why numba: it installs from wheels (no compiler), compiles the same Python source with LLVM, caches
+the machine code on disk (`cache=True`), and with fastmath off LLVM neither reorders nor fuses
+(no FMA contraction) floating-point operations, so a transcription that keeps the NumPy path's
+operand order gives the same IEEE results. The NumPy path (`zenswarm.model`, `zenswarm.vectors`,
+`zenswarm.laws`, `zenswarm.constraints`, `zenswarm.avoidance.paper`, `zenswarm.avoidance.vo`) stays
+the reference; each `_name` below mirrors the function of that name there, and the conformance
+tests (tests/test_compiled.py) hold the two paths bit-equal for every rule and model variant.
+
+Order of the sums: NumPy sums pair terms per focal UAV with `np.bincount`, which starts from 0.0
+and adds the terms one by one in pair order; here each focal UAV's block of pairs is walked in the
+same order, from 0.0. The vector helpers sum components left to right, as `zenswarm.vectors`.
+
+The one transcendental path: with a command lag (`tau_c > 0`, κ < 1) the fixed-wing turn of
+`zenswarm.constraints._turn_limited` calls arccos, cos and sin; here they are libm's (`math`), in
+NumPy the SIMD loops of `np.arccos`/`np.cos`/`np.sin`, which may differ by a few ulps (bounded in
+tests/test_compiled.py). Everything else, including the default path, is + − × ÷ √ and comparisons.
+
+`decide` has the signature of `zenswarm.model.decide` and picks the path: compiled when numba is
+importable, the rule is a shipped one ("paper", "vo") and `ZENSWARM_ENGINE` is not "numpy"; the
+NumPy reference otherwise. The engine, the batched engine and the UAV process all call it, so the
+runtimes stay bit-equal on whichever path is the default.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from zenswarm import model
+from zenswarm.kernel_layout import (
+    I_AIM_SWARM,
+    I_COUNT,
+    I_EQ32,
+    I_EXCLUSIVE,
+    I_FRICTION,
+    I_H_ONLY,
+    I_HAS_AGE,
+    I_KEEPS_VELOCITY,
+    I_NET,
+    I_RULE,
+    I_UNIT_TARGET,
+    S_A_MAX,
+    S_A_TOR,
+    S_BRAKE_2A,
+    S_BRAKE_KNEE,
+    S_BRAKE_OFFSET,
+    S_C_TOR,
+    S_COS_PMAX,
+    S_COS_PMIN,
+    S_COS_THETA,
+    S_COUNT,
+    S_D0,
+    S_D_SAFE1,
+    S_D_SAFE2,
+    S_D_SEP,
+    S_DT,
+    S_INV_SQRT_DSAFE2,
+    S_INV_SQRT_DSEP,
+    S_K_AGE,
+    S_K_NOISE,
+    S_K_TOR,
+    S_K_UNSAFE,
+    S_KAPPA,
+    S_OFF,
+    S_OMEGA,
+    S_ON,
+    S_OVERTAKE,
+    S_R0_TOR,
+    S_R_MIN,
+    S_SAFE_D,
+    S_SIGMA,
+    S_SIN_MIN,
+    S_SIN_PMAX,
+    S_SIN_PMIN,
+    S_SIN_THETA,
+    S_TAU_H,
+    S_THETA_MAX,
+    S_V0,
+    S_V0V0,
+    S_V_TOR,
+    S_W_DEV,
+    S_W_SMOOTH,
+    S_W_UNSAFE,
+)
+from zenswarm.model import Decision, Fleet, Gains
+from zenswarm.params import Params
+from zenswarm.vectors import EPS, F64, I64, Bool
+
+ENV = "ZENSWARM_ENGINE"
+"""Environment switch of the step: "numpy" (the reference) or "compiled" (the default when numba is
+installed)."""
+
+
+@lru_cache(maxsize=1)
+def _kernels() -> Any:
+    """The numba module of kernels, or None when numba is not installed (imported on first use)."""
+    try:
+        from zenswarm import kernels as k
+    except ImportError:  # numba missing
+        return None
+    return k
+
+
+def available() -> bool:
+    """Whether the compiled step can run (numba importable)."""
+    return _kernels() is not None
+
+
+def default_path() -> str:
+    """ "compiled" or "numpy": what `decide` uses for a shipped rule (env `ZENSWARM_ENGINE`)."""
+    wanted = os.environ.get(ENV, "").strip().lower()
+    if wanted == "numpy":
+        return "numpy"
+    if wanted not in ("", "compiled", "auto"):
+        raise ValueError(f'{ENV}={wanted!r}: use "numpy" or "compiled"')
+    return "compiled" if available() else "numpy"
+
+
+def supports(p: Params) -> bool:
+    """Whether the compiled step implements `p`'s model: the shipped rules, every model variant."""
+    return p.rule.name in ("paper", "vo") and type(p.avoidance).__module__.startswith("zenswarm.avoidance")
+
+
+def decide(
+    fleet: Fleet,
+    focal: I64,
+    pair_i: I64,
+    pair_j: I64,
+    latched: Bool,
+    p: Params,
+    gains: Gains | None = None,
+    *,
+    path: str | None = None,
+) -> Decision:
+    """`zenswarm.model.decide` on the default path (`default_path`) or on `path` ("numpy", "compiled")."""
+    chosen = default_path() if path is None else path
+    if chosen == "numpy" or not supports(p):
+        return model.decide(fleet, focal, pair_i, pair_j, latched, p, gains)
+    k = _kernels()
+    if k is None:
+        raise RuntimeError("the compiled step needs numba (pip install numba)")
+    return compiled_decide(fleet, focal, pair_i, pair_j, latched, p, gains)
+
+
+# -- arguments of the kernel --------------------------------------------------------------------
+
+
+@lru_cache(maxsize=64)
+def kernel_args(p: Params) -> tuple[F64, I64, F64, F64, F64, F64]:
+    """(sc, ic, grid A, grid B, grid G, const) of `p`: the kernel's scalars, flags and vo grid.
+
+    Every scalar that the NumPy path computes in Python (1/√R, a/p, cos θ_max, …) is computed here
+    the same way, so the kernel gets the same double.
+    """
+    sc = np.zeros(S_COUNT)
+    ic = np.zeros(I_COUNT, dtype=np.int64)
+    q: Any = p.avoidance
+    is_vo = p.rule.name == "vo"
+    sc[S_D_SAFE1], sc[S_D_SAFE2], sc[S_D_SEP], sc[S_R_MIN] = p.D_safe1, p.D_safe2, p.d_sep, p.r_min
+    sc[S_INV_SQRT_DSEP] = 1.0 / math.sqrt(p.d_sep)
+    sc[S_INV_SQRT_DSAFE2] = 1.0 / math.sqrt(p.D_safe2)
+    sc[S_V_TOR], sc[S_R0_TOR], sc[S_A_TOR], sc[S_K_TOR], sc[S_C_TOR] = (
+        p.v_tor,
+        p.r0_tor,
+        p.a_tor,
+        p.k_tor,
+        p.C_tor,
+    )
+    a, kp = p.a_tor, p.k_tor
+    sc[S_BRAKE_KNEE] = a / kp
+    sc[S_BRAKE_OFFSET] = a * a / (kp * kp)
+    sc[S_BRAKE_2A] = 2.0 * a
+    sc[S_D0], sc[S_TAU_H] = p.d0, p.tau_h
+    sc[S_V0], sc[S_A_MAX], sc[S_DT] = p.v0, p.a_max, p.dt
+    sc[S_KAPPA] = 1.0 if p.tau_c == 0 else min(1.0, p.dt / p.tau_c)
+    sc[S_THETA_MAX] = p.theta_max
+    sc[S_COS_THETA], sc[S_SIN_THETA] = math.cos(p.theta_max), math.sin(p.theta_max)
+    sc[S_SIN_PMAX], sc[S_SIN_PMIN] = math.sin(p.pitch_max), math.sin(p.pitch_min)
+    sc[S_COS_PMAX], sc[S_COS_PMIN] = math.cos(p.pitch_max), math.cos(p.pitch_min)
+    sc[S_OMEGA] = p.theta_max / p.dt
+    sc[S_V0V0] = p.v0 * p.v0
+    ic[I_FRICTION] = p.alignment_mode == "friction"
+    ic[I_UNIT_TARGET] = p.target_mode == "unit"
+    ic[I_EXCLUSIVE] = p.combine == "exclusive"
+    ic[I_KEEPS_VELOCITY] = p.rule.conflict_keeps == "velocity"
+    ic[I_NET] = p.inter_sep_net
+    grid: tuple[F64, ...] = (np.zeros(0),) * 4
+    if is_vo:
+        from zenswarm.avoidance.vo import _N_EXTRA, candidate_grid
+
+        ic[I_RULE] = 1
+        ic[I_AIM_SWARM] = q.aim == "swarm"
+        sc[S_ON], sc[S_OFF] = q.b_on, q.b_off
+        sc[S_W_DEV], sc[S_W_SMOOTH], sc[S_W_UNSAFE], sc[S_K_UNSAFE] = (
+            q.w_dev,
+            q.w_smooth,
+            q.w_unsafe,
+            q.k_unsafe,
+        )
+        sc[S_K_AGE], sc[S_K_NOISE], sc[S_SIGMA] = q.k_age, q.k_noise, q.sigma
+        sc[S_SAFE_D] = p.d0 + q.b_on
+        a_c, b_c, g_c, delta, gamma = candidate_grid(
+            q.yaw_step, q.yaw_count, q.pitch_step, q.pitch_count, p.pitch_min, p.pitch_max
+        )
+        const = np.concatenate(
+            (np.zeros(_N_EXTRA), q.w_port * np.maximum(delta, 0.0) + q.w_pitch * gamma * gamma)
+        )
+        grid = (np.ascontiguousarray(a_c), np.ascontiguousarray(b_c), np.ascontiguousarray(g_c), const)
+    else:
+        sc[S_ON], sc[S_OFF] = q.m_on, q.m_off
+        sc[S_SIN_MIN], sc[S_OVERTAKE] = q.sin_min, q.overtake_miss_min
+        ic[I_H_ONLY] = q.direction == "h_only"
+        ic[I_EQ32] = q.magnitude == "eq32_literal"
+    return sc, ic, grid[0], grid[1], grid[2], grid[3]
+
+
+def row_gains(p: Params, n: int, gains: Gains | None) -> tuple[F64, F64, F64]:
+    """Per fleet row: w (4, N), k (N,) and the rule gain k_cpa (N,) (the scalars of `p` if no `gains`)."""
+    if gains is None:
+        w = np.empty((4, n))
+        w[0], w[1], w[2], w[3] = p.w1, p.w2, p.w3, p.w4
+        k = np.full(n, p.k)
+        kc = np.full(n, p.rule.gains(p.avoidance, p).get("k_cpa", 0.0))
+        return w, k, kc
+    w = np.ascontiguousarray(gains.w, dtype=np.float64)
+    k = np.ascontiguousarray(gains.k, dtype=np.float64)
+    given = gains.rule.get("k_cpa")
+    kc = np.full(n, p.rule.gains(p.avoidance, p).get("k_cpa", 0.0)) if given is None else given
+    return w, k, np.ascontiguousarray(kc, dtype=np.float64)
+
+
+def compiled_decide(
+    fleet: Fleet, focal: I64, pair_i: I64, pair_j: I64, latched: Bool, p: Params, gains: Gains | None = None
+) -> Decision:
+    """`zenswarm.model.decide` by the compiled kernel (every pair's focal must be in `focal`)."""
+    k = _kernels()
+    n = len(fleet.pos)
+    sc, ic, a_c, b_c, g_c, const = kernel_args(p)
+    if fleet.age is not None and len(fleet.age):
+        ic = ic.copy()
+        ic[I_HAS_AGE] = 1
+        age = np.ascontiguousarray(fleet.age, dtype=np.float64)
+    else:
+        age = np.zeros(n)
+    w, kk, kc = row_gains(p, n, gains)
+    vel, lat, thr = k.decide_pairs(
+        np.ascontiguousarray(fleet.pos, dtype=np.float64),
+        np.ascontiguousarray(fleet.vel, dtype=np.float64),
+        np.ascontiguousarray(fleet.swarm, dtype=np.int64),
+        np.ascontiguousarray(fleet.goal, dtype=np.float64),
+        np.ascontiguousarray(fleet.fixed_wing, dtype=np.bool_),
+        age,
+        np.ascontiguousarray(focal, dtype=np.int64),
+        _writable(pair_i, np.int64),
+        _writable(pair_j, np.int64),
+        np.ascontiguousarray(latched, dtype=np.bool_),
+        w,
+        kk,
+        kc,
+        sc,
+        ic,
+        a_c,
+        b_c,
+        g_c,
+        const,
+    )
+    return Decision(vel=vel, latched=lat, threats=thr)
+
+
+def _writable(x: Any, dtype: Any) -> Any:
+    """`x` as a contiguous writable array of `dtype` (numba compiles read-only arrays separately)."""
+    out = np.ascontiguousarray(x, dtype=dtype)
+    return out if out.flags.writeable else out.copy()
+
+
+__all__ = ["EPS", "available", "compiled_decide", "decide", "default_path", "kernel_args", "supports"]

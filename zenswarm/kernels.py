@@ -1,0 +1,704 @@
+"""numba kernels of the compiled step (`zenswarm.compiled`): scalar transcriptions of the NumPy model.
+
+Each `_name` mirrors the NumPy function of that name (module given in its docstring) with the same
+operand order; vectors are 3 scalars or a row of an (K, 3) array. Per-focal sums start from 0.0
+and add in pair order (as `np.bincount`). Compiled with fastmath off (the default) and cached on
+disk. Only `zenswarm.compiled` imports this module.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from zenswarm.kernel_layout import (
+    I_AIM_SWARM,
+    I_EQ32,
+    I_EXCLUSIVE,
+    I_FRICTION,
+    I_H_ONLY,
+    I_HAS_AGE,
+    I_KEEPS_VELOCITY,
+    I_NET,
+    I_RULE,
+    I_UNIT_TARGET,
+    S_A_MAX,
+    S_BRAKE_2A,
+    S_BRAKE_KNEE,
+    S_BRAKE_OFFSET,
+    S_C_TOR,
+    S_COS_PMAX,
+    S_COS_PMIN,
+    S_COS_THETA,
+    S_D0,
+    S_D_SAFE1,
+    S_D_SAFE2,
+    S_D_SEP,
+    S_DT,
+    S_INV_SQRT_DSAFE2,
+    S_INV_SQRT_DSEP,
+    S_K_AGE,
+    S_K_NOISE,
+    S_K_TOR,
+    S_K_UNSAFE,
+    S_KAPPA,
+    S_OFF,
+    S_OMEGA,
+    S_ON,
+    S_OVERTAKE,
+    S_R0_TOR,
+    S_R_MIN,
+    S_SAFE_D,
+    S_SIGMA,
+    S_SIN_MIN,
+    S_SIN_PMAX,
+    S_SIN_PMIN,
+    S_SIN_THETA,
+    S_TAU_H,
+    S_THETA_MAX,
+    S_V0,
+    S_V_TOR,
+    S_W_DEV,
+    S_W_SMOOTH,
+    S_W_UNSAFE,
+)
+
+EPS = 1e-9
+N_EXTRA = 2
+
+jit = nb.njit(cache=True, fastmath=False, nogil=True)
+inline = nb.njit(cache=True, fastmath=False, nogil=True, inline="always")
+
+
+@inline
+def _max(a, b):  # type: ignore[no-untyped-def]
+    """np.maximum (NaN propagates)."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@inline
+def _min(a, b):  # type: ignore[no-untyped-def]
+    """np.minimum (NaN propagates)."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a <= b else b
+
+
+@inline
+def _dot(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
+    """zenswarm.vectors.dot: products summed left to right."""
+    return a0 * b0 + a1 * b1 + a2 * b2
+
+
+@inline
+def _norm(x0, x1, x2):  # type: ignore[no-untyped-def]
+    """zenswarm.vectors.norm."""
+    return math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+
+
+@inline
+def _unit(x0, x1, x2, n):  # type: ignore[no-untyped-def]
+    """zenswarm.vectors.unit with |x| = n given."""
+    if n < EPS:
+        return 0.0, 0.0, 0.0
+    return x0 / n, x1 / n, x2 / n
+
+
+@inline
+def _starboard_of(v0, v1, v2, v_n):  # type: ignore[no-untyped-def]
+    """zenswarm.vectors.starboard_of with |v| = v_n given."""
+    s0 = v1
+    s1 = -v0
+    s2 = 0.0
+    side_n = _norm(s0, s1, s2)
+    if side_n < 1e-6 * v_n:
+        s = -1.0 if v2 < 0.0 else 1.0
+        return 0.0 * s, -1.0 * s, 0.0 * s
+    return _unit(s0, s1, s2, side_n)
+
+
+@inline
+def _cross(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
+    """zenswarm.vectors.cross."""
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@inline
+def _psi(r, reach, inv_sqrt_reach, r_min):  # type: ignore[no-untyped-def]
+    """zenswarm.laws.psi."""
+    if r <= reach:
+        return 1.0 / math.sqrt(_max(r, r_min)) - inv_sqrt_reach
+    return 0.0
+
+
+@inline
+def _braking_curve(r, p, knee, offset, two_a):  # type: ignore[no-untyped-def]
+    """zenswarm.laws.braking_curve (knee = a/p, offset = a²/p², two_a = 2a)."""
+    rp = r * p
+    out = rp if rp < knee else math.sqrt(_max(two_a * r - offset, 0.0))
+    if r <= 0.0:
+        return 0.0
+    return out
+
+
+# -- constraints (zenswarm.constraints) ----------------------------------------------------------
+
+
+@inline
+def _turn_limited(o0, o1, o2, d0, d1, d2, kappa, theta_max, cos_t, sin_t):  # type: ignore[no-untyped-def]
+    """zenswarm.constraints._turn_limited for one unit pair u_old = o, u_des = d."""
+    c = _min(_max(_dot(o0, o1, o2, d0, d1, d2), -1.0), 1.0)
+    if kappa == 1.0:
+        limit = c < cos_t
+        cos_b = cos_t
+        sin_b = sin_t
+    else:
+        alpha = math.acos(c)
+        beta = _min(kappa * alpha, theta_max)
+        limit = beta < alpha
+        cos_b = math.cos(beta)
+        sin_b = math.sin(beta)
+    if not limit:
+        return d0, d1, d2
+    n0 = d0 - c * o0
+    n1 = d1 - c * o1
+    n2 = d2 - c * o2
+    nn = _norm(n0, n1, n2)
+    n0, n1, n2 = _unit(n0, n1, n2, nn)
+    if nn <= EPS:
+        n0, n1, n2 = _starboard_of(o0, o1, o2, _norm(o0, o1, o2))
+    return cos_b * o0 + sin_b * n0, cos_b * o1 + sin_b * n1, cos_b * o2 + sin_b * n2
+
+
+@inline
+def _pitch_clamped(u0, u1, u2, o0, o1, o2, sc):  # type: ignore[no-untyped-def]
+    """zenswarm.constraints._pitch_clamped."""
+    too_high = u2 > sc[S_SIN_PMAX]
+    too_low = u2 < sc[S_SIN_PMIN]
+    if not (too_high or too_low):
+        return u0, u1, u2
+    h0, h1, h2 = _unit(u0, u1, 0.0, _norm(u0, u1, 0.0))
+    if _norm(h0, h1, h2) == 0:
+        h0, h1, h2 = _unit(o0, o1, 0.0, _norm(o0, o1, 0.0))
+    if _norm(h0, h1, h2) == 0:
+        h0, h1, h2 = 1.0, 0.0, 0.0
+    cos_g = sc[S_COS_PMAX] if too_high else sc[S_COS_PMIN]
+    sin_g = sc[S_SIN_PMAX] if too_high else sc[S_SIN_PMIN]
+    return cos_g * h0, cos_g * h1, sin_g
+
+
+@inline
+def _constrain(fixed, o0, o1, o2, d0, d1, d2, sc):  # type: ignore[no-untyped-def]
+    """zenswarm.constraints.constrain_cols for one UAV: v_old = o, v_des = d."""
+    kappa = sc[S_KAPPA]
+    v0 = sc[S_V0]
+    if fixed:  # _constrain_fixed_wing
+        on = _norm(o0, o1, o2)
+        dn = _norm(d0, d1, d2)
+        a0, a1, a2 = _unit(o0, o1, o2, on)
+        if dn < EPS:
+            b0, b1, b2 = a0, a1, a2
+        else:
+            b0, b1, b2 = _unit(d0, d1, d2, dn)
+        u0, u1, u2 = _turn_limited(
+            a0, a1, a2, b0, b1, b2, kappa, sc[S_THETA_MAX], sc[S_COS_THETA], sc[S_SIN_THETA]
+        )
+        u0, u1, u2 = _pitch_clamped(u0, u1, u2, a0, a1, a2, sc)
+        return v0 * u0, v0 * u1, v0 * u2
+    # _constrain_quadrotor
+    speed_des = _norm(d0, d1, d2)
+    f = _min(1.0, v0 / _max(speed_des, EPS))
+    e0 = kappa * (d0 * f - o0)
+    e1 = kappa * (d1 * f - o1)
+    e2 = kappa * (d2 * f - o2)
+    en = _norm(e0, e1, e2)
+    cap = sc[S_A_MAX] * sc[S_DT]
+    g = cap / (en if en > 0 else 1.0) if en > cap else 1.0
+    e0, e1, e2 = e0 * g, e1 * g, e2 * g
+    v0_, v1_, v2_ = o0 + e0, o1 + e1, o2 + e2
+    speed = _norm(v0_, v1_, v2_)
+    old_n = _norm(o0, o1, o2)
+    a0, a1, a2 = _unit(o0, o1, o2, old_n)
+    b0, b1, b2 = _unit(v0_, v1_, v2_, speed)
+    u0, u1, u2 = _turn_limited(a0, a1, a2, b0, b1, b2, 1.0, sc[S_THETA_MAX], sc[S_COS_THETA], sc[S_SIN_THETA])
+    u0, u1, u2 = _pitch_clamped(u0, u1, u2, a0, a1, a2, sc)
+    if old_n > EPS and speed > EPS:
+        return speed * u0, speed * u1, speed * u2
+    return v0_, v1_, v2_
+
+
+# -- the vo rule (zenswarm.avoidance.vo) ---------------------------------------------------------
+
+
+@inline
+def _acos_approx(c):  # type: ignore[no-untyped-def]
+    """zenswarm.avoidance.vo.acos_approx."""
+    x = abs(c)
+    poly = 1.5707288 + x * (-0.2121144 + x * (0.0742610 + x * -0.0187293))
+    a = math.sqrt(_max(1.0 - x, 0.0)) * poly
+    return math.pi - a if c < 0.0 else a
+
+
+@inline
+def _turn_time(cos_turn, vu, fw, speed2, sc):  # type: ignore[no-untyped-def]
+    """`turn_time` of zenswarm.avoidance.vo.select."""
+    v0 = sc[S_V0]
+    t = _acos_approx(_min(_max(cos_turn, -1.0), 1.0)) / sc[S_OMEGA]
+    dv = math.sqrt(_max(speed2 - 2.0 * vu + v0 * v0, 0.0))
+    if not fw:
+        t = _max(t, dv / sc[S_A_MAX])
+    return _min(t, sc[S_TAU_H])
+
+
+@inline
+def _seg_min2(pp, pr, rr, t_end):  # type: ignore[no-untyped-def]
+    """zenswarm.avoidance.vo._seg_min2."""
+    t = -pr / rr if rr > 1e-12 else 0.0
+    t = _min(_max(t, 0.0), t_end)
+    return pp + t * (2.0 * pr + t * rr)
+
+
+@inline
+def _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, turn, horizon):  # type: ignore[no-untyped-def]
+    """zenswarm.avoidance.vo.miss2."""
+    pr1 = pw - 0.5 * pu
+    rr1 = ww - wu + 0.25 * uu
+    d1 = _seg_min2(pp, pr1, rr1, turn)
+    p1p1 = pp + turn * (2.0 * pr1 + turn * rr1)
+    r1r2 = wb - wu - 0.5 * bu + 0.5 * uu
+    p1r2 = (pb - pu) + turn * r1r2
+    rr2 = bb - 2.0 * bu + uu
+    d2 = _seg_min2(p1p1, p1r2, rr2, horizon - turn)
+    return _max(_min(d1, d2), 0.0)
+
+
+@jit
+def _vo(  # type: ignore[no-untyped-def]
+    a, b, i, vel, fixed_wing, age, pair_j, other, diff, latched, out_latched, g, sc, ic, a_c, b_c, g_c, const
+):
+    """zenswarm.avoidance.vo.select for focal UAV i (pairs a..b): (direction, threats).
+
+    `g` is the focal's aim direction ĝ (3,); `other` flags its pairs of other swarms within D_safe2.
+    """
+    v0 = sc[S_V0]
+    horizon = sc[S_TAU_H]
+    vi0, vi1, vi2 = vel[i, 0], vel[i, 1], vel[i, 2]
+    vi_n = math.sqrt(_dot(vi0, vi1, vi2, vi0, vi1, vi2))
+    moving = vi_n > EPS
+    dn = vi_n if moving else 1.0
+    vh0, vh1, vh2 = vi0 / dn, vi1 / dn, vi2 / dn
+    up0, up1, up2 = v0 * g[0], v0 * g[1], v0 * g[2]
+    fw = fixed_wing[i]
+    has_age = ic[I_HAS_AGE] != 0
+    omega = sc[S_OMEGA]
+    n_pairs = b - a
+    # per pair: p·p, p·w, p·b, w·w, w·b, b·b, and the vectors rel, w, v_j, and the allowance
+    scratch = np.empty((n_pairs, 16))
+    vu_pref = _dot(vi0, vi1, vi2, up0, up1, up2)
+    cos_pref = vu_pref / ((vi_n if moving else 1.0) * v0) if moving else 1.0
+    t_pref = _turn_time(cos_pref, vu_pref, fw, vi_n * vi_n, sc)
+    threats = 0
+    used = 0
+    for k in range(a, b):
+        if not other[k]:
+            continue
+        j = pair_j[k]
+        r0, r1, r2 = diff[k, 3], diff[k, 4], diff[k, 5]
+        b0, b1, b2 = vel[j, 0], vel[j, 1], vel[j, 2]
+        w0, w1, w2 = b0 - 0.5 * vi0, b1 - 0.5 * vi1, b2 - 0.5 * vi2
+        pp = _dot(r0, r1, r2, r0, r1, r2)
+        pw = _dot(r0, r1, r2, w0, w1, w2)
+        pb = _dot(r0, r1, r2, b0, b1, b2)
+        ww = _dot(w0, w1, w2, w0, w1, w2)
+        wb = _dot(w0, w1, w2, b0, b1, b2)
+        bb = _dot(b0, b1, b2, b0, b1, b2)
+        mu2 = _miss2(
+            pp,
+            pw,
+            pb,
+            ww,
+            wb,
+            bb,
+            _dot(r0, r1, r2, up0, up1, up2),
+            _dot(w0, w1, w2, up0, up1, up2),
+            _dot(b0, b1, b2, up0, up1, up2),
+            v0 * v0,
+            t_pref,
+            horizon,
+        )
+        allow = 0.0
+        thr = sc[S_D0] + (sc[S_OFF] if latched[k] else sc[S_ON])
+        if has_age:  # stale_allowance
+            ag = age[j]
+            if ag > 0.0:
+                rate = math.sqrt(bb) * omega if fixed_wing[j] else sc[S_A_MAX]
+                allow = sc[S_K_AGE] * (rate * (0.5 * ag * ag)) + sc[S_K_NOISE] * sc[S_SIGMA]
+            thr = thr + allow
+        if mu2 < thr * thr:
+            out_latched[k] = True
+            threats += 1
+        row = scratch[used]
+        row[0], row[1], row[2], row[3], row[4], row[5] = pp, pw, pb, ww, wb, bb
+        row[6], row[7], row[8] = r0, r1, r2
+        row[9], row[10], row[11] = w0, w1, w2
+        row[12], row[13], row[14] = b0, b1, b2
+        row[15] = allow
+        used += 1
+    if threats == 0:
+        return g[0], g[1], g[2], 0
+
+    # 2) joint selection against all the focal's other-swarm pairs
+    h0, h1 = g[0], g[1]
+    h_n = math.sqrt(_dot(h0, h1, 0.0, h0, h1, 0.0))
+    v_hn = math.sqrt(_dot(vh0, vh1, 0.0, vh0, vh1, 0.0))
+    if h_n > 1e-6:
+        h0, h1, h2 = h0 / h_n, h1 / h_n, 0.0 / h_n
+    elif v_hn > 1e-6:
+        h0, h1, h2 = vh0 / v_hn, vh1 / v_hn, 0.0 / v_hn
+    else:
+        h0, h1, h2 = 1.0, 0.0, 0.0
+    q0, q1, q2 = -h1, h0, 0.0  # port
+    if moving:
+        c0, c1, c2 = vh0, vh1, vh2
+    else:
+        c0, c1, c2 = g[0], g[1], g[2]
+    n_c = N_EXTRA + len(a_c)
+
+    # focal terms per candidate: x·u for x = v_i and x = ĝ
+    vi_h = _dot(vi0, vi1, vi2, h0, h1, h2)
+    vi_l = _dot(vi0, vi1, vi2, q0, q1, q2)
+    g_h = _dot(g[0], g[1], g[2], h0, h1, h2)
+    g_l = _dot(g[0], g[1], g[2], q0, q1, q2)
+    vn = vi_n
+    cos_turn = np.empty(n_c)
+    turn = np.empty(n_c)
+    cost = np.empty(n_c)
+    for c in range(n_c):
+        if c == 0:
+            vu = _dot(vi0, vi1, vi2, up0, up1, up2)
+            gu = _dot(g[0], g[1], g[2], up0, up1, up2)
+        elif c == 1:
+            vu = v0 * _dot(vi0, vi1, vi2, c0, c1, c2)
+            gu = v0 * _dot(g[0], g[1], g[2], c0, c1, c2)
+        else:
+            e = c - N_EXTRA
+            vu = v0 * (vi_h * a_c[e] + vi_l * b_c[e] + vi2 * g_c[e])
+            gu = v0 * (g_h * a_c[e] + g_l * b_c[e] + g[2] * g_c[e])
+        ct = vu / ((vn if moving else 1.0) * v0) if moving else 1.0
+        cos_turn[c] = ct
+        turn[c] = _turn_time(ct, vu, fw, vn * vn, sc)
+        dev = 1.0 - gu / v0
+        cost[c] = sc[S_W_DEV] * dev + sc[S_W_SMOOTH] * (1.0 - ct) + const[c]
+
+    # pair terms: the joint miss per candidate
+    mu = np.empty(n_c)
+    for c in range(n_c):
+        best2 = 0.0
+        for s in range(used):
+            row = scratch[s]
+            rh = _dot(row[6], row[7], row[8], h0, h1, h2)
+            rl = _dot(row[6], row[7], row[8], q0, q1, q2)
+            wh = _dot(row[9], row[10], row[11], h0, h1, h2)
+            wl = _dot(row[9], row[10], row[11], q0, q1, q2)
+            bh = _dot(row[12], row[13], row[14], h0, h1, h2)
+            bl = _dot(row[12], row[13], row[14], q0, q1, q2)
+            if c == 0:
+                pu = _dot(row[6], row[7], row[8], up0, up1, up2)
+                wu = _dot(row[9], row[10], row[11], up0, up1, up2)
+                bu = _dot(row[12], row[13], row[14], up0, up1, up2)
+            elif c == 1:
+                pu = v0 * _dot(row[6], row[7], row[8], c0, c1, c2)
+                wu = v0 * _dot(row[9], row[10], row[11], c0, c1, c2)
+                bu = v0 * _dot(row[12], row[13], row[14], c0, c1, c2)
+            else:
+                e = c - N_EXTRA
+                pu = v0 * (rh * a_c[e] + rl * b_c[e] + row[8] * g_c[e])
+                wu = v0 * (wh * a_c[e] + wl * b_c[e] + row[11] * g_c[e])
+                bu = v0 * (bh * a_c[e] + bl * b_c[e] + row[14] * g_c[e])
+            m2 = _miss2(row[0], row[1], row[2], row[3], row[4], row[5], pu, wu, bu, v0 * v0, turn[c], horizon)
+            if has_age:
+                m2 = math.sqrt(m2) - row[15]
+            best2 = m2 if s == 0 else _min(best2, m2)
+        mu[c] = best2 if has_age else math.sqrt(best2)
+
+    safe_d = sc[S_SAFE_D]
+    best = 0
+    best_cost = 0.0
+    for c in range(n_c):
+        m = mu[c]
+        x = cost[c] + (sc[S_W_UNSAFE] + sc[S_K_UNSAFE] * (safe_d - m) if m < safe_d else 0.0)
+        if c == 0:
+            best_cost = x
+            if x != x:
+                break
+        elif x < best_cost or x != x:
+            best = c
+            best_cost = x
+            if x != x:
+                break
+    if best == 0:
+        return g[0], g[1], g[2], threats
+    if best == 1:
+        return c0, c1, c2, threats
+    e = best - N_EXTRA
+    ac, bc, gc = a_c[e], b_c[e], g_c[e]
+    return (
+        ac * h0 + bc * q0 + gc * 0.0,
+        ac * h1 + bc * q1 + gc * 0.0,
+        ac * h2 + bc * q2 + gc * 1.0,
+        threats,
+    )
+
+
+# -- the paper rule (zenswarm.avoidance.paper) ---------------------------------------------------
+
+
+@inline
+def _cpa_direction(rel0, rel1, rel2, i0, i1, i2, j0, j1, j2, m0, m1, m2, si, sj, sc, ic):  # type: ignore[no-untyped-def]
+    """zenswarm.avoidance.paper.cpa_direction for one pair."""
+    h0, h1, h2 = _cross(i0, i1, i2, j0, j1, j2)
+    hn = _norm(h0, h1, h2)
+    side = -1.0 if _dot(h0, h1, h2, rel0, rel1, rel2) >= 0.0 else 1.0
+    hd = hn if hn > 0 else 1.0
+    x0, x1, x2 = side * (h0 / hd), side * (h1 / hd), side * (h2 / hd)
+    if ic[I_H_ONLY]:
+        return x0, x1, x2
+    vi_n = _norm(i0, i1, i2)
+    speeds = vi_n * _norm(j0, j1, j2)
+    sin_a = hn / speeds if speeds > 0 else 0.0
+    if sin_a >= sc[S_SIN_MIN]:
+        return x0, x1, x2
+    r0, r1, r2 = _starboard_of(i0, i1, i2, vi_n)
+    if _dot(i0, i1, i2, j0, j1, j2) < 0.0:  # head-on
+        return r0, r1, r2
+    u0, u1, u2 = _unit(i0, i1, i2, vi_n)
+    mu = _dot(m0, m1, m2, u0, u1, u2)
+    p0, p1, p2 = m0 - mu * u0, m1 - mu * u1, m2 - mu * u2
+    pn = _norm(p0, p1, p2)
+    if pn > sc[S_OVERTAKE]:
+        p0, p1, p2 = _unit(p0, p1, p2, pn)
+        return -p0, -p1, -p2
+    t = 1.0 if si < sj else -1.0
+    return t * r0, t * r1, t * r2
+
+
+@jit
+def _paper(a, b, vel, swarm, pair_i, pair_j, other, diff, vv, r, latched, out_latched, net, kc, sc, ic):  # type: ignore[no-untyped-def]
+    """zenswarm.avoidance.paper.PaperRule.decide for one focal UAV (pairs a..b): (f_cpa, threats)."""
+    f0 = 0.0
+    f1 = 0.0
+    f2 = 0.0
+    count = 0
+    d0 = sc[S_D0]
+    for k in range(a, b):
+        if not other[k]:
+            continue
+        v_0, v_1, v_2 = diff[k, 0], diff[k, 1], diff[k, 2]
+        p0, p1, p2 = diff[k, 3], diff[k, 4], diff[k, 5]
+        moving = vv[k] >= 1e-12
+        if moving:
+            tau = -_dot(p0, p1, p2, v_0, v_1, v_2) / vv[k]
+            t = tau
+        else:
+            tau = np.inf
+            t = 0.0
+        m0, m1, m2 = p0 + v_0 * t, p1 + v_1 * t, p2 + v_2 * t
+        thr = d0 + (sc[S_OFF] if latched[k] else sc[S_ON])
+        threat = moving and tau > 0.0 and tau <= sc[S_TAU_H] and _norm(m0, m1, m2) < thr
+        if not threat:
+            if r[k] < d0:
+                net[k] = True
+            continue
+        out_latched[k] = True
+        i = pair_i[k]
+        j = pair_j[k]
+        i0, i1, i2 = vel[i, 0], vel[i, 1], vel[i, 2]
+        j0, j1, j2 = vel[j, 0], vel[j, 1], vel[j, 2]
+        e0, e1, e2 = _cpa_direction(
+            p0, p1, p2, i0, i1, i2, j0, j1, j2, m0, m1, m2, swarm[i], swarm[j], sc, ic
+        )
+        mag = kc[i] * _psi(r[k], sc[S_D_SAFE2], sc[S_INV_SQRT_DSAFE2], sc[S_R_MIN])
+        if ic[I_EQ32]:
+            h0, h1, h2 = _cross(i0, i1, i2, j0, j1, j2)
+            hn = _norm(h0, h1, h2)
+            sin_a = hn / _max(_norm(i0, i1, i2) * _norm(j0, j1, j2), EPS)
+            d_line = abs(_dot(h0, h1, h2, p0, p1, p2)) / _max(hn, EPS)
+            mag = mag * sin_a * d_line / _max(r[k], sc[S_R_MIN])
+        f0 += mag * e0
+        f1 += mag * e1
+        f2 += mag * e2
+        count += 1
+    dc = float(max(count, 1))
+    return f0 / dc, f1 / dc, f2 / dc, count
+
+
+# -- decide (zenswarm.model) -------------------------------------------------------------------
+
+
+@jit
+def decide_pairs(  # type: ignore[no-untyped-def]
+    pos,
+    vel,
+    swarm,
+    goal,
+    fixed_wing,
+    age,
+    focal,
+    pair_i,
+    pair_j,
+    latched,
+    w,
+    kk,
+    kc,
+    sc,
+    ic,
+    a_c,
+    b_c,
+    g_c,
+    const,
+):
+    """zenswarm.model.decide: new velocities (M, 3), latches (P,), threats (M,)."""
+    m = len(focal)
+    n_pairs = len(pair_i)
+    out_vel = np.empty((m, 3))
+    out_latched = np.zeros(n_pairs, dtype=np.bool_)
+    threats = np.zeros(m, dtype=np.int64)
+    diff = np.empty((n_pairs, 6))
+    vv = np.empty(n_pairs)
+    r = np.empty(n_pairs)
+    other = np.zeros(n_pairs, dtype=np.bool_)
+    net = np.zeros(n_pairs, dtype=np.bool_)
+    d_safe1 = sc[S_D_SAFE1]
+    d_safe2 = sc[S_D_SAFE2]
+    for k in range(n_pairs):
+        i = pair_i[k]
+        j = pair_j[k]
+        for c in range(3):
+            diff[k, c] = vel[j, c] - vel[i, c]
+            diff[k, 3 + c] = pos[j, c] - pos[i, c]
+        vv[k] = diff[k, 0] * diff[k, 0] + diff[k, 1] * diff[k, 1] + diff[k, 2] * diff[k, 2]
+        r[k] = math.sqrt(diff[k, 3] * diff[k, 3] + diff[k, 4] * diff[k, 4] + diff[k, 5] * diff[k, 5])
+        other[k] = swarm[j] != swarm[i] and r[k] < d_safe2
+    is_vo = ic[I_RULE] == 1
+    g = np.empty(3)
+    for s in range(m):
+        i = focal[s]
+        a = np.searchsorted(pair_i, i, side="left")
+        b = np.searchsorted(pair_i, i, side="right")
+        o0, o1, o2 = vel[i, 0], vel[i, 1], vel[i, 2]
+        t0, t1, t2 = goal[i, 0] - pos[i, 0], goal[i, 1] - pos[i, 1], goal[i, 2] - pos[i, 2]
+        tn = _norm(t0, t1, t2)
+        gd0, gd1, gd2 = _unit(t0, t1, t2, tn)
+        # flocking sums over S_i (one pass): alignment a_ij, cohesion p_ij; counts
+        fa0 = fa1 = fa2 = fc0 = fc1 = fc2 = 0.0
+        n_s = 0
+        for k in range(a, b):
+            j = pair_j[k]
+            if swarm[j] != swarm[i] or not r[k] < d_safe1:
+                continue
+            x0, x1, x2 = diff[k, 0], diff[k, 1], diff[k, 2]
+            if ic[I_FRICTION]:
+                speed_rel = math.sqrt(vv[k])
+                v_allowed = _max(
+                    sc[S_V_TOR],
+                    _braking_curve(
+                        r[k] - sc[S_R0_TOR], sc[S_K_TOR], sc[S_BRAKE_KNEE], sc[S_BRAKE_OFFSET], sc[S_BRAKE_2A]
+                    ),
+                )
+                excess = speed_rel - v_allowed
+                gain = sc[S_C_TOR] * excess / (speed_rel if speed_rel > 0 else 1.0) if excess > 0.0 else 0.0
+                x0, x1, x2 = x0 * gain, x1 * gain, x2 * gain
+            fa0 += x0
+            fa1 += x1
+            fa2 += x2
+            fc0 += diff[k, 3]
+            fc1 += diff[k, 4]
+            fc2 += diff[k, 5]
+            n_s += 1
+        ds = float(max(n_s, 1))
+        fa0, fa1, fa2, fc0, fc1, fc2 = fa0 / ds, fa1 / ds, fa2 / ds, fc0 / ds, fc1 / ds, fc2 / ds
+        # the avoidance rule
+        cp0 = cp1 = cp2 = 0.0
+        if is_vo:
+            if ic[I_AIM_SWARM]:  # aim_direction: the mean offset of S_i is the cohesion sum
+                kf = float(n_s)
+                f = kf / (kf + 1.0)
+                y0, y1, y2 = t0 - fc0 * f, t1 - fc1 * f, t2 - fc2 * f
+                g[0], g[1], g[2] = _unit(y0, y1, y2, _norm(y0, y1, y2))
+            else:
+                g[0], g[1], g[2] = gd0, gd1, gd2
+            d0_, d1_, d2_, n_thr = _vo(
+                a,
+                b,
+                i,
+                vel,
+                fixed_wing,
+                age,
+                pair_j,
+                other,
+                diff,
+                latched,
+                out_latched,
+                g,
+                sc,
+                ic,
+                a_c,
+                b_c,
+                g_c,
+                const,
+            )
+            for k in range(a, b):
+                if other[k] and r[k] < sc[S_D0]:
+                    net[k] = True
+            if ic[I_UNIT_TARGET]:
+                ft0, ft1, ft2 = d0_, d1_, d2_
+            else:
+                ft0, ft1, ft2 = d0_ * tn, d1_ * tn, d2_ * tn
+        else:
+            cp0, cp1, cp2, n_thr = _paper(
+                a, b, vel, swarm, pair_i, pair_j, other, diff, vv, r, latched, out_latched, net, kc, sc, ic
+            )
+            if ic[I_UNIT_TARGET]:
+                ft0, ft1, ft2 = gd0, gd1, gd2
+            else:
+                ft0, ft1, ft2 = t0, t1, t2
+        threats[s] = n_thr
+        # repulsion over R_i (and the safety net)
+        fs0 = fs1 = fs2 = 0.0
+        n_r = 0
+        use_net = ic[I_NET] != 0
+        for k in range(a, b):
+            j = pair_j[k]
+            rep = swarm[j] == swarm[i] and r[k] < d_safe1 and r[k] < sc[S_D_SEP]
+            if not rep and not (use_net and net[k]):
+                continue
+            rk = r[k]
+            dd = _max(rk, sc[S_R_MIN])
+            mag = kk[i] * _psi(rk, sc[S_D_SEP], sc[S_INV_SQRT_DSEP], sc[S_R_MIN])
+            fs0 += mag * (-diff[k, 3] / dd)
+            fs1 += mag * (-diff[k, 4] / dd)
+            fs2 += mag * (-diff[k, 5] / dd)
+            n_r += 1
+        dr = float(max(n_r, 1))
+        fs0, fs1, fs2 = fs0 / dr, fs1 / dr, fs2 / dr
+        # _combine
+        w1, w2, w3, w4 = w[0, i], w[1, i], w[2, i], w[3, i]
+        r0, r1, r2 = fs0 + cp0, fs1 + cp1, fs2 + cp2
+        v0_ = w1 * r0 + w2 * fa0 + w3 * fc0 + w4 * ft0
+        v1_ = w1 * r1 + w2 * fa1 + w3 * fc1 + w4 * ft1
+        v2_ = w1 * r2 + w2 * fa2 + w3 * fc2 + w4 * ft2
+        if ic[I_EXCLUSIVE] and n_thr > 0:
+            if ic[I_KEEPS_VELOCITY]:
+                v0_, v1_, v2_ = o0 + w1 * r0, o1 + w1 * r1, o2 + w1 * r2
+            else:
+                v0_, v1_, v2_ = w1 * r0 + w4 * ft0, w1 * r1 + w4 * ft1, w1 * r2 + w4 * ft2
+        out_vel[s, 0], out_vel[s, 1], out_vel[s, 2] = _constrain(fixed_wing[i], o0, o1, o2, v0_, v1_, v2_, sc)
+    return out_vel, out_latched, threats
