@@ -273,6 +273,50 @@ def compiled_decide(
     return Decision(vel=vel, latched=lat, threats=thr)
 
 
+def run_steps(
+    pos: F64,
+    vel: F64,
+    static: tuple[I64, F64, Bool],
+    latch_keys: I64,
+    dense: bool,
+    reach: float,
+    p: Params,
+    out_pos: F64,
+    out_vel: F64,
+) -> I64:
+    """`len(out_pos)` engine steps in one compiled call (`zenswarm.kernels.run_steps`): the UAVs'
+    (n, 3) `pos`/`vel` are updated in place, each step's state written to out_pos/out_vel (K, n, 3);
+    candidate pairs are dense (`dense`) or from a cell list of side `reach`; `latch_keys` are the
+    sorted keys i·n + j of the latched pairs; returns them after the last step."""
+    k = _kernels()
+    n = len(pos)
+    sc, ic, a_c, b_c, g_c, const = kernel_args(p)
+    w, kk, kc = row_gains(p, n, None)
+    swarm, goal, fixed_wing = static
+    out: I64 = k.run_steps(
+        pos,
+        vel,
+        _writable(swarm, np.int64),
+        _writable(goal, np.float64),
+        _writable(fixed_wing, np.bool_),
+        _writable(latch_keys, np.int64),
+        dense,
+        reach,
+        w,
+        kk,
+        kc,
+        sc,
+        ic,
+        a_c,
+        b_c,
+        g_c,
+        const,
+        out_pos,
+        out_vel,
+    )
+    return out
+
+
 def _writable(x: Any, dtype: Any) -> Any:
     """`x` as a contiguous writable array of `dtype` (numba compiles read-only arrays separately)."""
     out = np.ascontiguousarray(x, dtype=dtype)

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
-from zenswarm.compiled import decide, default_path
+from zenswarm.compiled import decide, default_path, run_steps, supports
 from zenswarm.model import F64, I64, Bool, Fleet, dense_pairs
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
@@ -182,6 +182,48 @@ class Engine:
         if self.step_count >= self._next_arrival_check:
             self._remove_arrived(Fleet(new_pos, decision.vel, *self._static))
 
+    @property
+    def compiled_steps(self) -> bool:
+        """Whether `advance` flies several steps per compiled call (compiled path, perfect links)."""
+        return self.path == "compiled" and self._views is None and supports(self.params)
+
+    def advance(self, steps: int, out_pos: F64 | None = None, out_vel: F64 | None = None) -> int:
+        """Fly up to `steps` steps (≥ 1), as many `step()` calls would, and return how many were flown.
+
+        On the compiled path with perfect links the steps up to the next possible arrival run in
+        one compiled call (bit-equal to `step()`); otherwise one `step()`. The states of the UAVs
+        that flew are written to the rows of out_pos/out_vel (≥ K, N, 3) when given.
+        """
+        if not self.compiled_steps:
+            flying = self.active.copy()
+            self.step()
+            if out_pos is not None and out_vel is not None:
+                out_pos[0, flying], out_vel[0, flying] = self.pos[flying], self.vel[flying]
+            return 1
+        p, g, n = self.params, self._g, len(self.active)
+        k = max(1, min(steps, self.max_steps - self.step_count, self._next_arrival_check - self.step_count))
+        m = len(g)
+        pos = np.ascontiguousarray(self.pos[g])
+        vel = np.ascontiguousarray(self.vel[g])
+        lk = self.latch_keys
+        if not self._all_active:  # latch keys in the active set's own indices (the order is kept)
+            local = np.full(n, -1, dtype=np.int64)
+            local[g] = np.arange(m, dtype=np.int64)
+            lk = local[lk // n] * m + local[lk % n]
+        direct = self._all_active and out_pos is not None and out_vel is not None
+        rec_pos = out_pos[:k] if direct and out_pos is not None else np.empty((k, m, 3))
+        rec_vel = out_vel[:k] if direct and out_vel is not None else np.empty((k, m, 3))
+        reach = interaction_range(p) * (1 + 1e-9) + 1e-9
+        lk = run_steps(pos, vel, self._static, lk, _use_dense(m, self.neighbours), reach, p, rec_pos, rec_vel)
+        self.latch_keys = lk if self._all_active else g[lk // m] * n + g[lk % m]
+        self.pos[g], self.vel[g] = pos, vel
+        if not direct and out_pos is not None and out_vel is not None:
+            out_pos[:k, g], out_vel[:k, g] = rec_pos, rec_vel
+        self.step_count += k
+        if self.step_count >= self._next_arrival_check:
+            self._remove_arrived(Fleet(pos, vel, *self._static))
+        return k
+
     def _step_with_views(self) -> None:
         """`step` under imperfect links: each UAV decides from its own view (`zenswarm.views`),
         then the new states are broadcast and each UAV tests arrival on its new view."""
@@ -260,17 +302,13 @@ def simulate(
     velocities = np.full((total + 1, n, 3), np.nan)
     positions[0], velocities[0] = engine.pos, engine.vel
     while not engine.done:
-        flying = engine.active.copy()
-        engine.step()
-        k = engine.step_count
-        # UAVs that flew this step are recorded, so the step on which a swarm arrives is kept
+        # UAVs that flew a step are recorded, so the step on which a swarm arrives is kept
         # (its last sample is inside the goal radius); afterwards its rows stay NaN
-        if flying.all():
-            positions[k], velocities[k] = engine.pos, engine.vel
-        else:
-            positions[k, flying], velocities[k, flying] = engine.pos[flying], engine.vel[flying]
+        k0 = engine.step_count
+        flown = engine.advance(total - k0, positions[k0 + 1 :], velocities[k0 + 1 :])
         if on_step is not None:
-            on_step(k, total)
+            for k in range(k0 + 1, k0 + flown + 1):
+                on_step(k, total)
     steps = engine.step_count
     return Trajectory.of(
         scenario,

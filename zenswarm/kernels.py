@@ -93,6 +93,20 @@ def _min(a, b):  # type: ignore[no-untyped-def]
 
 
 @inline
+def _search(a, v, right):  # type: ignore[no-untyped-def]
+    """np.searchsorted(a, v, side="right" if right else "left") for a sorted 1-d array."""
+    lo = 0
+    hi = len(a)
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if a[mid] < v or (right and a[mid] == v):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@inline
 def _dot(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
     """zenswarm.vectors.dot: products summed left to right."""
     return a0 * b0 + a1 * b1 + a2 * b2
@@ -591,8 +605,8 @@ def decide_pairs(  # type: ignore[no-untyped-def]
     g = np.empty(3)
     for s in range(m):
         i = focal[s]
-        a = np.searchsorted(pair_i, i, side="left")
-        b = np.searchsorted(pair_i, i, side="right")
+        a = _search(pair_i, i, False)
+        b = _search(pair_i, i, True)
         o0, o1, o2 = vel[i, 0], vel[i, 1], vel[i, 2]
         t0, t1, t2 = goal[i, 0] - pos[i, 0], goal[i, 1] - pos[i, 1], goal[i, 2] - pos[i, 2]
         tn = _norm(t0, t1, t2)
@@ -702,3 +716,207 @@ def decide_pairs(  # type: ignore[no-untyped-def]
                 v0_, v1_, v2_ = w1 * r0 + w4 * ft0, w1 * r1 + w4 * ft1, w1 * r2 + w4 * ft2
         out_vel[s, 0], out_vel[s, 1], out_vel[s, 2] = _constrain(fixed_wing[i], o0, o1, o2, v0_, v1_, v2_, sc)
     return out_vel, out_latched, threats
+
+
+# -- candidate pairs and the engine's steps (zenswarm.engine) ------------------------------------
+
+
+@jit
+def dense_pairs(n):  # type: ignore[no-untyped-def]
+    """zenswarm.model.dense_pairs of all n UAVs: every (i, j), j ≠ i, sorted by (i, j)."""
+    pi = np.empty(n * (n - 1), dtype=np.int64)
+    pj = np.empty(n * (n - 1), dtype=np.int64)
+    k = 0
+    for i in range(n):
+        for j in range(n):
+            if j != i:
+                pi[k] = i
+                pj[k] = j
+                k += 1
+    return pi, pj
+
+
+@jit
+def cell_pairs(pos, reach):  # type: ignore[no-untyped-def]
+    """Ordered pairs (i, j), sorted by (i, j), of every pair with |p_j − p_i|² ≤ `reach`² (`reach`
+    a little over the interaction range, so a superset of the pairs `decide` uses, which filters
+    them): a cell list of cubes of side `reach`, so the cost grows with the neighbours, not N²."""
+    n = len(pos)
+    if n == 0:
+        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
+    lo = np.empty(3)
+    dims = np.empty(3, dtype=np.int64)
+    for c in range(3):
+        lo[c] = pos[0, c]
+        hi = pos[0, c]
+        for i in range(n):
+            lo[c] = min(lo[c], pos[i, c])
+            hi = max(hi, pos[i, c])
+        dims[c] = int((hi - lo[c]) / reach) + 1
+    cell = np.empty((n, 3), dtype=np.int64)
+    key = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        for c in range(3):
+            cell[i, c] = min(int((pos[i, c] - lo[c]) / reach), dims[c] - 1)
+        key[i] = (cell[i, 0] * dims[1] + cell[i, 1]) * dims[2] + cell[i, 2]
+    n_cells = dims[0] * dims[1] * dims[2]
+    table = n_cells <= 8 * n + 4096  # a table of cell starts (counting sort), else binary search
+    if table:
+        start_of = np.zeros(n_cells + 1, dtype=np.int64)
+        for i in range(n):
+            start_of[key[i] + 1] += 1
+        for c in range(n_cells):
+            start_of[c + 1] += start_of[c]
+        fill = start_of[:-1].copy()
+        order = np.empty(n, dtype=np.int64)
+        for i in range(n):
+            order[fill[key[i]]] = i
+            fill[key[i]] += 1
+    else:
+        start_of = np.zeros(1, dtype=np.int64)
+        order = np.argsort(key, kind="mergesort")
+    sorted_keys = key[order]
+    spos = np.empty((n, 3))  # positions in cell order: the candidates of a cell are contiguous
+    for t in range(n):
+        for c in range(3):
+            spos[t, c] = pos[order[t], c]
+    reach2 = reach * reach
+    counts = np.zeros(n + 1, dtype=np.int64)
+    for i in range(n):  # first pass: how many neighbours each UAV has
+        counts[i + 1] = counts[i] + _near(
+            i, pos, cell, dims, table, start_of, sorted_keys, order, spos, reach2, counts, 0, False
+        )
+    pi = np.empty(counts[n], dtype=np.int64)
+    pj = np.empty(counts[n], dtype=np.int64)
+    for i in range(n):  # second pass: write them, sorted
+        _near(i, pos, cell, dims, table, start_of, sorted_keys, order, spos, reach2, pj, counts[i], True)
+        a = counts[i]
+        b = counts[i + 1]
+        pi[a:b] = i
+        for u in range(a + 1, b):  # insertion sort of i's neighbours (a short run)
+            v = pj[u]
+            t = u - 1
+            while t >= a and pj[t] > v:
+                pj[t + 1] = pj[t]
+                t -= 1
+            pj[t + 1] = v
+    return pi, pj
+
+
+@inline
+def _near(i, pos, cell, dims, table, start_of, sorted_keys, order, spos, reach2, out, at, write):  # type: ignore[no-untyped-def]
+    """`cell_pairs`' scan of UAV i's 27 cells: the number of neighbours j ≠ i within reach; with
+    `write`, the neighbours are also written to out[at], out[at + 1], …"""
+    k = 0
+    p0, p1, p2 = pos[i, 0], pos[i, 1], pos[i, 2]
+    z_lo = max(cell[i, 2] - 1, 0)
+    z_hi = min(cell[i, 2] + 1, dims[2] - 1)
+    for dx in range(-1, 2):
+        x = cell[i, 0] + dx
+        if x < 0 or x >= dims[0]:
+            continue
+        for dy in range(-1, 2):
+            y = cell[i, 1] + dy
+            if y < 0 or y >= dims[1]:
+                continue
+            # the cells (x, y, z − 1 … z + 1) have consecutive keys: one range
+            base = (x * dims[1] + y) * dims[2]
+            if table:
+                a = start_of[base + z_lo]
+                b = start_of[base + z_hi + 1]
+            else:
+                a = _search(sorted_keys, base + z_lo, False)
+                b = _search(sorted_keys, base + z_hi, True)
+            for t in range(a, b):
+                d0 = spos[t, 0] - p0
+                d1 = spos[t, 1] - p1
+                d2 = spos[t, 2] - p2
+                if d0 * d0 + d1 * d1 + d2 * d2 <= reach2:
+                    j = order[t]
+                    if j == i:
+                        continue
+                    if write:
+                        out[at + k] = j
+                    k += 1
+    return k
+
+
+@jit
+def latched_of(keys, latch_keys):  # type: ignore[no-untyped-def]
+    """zenswarm.engine.Engine._latched_of: whether each sorted pair key is among the sorted latch keys."""
+    out = np.zeros(len(keys), dtype=np.bool_)
+    t = 0
+    for k in range(len(keys)):
+        while t < len(latch_keys) and latch_keys[t] < keys[k]:
+            t += 1
+        if t < len(latch_keys) and latch_keys[t] == keys[k]:
+            out[k] = True
+    return out
+
+
+@jit
+def run_steps(  # type: ignore[no-untyped-def]
+    pos,
+    vel,
+    swarm,
+    goal,
+    fixed_wing,
+    latch_keys,
+    dense,
+    reach,
+    w,
+    kk,
+    kc,
+    sc,
+    ic,
+    a_c,
+    b_c,
+    g_c,
+    const,
+    out_pos,
+    out_vel,
+):
+    """`len(out_pos)` engine steps of the UAVs (pos, vel: (n, 3), updated in place) under perfect
+    links: candidate pairs, `decide`, p += v·dt, as `zenswarm.engine.Engine.step`; writes each
+    step's state into out_pos/out_vel (K, n, 3). `latch_keys` are sorted keys i·n + j of latched
+    pairs; returns the keys after the last step."""
+    n = len(pos)
+    dt = sc[S_DT]
+    age = np.zeros(n)
+    focal = np.arange(n)
+    if dense:
+        pi, pj = dense_pairs(n)
+    for step in range(len(out_pos)):
+        if not dense:
+            pi, pj = cell_pairs(pos, reach)
+        keys = pi * n + pj
+        latched = latched_of(keys, latch_keys)
+        new_vel, out_latched, _ = decide_pairs(
+            pos,
+            vel,
+            swarm,
+            goal,
+            fixed_wing,
+            age,
+            focal,
+            pi,
+            pj,
+            latched,
+            w,
+            kk,
+            kc,
+            sc,
+            ic,
+            a_c,
+            b_c,
+            g_c,
+            const,
+        )
+        latch_keys = keys[out_latched]
+        for i in range(n):
+            for c in range(3):
+                vel[i, c] = new_vel[i, c]
+                pos[i, c] = pos[i, c] + new_vel[i, c] * dt
+                out_pos[step, i, c] = pos[i, c]
+                out_vel[step, i, c] = vel[i, c]
+    return latch_keys
