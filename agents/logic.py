@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
 from zenswarm.comm import CommParams, predicted_position, timed_out, transmit
-from zenswarm.compiled import decide
+from zenswarm.compiled import agent_path, decide
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState, vec3
 from zenswarm.model import Fleet, canonical_order, dense_pairs
 from zenswarm.params import Params
@@ -359,7 +359,7 @@ class UavLogic:
             if self.latched
             else np.zeros(len(others), dtype=np.bool_)
         )
-        decision = decide(fleet, focal, pair_i, pair_j, latched, p)
+        decision = decide(fleet, focal, pair_i, pair_j, latched, p, path=agent_path(p))
         self.decisions += 1
         self.stale_decisions += self.stale_total > stale_before
         self.latched = {others[k] for k in decision.latched.nonzero()[0].tolist()}

@@ -138,3 +138,18 @@ def test_the_switch_selects_the_path(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(compiled.ENV, "fortran")
     with pytest.raises(ValueError, match="ZENSWARM_ENGINE"):
         compiled.default_path()
+
+
+@pytest.mark.parametrize(("rule", "lag"), [("paper", 0.0), ("vo", 1.0)])
+def test_uav_logic_equals_the_compiled_engine(rule: str, lag: float, monkeypatch: pytest.MonkeyPatch) -> None:
+    # a UAV process flies NumPy where it is bit-equal, the compiled step under a command lag
+    from zenswarm.agents.memory import fly_in_memory
+
+    monkeypatch.delenv(compiled.ENV, raising=False)
+    sc = grid_scene(12, swarm_size=6, quadrotor_every=2, seed=1)
+    sc = sc.with_params(
+        sc.params.with_overrides({"t_max": 8.0, "avoidance": rule, "tau_c": lag}, source="test")
+    )
+    assert compiled.agent_path(sc.params) == ("compiled" if lag else "numpy")
+    engine = simulate(sc)
+    assert np.array_equal(fly_in_memory(sc), engine.position, equal_nan=True)

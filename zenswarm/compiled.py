@@ -122,6 +122,21 @@ def default_path() -> str:
     return "compiled" if available() else "numpy"
 
 
+def agent_path(p: Params) -> str:
+    """The step a UAV process uses for `p`, bit-equal to the engine's default path.
+
+    The two paths are bit-equal except for the command-lag turn (`tau_c` > 0), so a UAV process
+    flies the NumPy reference, which spares it numba's ≈ 90 MB, unless `p` has a command lag and the
+    engine's default is compiled, or `ZENSWARM_ENGINE=compiled` asks for the compiled step.
+    """
+    wanted = os.environ.get(ENV, "").strip().lower()
+    if wanted == "numpy" or not supports(p):
+        return "numpy"
+    if wanted == "compiled" or p.tau_c > 0:
+        return default_path()
+    return "numpy"
+
+
 def supports(p: Params) -> bool:
     """Whether the compiled step implements `p`'s model: the shipped rules, every model variant."""
     return p.rule.name in ("paper", "vo") and type(p.avoidance).__module__.startswith("zenswarm.avoidance")

@@ -412,18 +412,20 @@ def _vo(  # type: ignore[no-untyped-def]
         dev = 1.0 - gu / v0
         cost[c] = sc[S_W_DEV] * dev + sc[S_W_SMOOTH] * (1.0 - ct) + const[c]
 
-    # pair terms: the joint miss per candidate
+    # pair terms: the joint miss per candidate (pairs outer: each pair's dots once; min is exact,
+    # so the order of the minimum does not matter)
     mu = np.empty(n_c)
-    for c in range(n_c):
-        best2 = 0.0
-        for s in range(used):
-            row = scratch[s]
-            rh = _dot(row[6], row[7], row[8], h0, h1, h2)
-            rl = _dot(row[6], row[7], row[8], q0, q1, q2)
-            wh = _dot(row[9], row[10], row[11], h0, h1, h2)
-            wl = _dot(row[9], row[10], row[11], q0, q1, q2)
-            bh = _dot(row[12], row[13], row[14], h0, h1, h2)
-            bl = _dot(row[12], row[13], row[14], q0, q1, q2)
+    uu = v0 * v0
+    for s in range(used):
+        row = scratch[s]
+        pp, pw, pb, ww, wb, bb = row[0], row[1], row[2], row[3], row[4], row[5]
+        rh = _dot(row[6], row[7], row[8], h0, h1, h2)
+        rl = _dot(row[6], row[7], row[8], q0, q1, q2)
+        wh = _dot(row[9], row[10], row[11], h0, h1, h2)
+        wl = _dot(row[9], row[10], row[11], q0, q1, q2)
+        bh = _dot(row[12], row[13], row[14], h0, h1, h2)
+        bl = _dot(row[12], row[13], row[14], q0, q1, q2)
+        for c in range(n_c):
             if c == 0:
                 pu = _dot(row[6], row[7], row[8], up0, up1, up2)
                 wu = _dot(row[9], row[10], row[11], up0, up1, up2)
@@ -437,11 +439,13 @@ def _vo(  # type: ignore[no-untyped-def]
                 pu = v0 * (rh * a_c[e] + rl * b_c[e] + row[8] * g_c[e])
                 wu = v0 * (wh * a_c[e] + wl * b_c[e] + row[11] * g_c[e])
                 bu = v0 * (bh * a_c[e] + bl * b_c[e] + row[14] * g_c[e])
-            m2 = _miss2(row[0], row[1], row[2], row[3], row[4], row[5], pu, wu, bu, v0 * v0, turn[c], horizon)
+            m2 = _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, turn[c], horizon)
             if has_age:
                 m2 = math.sqrt(m2) - row[15]
-            best2 = m2 if s == 0 else _min(best2, m2)
-        mu[c] = best2 if has_age else math.sqrt(best2)
+            mu[c] = m2 if s == 0 else _min(mu[c], m2)
+    if not has_age:
+        for c in range(n_c):
+            mu[c] = math.sqrt(mu[c])
 
     safe_d = sc[S_SAFE_D]
     best = 0
