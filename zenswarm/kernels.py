@@ -296,11 +296,30 @@ def _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, turn, horizon):  # type: igno
 
 @jit
 def _vo(  # type: ignore[no-untyped-def]
-    a, b, i, vel, fixed_wing, age, pair_j, other, diff, latched, out_latched, g, sc, ic, a_c, b_c, g_c, const
+    a,
+    b,
+    i,
+    vel,
+    fixed_wing,
+    age,
+    pair_j,
+    other,
+    diff,
+    latched,
+    out_latched,
+    g,
+    sc,
+    ic,
+    a_c,
+    b_c,
+    g_c,
+    const,
+    work,
 ):
     """zenswarm.avoidance.vo.select for focal UAV i (pairs a..b): (direction, threats).
 
-    `g` is the focal's aim direction ĝ (3,); `other` flags its pairs of other swarms within D_safe2.
+    `g` is the focal's aim direction ĝ (3,); `other` flags its pairs of other swarms within D_safe2;
+    `scratch` (≥ b − a, 16) and `work` (4, ≥ candidates) are reused buffers.
     """
     v0 = sc[S_V0]
     horizon = sc[S_TAU_H]
@@ -313,9 +332,8 @@ def _vo(  # type: ignore[no-untyped-def]
     fw = fixed_wing[i]
     has_age = ic[I_HAS_AGE] != 0
     omega = sc[S_OMEGA]
-    n_pairs = b - a
     # per pair: p·p, p·w, p·b, w·w, w·b, b·b, and the vectors rel, w, v_j, and the allowance
-    scratch = np.empty((n_pairs, 16))
+    scratch = work[1]
     vu_pref = _dot(vi0, vi1, vi2, up0, up1, up2)
     cos_pref = vu_pref / ((vi_n if moving else 1.0) * v0) if moving else 1.0
     t_pref = _turn_time(cos_pref, vu_pref, fw, vi_n * vi_n, sc)
@@ -392,9 +410,10 @@ def _vo(  # type: ignore[no-untyped-def]
     g_h = _dot(g[0], g[1], g[2], h0, h1, h2)
     g_l = _dot(g[0], g[1], g[2], q0, q1, q2)
     vn = vi_n
-    cos_turn = np.empty(n_c)
-    turn = np.empty(n_c)
-    cost = np.empty(n_c)
+    cands = work[0]
+    cos_turn = cands[0]
+    turn = cands[1]
+    cost = cands[2]
     for c in range(n_c):
         if c == 0:
             vu = _dot(vi0, vi1, vi2, up0, up1, up2)
@@ -414,7 +433,7 @@ def _vo(  # type: ignore[no-untyped-def]
 
     # pair terms: the joint miss per candidate (pairs outer: each pair's dots once; min is exact,
     # so the order of the minimum does not matter)
-    mu = np.empty(n_c)
+    mu = cands[3]
     uu = v0 * v0
     for s in range(used):
         row = scratch[s]
@@ -607,6 +626,11 @@ def decide_pairs(  # type: ignore[no-untyped-def]
         other[k] = swarm[j] != swarm[i] and r[k] < d_safe2
     is_vo = ic[I_RULE] == 1
     g = np.empty(3)
+    most = 0  # the most pairs of one focal UAV: the size of the vo rule's per-pair buffer
+    for s in range(m):
+        i = focal[s]
+        most = max(most, _search(pair_i, i, True) - _search(pair_i, i, False))
+    work = (np.empty((4, N_EXTRA + len(a_c))), np.empty((most, 16)))
     for s in range(m):
         i = focal[s]
         a = _search(pair_i, i, False)
@@ -672,6 +696,7 @@ def decide_pairs(  # type: ignore[no-untyped-def]
                 b_c,
                 g_c,
                 const,
+                work,
             )
             for k in range(a, b):
                 if other[k] and r[k] < sc[S_D0]:
