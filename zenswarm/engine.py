@@ -19,7 +19,6 @@ from functools import lru_cache
 from typing import Literal
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
 from zenswarm.compiled import decide, default_path, run_steps, supports
@@ -60,6 +59,8 @@ def candidate_pairs(pos: F64, p: Params, neighbours: Neighbours = "auto") -> tup
     n = len(pos)
     if _use_dense(n, neighbours):
         return _dense_pairs_cached(n)
+    from scipy.spatial import cKDTree  # only the NumPy path above DENSE_MAX_N needs it (import: ~0.2 s)
+
     reach = interaction_range(p) * (1 + 1e-9) + 1e-9
     half = (
         cKDTree(pos, balanced_tree=False)
