@@ -37,6 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
+from zenswarm.cells import Interest, cell_of
 from zenswarm.comm import CommParams, predicted_position, timed_out, transmit
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState, vec3
 from zenswarm.model import Fleet, canonical_order, decide, dense_pairs
@@ -218,8 +219,12 @@ class UavLogic:
         comm: CommParams | None = None,
         seed: int = 0,
         ids: list[str] | None = None,
+        interest: Interest | None = None,
     ) -> None:
         self.me = me
+        self.interest = interest
+        """Spatial interest (`zenswarm.cells`): lockstep readiness counts only the needed cells."""
+        self._needed: tuple[int, frozenset[str]] = (-1, frozenset())  # (of tick, cells)
         self.params = params
         self.run_id = run_id
         self.peers = NeighbourTable()
@@ -265,10 +270,27 @@ class UavLogic:
         has a state of tick-1 (the shell stops waiting after a grace period anyway)."""
         k = tick.tick - 1
         have = self.peers.at(k)
+        if self.interest is not None:
+            return self._ready_in_cells(tick, have)
         if tick.mode == "lockstep":
             return len(have) + 1 >= tick.n_states
         live = {u for u in self.expected if self.peers.is_live(u, k)}
         return {s.sender for s in have} >= live
+
+    def _ready_in_cells(self, tick: Tick, have: list[UavState]) -> bool:
+        """Spatial interest. Lockstep: we hold every tick-1 state of the cells within range of our
+        tick-1 position (the clock counted them by cell; ours is one). Realtime: every live peer
+        whose newest state lies in those cells has a state of tick-1."""
+        assert self.interest is not None
+        k = tick.tick - 1
+        if self._needed[0] != k:
+            self._needed = (k, self.interest.needed(self.state.pos[0], self.state.pos[1]))
+        need, size = self._needed[1], self.interest.size
+        if tick.mode == "lockstep":
+            want = sum(tick.cells.get(c, 0) for c in need)
+            return 1 + sum(cell_of(s.pos[0], s.pos[1], size) in need for s in have) >= want
+        near = {s.sender for s in self.peers.latest_upto(k) if cell_of(s.pos[0], s.pos[1], size) in need}
+        return {s.sender for s in have} >= near
 
     # -- the decision ---------------------------------------------------------------------------
     def snapshot(self, tick: Tick) -> Snapshot:

@@ -7,9 +7,12 @@ and for `zenswarm.conformance`; the proof that the distributed system works is a
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from zenswarm.agents.logic import UavLogic
+from zenswarm.cells import Interest, cell_of
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState
 from zenswarm.scenario import Scenario
 
@@ -17,19 +20,35 @@ RUN = "in-memory"
 
 
 def fly_in_memory(
-    scenario: Scenario, mode: Mode = "lockstep", lose: dict[str, int] | None = None
+    scenario: Scenario,
+    mode: Mode = "lockstep",
+    lose: dict[str, int] | None = None,
+    interest: Callable[[], Interest] | None = None,
 ) -> np.ndarray:
     """Every UAV's logic, messages delivered in memory; returns positions (T, N, 3) [m].
 
     In `mode` "lockstep" the result equals the engine's bit for bit, also under the scenario's
     link conditions (`scenario.comm`, seeded by `scenario.comm_seed`). `lose` maps UAV ids to the
     tick L at which they vanish (as the clock's `Lost`): no state from L on.
+
+    `interest` (a factory: one `Interest` per UAV) delivers spatially (`zenswarm.cells`): a UAV
+    gets a state only if its cell was subscribed both before and after the UAV re-subscribed at
+    its own new position (what a real router guarantees whatever the race), and the ticks carry
+    the per-cell counts.
     """
     lose = lose or {}
     p = scenario.params
     ids = scenario.ids
     comm, seed = scenario.comm, scenario.comm_seed
-    logics = {u.id: UavLogic(u, p, RUN, comm, seed, ids) for u in scenario.uavs}
+    logics = {
+        u.id: UavLogic(u, p, RUN, comm, seed, ids, None if interest is None else interest())
+        for u in scenario.uavs
+    }
+    before: dict[str, frozenset[str]] = {}  # each UAV's subscribed cells before its last update
+    for lg in logics.values():
+        if lg.interest is not None:
+            lg.interest.update(lg.me.position[0], lg.me.position[1])
+            before[lg.me.id] = lg.interest.cells
     start = Start(
         v=SCHEMA_VERSION,
         run_id=RUN,
@@ -53,9 +72,13 @@ def fly_in_memory(
             del logics[i]
             for lg in logics.values():
                 lg.peer_gone(i, k + 1)
+        cells: dict[str, int] = {}
         for s in current.values():
+            cell = "" if interest is None else cell_of(s.pos[0], s.pos[1], logics[s.sender].interest.size)  # type: ignore[union-attr]
+            cells[cell] = cells.get(cell, 0) + 1
             for i, lg in logics.items():
-                lg.peer_state(s) if i != s.sender else None
+                if i != s.sender and (lg.interest is None or cell in before[i] & lg.interest.cells):
+                    lg.peer_state(s)
         tick = Tick(
             v=SCHEMA_VERSION,
             run_id=RUN,
@@ -65,6 +88,7 @@ def fly_in_memory(
             t=(k + 1) * p.dt,
             mode=mode,
             n_states=len(current),
+            cells=cells,
         )
         nxt: dict[str, UavState] = {}
         left: list[str] = []
@@ -78,6 +102,9 @@ def fly_in_memory(
             else:
                 nxt[i] = out
                 pos[k + 1, ids.index(i)] = out.pos
+                if lg.interest is not None:
+                    before[i] = lg.interest.cells
+                    lg.interest.update(out.pos[0], out.pos[1])
         for i in left:  # Left messages arrive after the peers decided, or before: both must work
             del logics[i]
             for lg in logics.values():

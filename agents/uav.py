@@ -29,6 +29,7 @@ from zenswarm import keys
 from zenswarm.access import Auth
 from zenswarm.agents.logic import UavLogic
 from zenswarm.bus import Bus, Presence, Sample, Subscription
+from zenswarm.cells import Interest, cell_of
 from zenswarm.keys import CLOCK_ID
 from zenswarm.lifecycle import ServiceError, run_service
 from zenswarm.messages import (
@@ -75,15 +76,26 @@ class Outcome:
 
 class UavProcess:
     def __init__(
-        self, scenario: Scenario, me: Uav, run_id: str, connect: str, auth: Auth | None = None
+        self,
+        scenario: Scenario,
+        me: Uav,
+        run_id: str,
+        connect: str,
+        auth: Auth | None = None,
+        interest: Interest | None = None,
     ) -> None:
         self.me = me
         self.run_id = run_id
         self.connect = connect
         self.auth = auth
-        self.logic = UavLogic(me, scenario.params, run_id, scenario.comm, scenario.comm_seed, scenario.ids)
+        self.interest = interest
+        self.logic = UavLogic(
+            me, scenario.params, run_id, scenario.comm, scenario.comm_seed, scenario.ids, interest
+        )
         self.inbox = Inbox(run_id, Roster.of(scenario))
         self.state_key = keys.state(run_id, me.swarm, me.id)
+        self.states_heard = 0  # peer states received (spatial interest: of the subscribed cells)
+        self.declare_s = 0.0  # spent (un)declaring cell subscriptions and publishers [s]
         self.control_key = keys.control(run_id, "uav", me.id)
         self.stats_key = keys.stats(run_id, me.id)
         self._control_seq = 0
@@ -101,13 +113,41 @@ class UavProcess:
             await bus.refuse_live_run(self.run_id, ("uav", self.me.id))
             # lazy: peer states only queue; the clock's tick (which follows them on the router's
             # link to us) or a control message wakes us, unless we are waiting for late states
-            sub = bus.subscribe(
-                f"{keys.run_root(self.run_id)}/**", remote_only=True, wake_on=keys.wake_prefixes(self.run_id)
-            )
+            root = keys.run_root(self.run_id)
+            wake = keys.wake_prefixes(self.run_id)
+            if self.interest is None:
+                sub = bus.subscribe(f"{root}/**", remote_only=True, wake_on=wake)
+            else:  # the run's control and ticks, and the states of the cells near us (`_move`)
+                sub = bus.subscribe(f"{root}/control/**", remote_only=True, wake_on=wake)
+                sub.add_key(f"{root}/clock/**")
+                self._move(bus, sub, self.me.position)
             clock = bus.watch_liveliness(keys.alive(self.run_id, "clock", CLOCK_ID))
             bus.declare_token(keys.alive(self.run_id, "uav", self.me.id))
             self._control(bus, Joined, tick=0, t=0.0, swarm=self.me.swarm)
             return await self._loop(bus, sub, clock)
+
+    def _move(self, bus: Bus, sub: Subscription[Sample], pos: tuple[float, float, float]) -> None:
+        """Spatial interest, at the position just computed and before its state is published:
+        subscribe to the cells the next decision may need (`zenswarm.cells`), and publish under
+        this position's cell."""
+        assert self.interest is not None
+        started = time.perf_counter()
+        added, removed = self.interest.update(pos[0], pos[1])
+        for cell in sorted(added):  # (new ones first: a needed cell is never uncovered)
+            sub.add_key(keys.cell_states(self.run_id, cell))
+        for cell in sorted(removed):
+            sub.remove_key(keys.cell_states(self.run_id, cell))
+        key = keys.state(self.run_id, self.me.swarm, self.me.id, cell_of(pos[0], pos[1], self.interest.size))
+        if key != self.state_key:
+            bus.unpublish(self.state_key)
+            self.state_key = key
+        self.declare_s += time.perf_counter() - started
+
+    def interest_summary(self) -> str:
+        """`, cell subscriptions changed n times (x ms)` under spatial interest, else ""."""
+        if self.interest is None:
+            return ""
+        return f", cell subscriptions changed {self.interest.changes} times ({self.declare_s * 1e3:.1f} ms)"
 
     def _control(self, bus: Bus, cls: type[Joined] | type[Left], **fields: object) -> None:
         msg = cls(v=SCHEMA_VERSION, run_id=self.run_id, sender=self.me.id, seq=self._control_seq, **fields)  # type: ignore[arg-type]
@@ -225,6 +265,8 @@ class UavProcess:
                         bus, Left, tick=out.tick, t=out.t, swarm=out.swarm, reason=out.reason, stale=out.stale
                     )
                     return Outcome("arrived", out.tick)
+                if self.interest is not None:
+                    self._move(bus, sub, out.pos)
                 bus.publish(self.state_key, encode(out))
                 if tick.mode == "realtime" and out.tick // STATS_EVERY > self._stats_at:
                     self._stats_at = out.tick // STATS_EVERY
@@ -234,6 +276,7 @@ class UavProcess:
         msg = self.inbox.accept(sample.key, sample.payload)
         match msg:
             case UavState():
+                self.states_heard += 1
                 self.logic.peer_state(msg)
             case Tick():
                 self._ticks.append(msg)
@@ -259,10 +302,11 @@ async def run_uav(
     *,
     auth: Auth | None = None,
     watch_parent: bool = False,
+    interest: Interest | None = None,
 ) -> int:
     """Fly UAV `me` of `scenario` (its parameters and link conditions) until its swarm arrives or
     the run stops; returns the process exit code."""
-    proc = UavProcess(scenario, me, run_id, connect, auth)
+    proc = UavProcess(scenario, me, run_id, connect, auth, interest)
     started = time.monotonic()
 
     async def body() -> int:
@@ -270,9 +314,52 @@ async def run_uav(
         print(
             f"uav {me.id}: {outcome.reason} at tick {outcome.tick} after {time.monotonic() - started:.1f} s"
             f" (stale peer states {proc.logic.stale_total}, ticks skipped {proc.skipped},"
-            f" rejected messages {proc.inbox.n_rejected}{proc.inbox.by_reason()})",
+            f" rejected messages {proc.inbox.n_rejected}{proc.inbox.by_reason()};"
+            f" peer states heard {proc.states_heard}{proc.interest_summary()})",
             file=sys.stderr,
         )
         return 0
 
     return await run_service(f"uav {me.id}", body, watch_parent=watch_parent)
+
+
+async def run_uavs(
+    scenario: Scenario,
+    mes: list[Uav],
+    run_id: str,
+    connect: str,
+    *,
+    auths: list[Auth | None],
+    watch_parent: bool = False,
+    interests: list[Interest | None],
+) -> int:
+    """Fly several UAVs in this process (`launch --per-process K`): each is its own `UavProcess`
+    (own session, user, token and neighbour table) on this event loop; one that fails does not
+    stop the others. Returns the worst exit code."""
+    started = time.monotonic()
+
+    async def one(proc: UavProcess) -> int:
+        name = f"uav {proc.me.id}"
+        try:
+            outcome = await proc.run()
+        except ServiceError as exc:
+            print(f"{name}: error: {exc}", file=sys.stderr)
+            return exc.exit_code
+        print(
+            f"{name}: {outcome.reason} at tick {outcome.tick} after {time.monotonic() - started:.1f} s"
+            f" (stale peer states {proc.logic.stale_total}, ticks skipped {proc.skipped},"
+            f" rejected messages {proc.inbox.n_rejected}{proc.inbox.by_reason()};"
+            f" peer states heard {proc.states_heard}{proc.interest_summary()})",
+            file=sys.stderr,
+        )
+        return 0
+
+    async def body() -> int:
+        procs = [
+            UavProcess(scenario, me, run_id, connect, auth, interest)
+            for me, auth, interest in zip(mes, auths, interests, strict=True)
+        ]
+        codes = await asyncio.gather(*(one(p) for p in procs))
+        return max(codes)
+
+    return await run_service(f"uavs {mes[0].id}..{mes[-1].id}", body, watch_parent=watch_parent)

@@ -18,11 +18,12 @@ from dataclasses import dataclass, field
 
 @dataclass(frozen=True, slots=True)
 class Advance:
-    """Send `Tick(tick)`; `n_states` UAV states of tick-1 were received."""
+    """Send `Tick(tick)`; `n_states` UAV states of tick-1 were received (`cells`: by cell)."""
 
     tick: int
     n_states: int
     lagging: tuple[str, ...] = ()
+    cells: dict[str, int] = field(default_factory=dict, compare=False)  # (tested on its own)
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,13 +40,24 @@ class _Membership:
     total: int
     tick: int = 0  # the tick the UAVs were last asked to produce
     reported: set[str] = field(default_factory=set)  # live UAVs that published `tick`
+    cell: dict[str, str] = field(default_factory=dict)  # the cell chunk of each reported state
     left: dict[str, int] = field(default_factory=dict)
     lost: dict[str, int] = field(default_factory=dict)
     finished: Finish | None = None
 
-    def on_state(self, uav_id: str, tick: int) -> None:
+    def on_state(self, uav_id: str, tick: int, cell: str = "") -> None:
         if uav_id in self.live and tick == self.tick:
             self.reported.add(uav_id)
+            self.cell[uav_id] = cell
+
+    def _cells(self) -> dict[str, int]:
+        """How many reported states each cell holds (then forgets the cells)."""
+        counts: dict[str, int] = {}
+        for uav_id in self.reported:
+            cell = self.cell.get(uav_id, "")
+            counts[cell] = counts.get(cell, 0) + 1
+        self.cell = {}
+        return counts
 
     def on_left(self, uav_id: str, tick: int) -> None:
         if uav_id in self.live:
@@ -91,9 +103,10 @@ class Lockstep(_Membership):
         if over is not None:
             return over
         n_states = len(self.reported)
+        cells = self._cells()
         self.tick += 1
         self.reported = set()
-        return Advance(self.tick, n_states)
+        return Advance(self.tick, n_states, cells=cells)
 
 
 class Realtime(_Membership):
@@ -116,6 +129,7 @@ class Realtime(_Membership):
         for uav_id in lagging:
             self.misses[uav_id] = self.misses.get(uav_id, 0) + 1
         n_states = len(self.reported)
+        self.cell = {}
         self.tick += 1
         self.reported = set()
         return Advance(self.tick, n_states, lagging)

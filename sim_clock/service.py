@@ -118,7 +118,8 @@ class ClockService:
         bus.publish(self.control_key, encode(msg))
 
     def _tick(self, bus: Bus, adv: Advance) -> None:
-        msg = Tick(**self._head(adv.tick, self._tick_seq), mode=self.cfg.mode, n_states=adv.n_states)  # type: ignore[arg-type]
+        head = self._head(adv.tick, self._tick_seq)
+        msg = Tick(**head, mode=self.cfg.mode, n_states=adv.n_states, cells=adv.cells)  # type: ignore[arg-type]
         self._tick_seq += 1
         self.inbox.advance(adv.tick)  # we do not hear our own ticks: the state window follows them
         bus.publish(self.tick_key, encode(msg))
@@ -186,7 +187,7 @@ class ClockService:
         msg = self.inbox.accept(sample.key, sample.payload)
         match msg:
             case UavState():
-                self.machine.on_state(msg.sender, msg.tick)
+                self.machine.on_state(msg.sender, msg.tick, keys.last_chunks(sample.key, 3)[0])
             case Left():
                 self.machine.on_left(msg.sender, msg.tick)
             case _:

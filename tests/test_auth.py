@@ -81,11 +81,11 @@ def test_the_acl_denies_by_default_and_lets_everyone_read_the_run() -> None:
 def test_each_principal_puts_only_on_its_own_keys() -> None:
     acl = router_acl(RUN, UAVS)
     assert puts_of(acl, "uav1") == (
-        {keys.state(RUN, "A", "uav1"), keys.stats(RUN, "uav1"), keys.control(RUN, "uav", "uav1")},
+        {keys.own_states(RUN, "A", "uav1"), keys.stats(RUN, "uav1"), keys.control(RUN, "uav", "uav1")},
         {keys.alive(RUN, "uav", "uav1")},
     )
     assert puts_of(acl, "uav3")[0] == {
-        keys.state(RUN, "B", "uav3"),
+        keys.own_states(RUN, "B", "uav3"),
         keys.stats(RUN, "uav3"),
         keys.control(RUN, "uav", "uav3"),
     }
@@ -104,7 +104,7 @@ def test_each_principal_puts_only_on_its_own_keys() -> None:
     for user in principals(u for _, u in UAVS):
         puts, tokens = puts_of(acl, user)
         for key in puts | tokens:
-            assert "*" not in key
+            assert "*" not in key.replace("/state/*/", "/state/cell/")  # (own state keys: any cell)
             assert owners.setdefault(key, user) == user, (key, user, owners[key])
 
 
@@ -297,6 +297,8 @@ def test_a_uav_publishes_its_own_state_but_not_another_uavs(
 
     endpoint, creds, _ = secure_router
     own, other = keys.state(RUN, "A", "a1"), keys.state(RUN, "B", "b2")
+    own_cell, other_cell = keys.state(RUN, "A", "a1", "4_-2"), keys.state(RUN, "B", "b2", "4_-2")
+    wrong_swarm = keys.state(RUN, "B", "a1", "4_-2")  # its own id under another swarm's label
 
     async def scenario() -> list[str]:
         async with Bus(endpoint, auth=Auth(creds["a1"])) as a1, Bus(endpoint, auth=Auth(creds["b2"])) as b2:
@@ -308,14 +310,17 @@ def test_a_uav_publishes_its_own_state_but_not_another_uavs(
                     a1.publish(own, b"genuine")
                     got += [s.key for s in await sub.batch(1.0)]
             for _ in range(3):  # and then some more, in the same order on one session
-                a1.publish(other, b"forged")
-                a1.publish(own, b"genuine")
+                for key in (other, other_cell, wrong_swarm, own, own_cell):
+                    a1.publish(key, b"genuine" if key in (own, own_cell) else b"forged")
             await asyncio.sleep(0.3)
             return got + [s.key for s in sub.pending()]
 
     got = asyncio.run(scenario())
     assert other not in got
+    assert other_cell not in got
+    assert wrong_swarm not in got
     assert own in got
+    assert own_cell in got  # (spatial interest: its own state in any cell)
 
 
 # -- forgeries during a lockstep launch --------------------------------------------------------

@@ -184,7 +184,11 @@ def test_inbox_validates_uav_stats_like_the_other_messages() -> None:
 
 
 def test_keys_are_per_run_with_the_sender_last() -> None:
-    assert keys.state("r", "A", "uav1") == "zenswarm/v1/r/state/A/uav1"
+    assert keys.state("r", "A", "uav1") == "zenswarm/v1/r/state/any/A/uav1"
+    assert keys.state("r", "A", "uav1", "-3_12") == "zenswarm/v1/r/state/-3_12/A/uav1"
+    assert keys.own_states("r", "A", "uav1") == "zenswarm/v1/r/state/*/A/uav1"
+    assert keys.cell_states("r", "0_0") == "zenswarm/v1/r/state/0_0/*/*"
+    assert keys.sender_of(keys.state("r", "A", "uav1", "0_0")) == "uav1"
     assert keys.control("r", "uav", "uav1") == "zenswarm/v1/r/control/uav/uav1"
     assert keys.alive("r", "clock", "clock") == "zenswarm/v1/r/alive/clock/clock"
     assert keys.sender_of(keys.tick("r")) == "clock"

@@ -92,7 +92,7 @@ def owned_keys(run_id: str, uavs: Sequence[tuple[str, str]]) -> dict[str, tuple[
     `uavs` are (swarm, id) pairs; the layout is `zenswarm.keys`'s."""
     owned: dict[str, tuple[list[str], list[str]]] = {
         u: (
-            [keys.state(run_id, swarm, u), keys.stats(run_id, u), keys.control(run_id, "uav", u)],
+            [keys.own_states(run_id, swarm, u), keys.stats(run_id, u), keys.control(run_id, "uav", u)],
             [keys.alive(run_id, "uav", u)],
         )
         for swarm, u in uavs

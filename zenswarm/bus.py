@@ -29,6 +29,7 @@ import signal
 import socket
 import threading
 import time
+from collections.abc import Callable
 from types import TracebackType
 from typing import Any, Generic, NamedTuple, Self, TypeVar
 
@@ -232,6 +233,8 @@ class _ChannelBridge(_Bridge[Sample]):
         self._early: collections.Counter[bytes] = collections.Counter()  # pulled before announced
         self._found = 0  # urgent samples pulled from the channel
         self._delivered = 0  # ... of which the consumer was told about
+        self.extra: dict[str, zenoh.Subscriber[zenoh.Handler[zenoh.Sample]]] = {}  # `Subscription.add_key`
+        self.declare: Callable[[str], zenoh.Subscriber[zenoh.Handler[zenoh.Sample]]] | None = None
 
     def signal(self, payload: bytes) -> None:  # callback thread of a wake subscription
         with self._lock:
@@ -241,24 +244,28 @@ class _ChannelBridge(_Bridge[Sample]):
         self._wake()
 
     def _pull(self) -> None:
-        fifo = self.fifo
-        if fifo is None:
-            return
+        for extra in list(self.extra.values()):
+            with contextlib.suppress(zenoh.ZError):  # (undeclared meanwhile: what it held is not wanted)
+                self._pull_from(extra)
+        if self.fifo is not None:
+            try:
+                self._pull_from(self.fifo)
+            except zenoh.ZError:  # the channel is undeclared (closed by us, or with its session)
+                self.fifo = None
+                self.closed = True
+
+    def _pull_from(self, fifo: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]]) -> None:
         put, prefixes, items = zenoh.SampleKind.PUT, self._prefixes, self._items
-        try:
-            while (s := fifo.try_recv()) is not None:
-                if s.kind == put:
-                    key = str(s.key_expr)
-                    payload = s.payload.to_bytes()
-                    items.append(Sample(key, payload))
-                    if key.startswith(prefixes):
-                        self._found += 1
-                        with self._lock:
-                            if not _take_one(self._announced, payload):
-                                self._early[payload] += 1
-        except zenoh.ZError:  # the channel is undeclared (closed by us, or with its session)
-            self.fifo = None
-            self.closed = True
+        while (s := fifo.try_recv()) is not None:
+            if s.kind == put:
+                key = str(s.key_expr)
+                payload = s.payload.to_bytes()
+                items.append(Sample(key, payload))
+                if key.startswith(prefixes):
+                    self._found += 1
+                    with self._lock:
+                        if not _take_one(self._announced, payload):
+                            self._early[payload] += 1
 
     def _due(self) -> bool:
         self._pull()
@@ -346,8 +353,32 @@ class Subscription(Generic[T]):
         """Items already received, without waiting (for batch processing after a wake-up)."""
         return self._bridge.drain()
 
+    def add_key(self, key_expr: str) -> None:
+        """A lazy subscription also receives `key_expr` (its own zenoh channel, drained with the
+        others; the order between channels is not kept). Spatial interest: one per cell."""
+        bridge = self._bridge
+        if not isinstance(bridge, _ChannelBridge) or bridge.declare is None:
+            raise TypeError("add_key needs a lazy subscription (subscribe with wake_on)")
+        if key_expr not in bridge.extra:
+            bridge.extra[key_expr] = bridge.declare(key_expr)
+
+    def remove_key(self, key_expr: str) -> None:
+        """Undo `add_key(key_expr)`; what its channel still held is dropped."""
+        bridge = self._bridge
+        extra = bridge.extra.pop(key_expr, None) if isinstance(bridge, _ChannelBridge) else None
+        if extra is not None:
+            extra.undeclare()
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """The key expressions added with `add_key`."""
+        bridge = self._bridge
+        return tuple(bridge.extra) if isinstance(bridge, _ChannelBridge) else ()
+
     def close(self) -> None:
         self._bridge.close()  # first: it releases a callback waiting on a full subscription
+        for key_expr in self.keys:
+            self.remove_key(key_expr)
         entities, self._entities = self._entities, []
         for entity in entities:
             entity.undeclare()
@@ -448,6 +479,12 @@ class Bus:
             self._publishers[key] = pub
         pub.put(payload)
 
+    def unpublish(self, key: str) -> None:
+        """Undeclare the publisher of `key` (a UAV that moved to another cell)."""
+        pub = self._publishers.pop(key, None)
+        if pub is not None:
+            pub.undeclare()
+
     def subscribe(
         self, key_expr: str, *, remote_only: bool = False, wake_on: tuple[str, ...] = ()
     ) -> Subscription[Sample]:
@@ -481,6 +518,10 @@ class Bus:
             ]
             lazy.fifo = self.session.declare_subscriber(
                 key_expr, zenoh.handlers.FifoChannel(FIFO_CAPACITY), allowed_origin=origin
+            )
+            session = self.session
+            lazy.declare = lambda k: session.declare_subscriber(
+                k, zenoh.handlers.FifoChannel(FIFO_CAPACITY), allowed_origin=origin
             )
             return self._track(Subscription(lazy, [lazy.fifo, *wakers]))
         bridge: _Bridge[Sample] = _Bridge(loop)

@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "sweep": "zenswarm.commands.sweep",
     "credentials": "zenswarm.commands.credentials",
     "certs": "zenswarm.commands.certs",
+    "airspace": "zenswarm.commands.airspace",
 }
 
 

@@ -4,13 +4,16 @@ can later pin each key to the one principal allowed to publish it.
 
 ::
 
-    zenswarm/v1/{run_id}/state/{swarm}/{uav_id}       UavState, published by that UAV
+    zenswarm/v1/{run_id}/state/{cell}/{swarm}/{uav_id}   UavState, published by that UAV
     zenswarm/v1/{run_id}/clock/tick                   Tick, published by the clock
     zenswarm/v1/{run_id}/control/{role}/{sender_id}   Start/Stop/Joined/Left/Lost/Lagging
     zenswarm/v1/{run_id}/metrics/{sender_id}          Metrics, published by the recorder
     zenswarm/v1/{run_id}/stats/{uav_id}               UavStats (realtime health), published by that UAV
     zenswarm/v1/{run_id}/alive/{role}/{id}            liveliness tokens (membership)
 
+`cell` is the airspace cell of the state's position (`zenswarm.cells`) under spatial interest, else
+`NO_CELL`; it comes before the sender so that "this UAV, any cell" is one key expression
+(`own_states`, for the ACL) and "any UAV in this cell" another (`cell_states`, for a subscriber).
 `role` is one of `ROLES`. Chunks must be non-empty and free of the key-expression specials
 (`/ * $ # ?`); `check_chunk` enforces that before anything is declared.
 """
@@ -43,12 +46,29 @@ def run_root(run_id: str) -> str:
     return f"{PREFIX}/{check_chunk(run_id, 'run id')}"
 
 
-def state(run_id: str, swarm: str, uav_id: str) -> str:
-    return f"{run_root(run_id)}/state/{check_chunk(swarm, 'swarm label')}/{check_chunk(uav_id, 'UAV id')}"
+NO_CELL: Final = "any"
+"""The cell chunk of a state published without spatial interest."""
+
+
+def state(run_id: str, swarm: str, uav_id: str, cell: str = NO_CELL) -> str:
+    return (
+        f"{run_root(run_id)}/state/{check_chunk(cell, 'cell')}/{check_chunk(swarm, 'swarm label')}"
+        f"/{check_chunk(uav_id, 'UAV id')}"
+    )
 
 
 def all_states(run_id: str) -> str:
-    return f"{run_root(run_id)}/state/*/*"
+    return f"{run_root(run_id)}/state/*/*/*"
+
+
+def cell_states(run_id: str, cell: str) -> str:
+    """Every state published under `cell`."""
+    return f"{run_root(run_id)}/state/{check_chunk(cell, 'cell')}/*/*"
+
+
+def own_states(run_id: str, swarm: str, uav_id: str) -> str:
+    """Every state key of one UAV, whatever its cell (what its ACL lets it put on)."""
+    return f"{run_root(run_id)}/state/*/{check_chunk(swarm, 'swarm label')}/{check_chunk(uav_id, 'UAV id')}"
 
 
 CLOCK_ID: Final = "clock"

@@ -52,7 +52,7 @@ class _Msg(msgspec.Struct, frozen=True, array_like=True, tag=True, gc=False):
 
 
 class UavState(_Msg, frozen=True, array_like=True, tag="state"):
-    """A UAV's state after `tick` steps; published on `state/{swarm}/{uav_id}` (sender = uav id)."""
+    """A UAV's state after `tick` steps; published on `state/{cell}/{swarm}/{uav_id}` (sender = uav id)."""
 
     swarm: str
     uav_type: UavType
@@ -66,10 +66,13 @@ class Tick(_Msg, frozen=True, array_like=True, tag="tick"):
 
     `n_states` is how many UAV states of tick-1 the clock received before sending it (lockstep:
     a UAV waits until it holds that many, so it never decides from an incomplete snapshot).
+    `cells` (lockstep) splits them by the cell chunk of their keys: a UAV with spatial interest
+    waits for the states of the cells it needs (`zenswarm.cells`).
     """
 
     mode: Mode
     n_states: int
+    cells: dict[str, int] = msgspec.field(default_factory=dict)
 
 
 class Start(_Msg, frozen=True, array_like=True, tag="start"):
@@ -238,7 +241,7 @@ _CONTROL_OF: Final[dict[str, tuple[type[_Msg], ...]]] = {
     "uav": (Joined, Left),
 }
 """Which control messages each role may publish (on `control/{role}/{id}`); other roles none."""
-_DEPTH: Final = {"state": 3, "clock": 2, "control": 3, "metrics": 2, "stats": 2}
+_DEPTH: Final = {"state": 4, "clock": 2, "control": 3, "metrics": 2, "stats": 2}
 """Chunks after the run root of each key kind (`zenswarm.keys`)."""
 
 

@@ -105,6 +105,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "of those the launcher may use (like `mpirun --bind-to core`; Linux); auto (default): round-robin "
         "when the processes outnumber those CPUs, else none",
     )
+    parser.add_argument(
+        "--interest",
+        choices=["all", "spatial"],
+        default="all",
+        help="all (default): every UAV hears every UAV; spatial: only the airspace cells within the"
+        " communication range (needs --range or [comm] range; lockstep results stay equal)",
+    )
+    parser.add_argument(
+        "--cell-size", type=float, metavar="M", help="--interest spatial: cell side (default: the range)"
+    )
+    parser.add_argument(
+        "--cell-margin",
+        type=float,
+        metavar="M",
+        help="--interest spatial: how far beyond the range a UAV subscribes, so that it re-subscribes"
+        " only after flying this far (default: range / 10)",
+    )
+    parser.add_argument(
+        "--per-process",
+        type=int,
+        default=1,
+        metavar="K",
+        help="host K UAV agents per OS process, each with its own Zenoh session (default 1)",
+    )
     from zenswarm.commands.common import add_comm_arguments
 
     add_comm_arguments(parser)
@@ -147,6 +171,25 @@ def _host_port(endpoint: str) -> tuple[str, int]:
     return ("127.0.0.1" if host in ("0.0.0.0", "::") else host), int(m.group(2))
 
 
+def _scale_problem(args: argparse.Namespace, scenario: Scenario) -> str | None:
+    """What is wrong with --interest, --cell-size, --cell-margin and --per-process, or None."""
+    if args.per_process < 1:
+        return f"--per-process: must be at least 1, got {args.per_process}"
+    if args.interest == "all":
+        if args.cell_size is not None or args.cell_margin is not None:
+            return "--cell-size and --cell-margin apply to --interest spatial only"
+        return None
+    from zenswarm.cells import interest_for
+    from zenswarm.messages import Roster
+
+    roster = Roster.of(scenario)
+    try:
+        interest_for(scenario.comm.range, roster.v_bound, roster.dt, args.cell_size, args.cell_margin)
+    except ValueError as exc:
+        return f"--interest spatial: {exc}"
+    return None
+
+
 def _auth_problem(args: argparse.Namespace) -> str | None:
     """Why the security flags do not fit together, or None."""
     if args.insecure and (args.secrets or args.tls):
@@ -174,6 +217,13 @@ class Security:
         if self.secrets is None:
             return []
         out = ["--credentials", str(self.secrets.credentials[principal])]
+        return out + (["--tls", str(self.tls)] if self.tls is not None else [])
+
+    def group_args(self, principals: list[str]) -> list[str]:
+        """`child_args` of a process hosting several UAVs: one credentials file per id, in order."""
+        if self.secrets is None or len(principals) == 1:
+            return self.child_args(principals[0])
+        out = ["--credentials", ",".join(str(self.secrets.credentials[p]) for p in principals)]
         return out + (["--tls", str(self.tls)] if self.tls is not None else [])
 
     def auth(self, principal: str) -> Auth | None:
@@ -248,6 +298,9 @@ def run(args: argparse.Namespace) -> int:
     problem = _auth_problem(args)
     if problem is not None:
         return bad_input(problem)
+    problem = _scale_problem(args, scenario)
+    if problem is not None:
+        return bad_input(problem)
     if args.cpu_binding == "round-robin" and not usable_cpus():
         print("zenswarm: --cpu-binding round-robin needs Linux (sched_setaffinity)", file=sys.stderr)
         return 2
@@ -312,7 +365,8 @@ async def _refuse_live_run(endpoint: str, run_id: str, auth: Auth | None) -> Ser
 async def _launch(
     args: argparse.Namespace, scenario: Scenario, run_id: str, out: Path, security: Security
 ) -> int:
-    n_processes = len(scenario.uavs) + 2 + int(not args.connect)  # UAVs, clock, recorder (, router)
+    n_uav_processes = -(-len(scenario.uavs) // args.per_process)
+    n_processes = n_uav_processes + 2 + int(not args.connect)  # UAVs, clock, recorder (, router)
     sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes))
     interrupted: list[signal.Signals] = []
     loop = asyncio.get_running_loop()
@@ -332,7 +386,8 @@ async def _launch(
     from zenswarm.commands.common import comm_summary
 
     print(
-        f"launch {scenario.name}: {n} UAV processes, {args.mode}, run id {run_id}, output {out}/; "
+        f"launch {scenario.name}: {n} UAVs in {n_uav_processes} processes, {args.mode}, interest"
+        f" {args.interest}, run id {run_id}, output {out}/; "
         f"{comm_summary(scenario)}, seed {scenario.comm_seed}"
         + (f"; processes bound to CPUs {','.join(map(str, sup.cpus))} round-robin" if sup.cpus else ""),
         flush=True,
@@ -448,11 +503,17 @@ async def _supervise(
     clock_args = [*joined, "--mode", args.mode, *rate, "--wait-for", "recorder/recorder"]
     clock_args += security.child_args("clock")
     clock = sup.start("clock", "clock", "zenswarm.sim_clock", clock_args)
+    interest = [] if args.interest == "all" else ["--interest", "spatial"]
+    interest += [] if args.cell_size is None else ["--cell-size", str(args.cell_size)]
+    interest += [] if args.cell_margin is None else ["--cell-margin", str(args.cell_margin)]
     uavs: dict[str, Child] = {}
-    for u in scenario.uavs:
+    k = args.per_process
+    for group in [[u.id for u in scenario.uavs[n : n + k]] for n in range(0, len(scenario.uavs), k)]:
         await asyncio.sleep(0)  # a signal's handler runs here: stop spawning at once
-        uav_args = [*joined, *comm, "--uav-id", u.id, *security.child_args(u.id)]
-        uavs[u.id] = sup.start("uav", f"uav-{u.id}", "zenswarm.agents", uav_args)
+        uav_args = [*joined, *comm, *interest, "--uav-id", ",".join(group), *security.group_args(group)]
+        name = f"uav-{group[0]}" if len(group) == 1 else f"uavs-{group[0]}-{group[-1]}"
+        child = sup.start("uav", name, "zenswarm.agents", uav_args)
+        uavs.update(dict.fromkeys(group, child))
     print(f"router {endpoint}; pids in {out / 'pids.json'}", flush=True)
 
     # only now (every child exec'd) open our own session: never fork after zenoh.open
@@ -550,18 +611,21 @@ def _failure(
         return LaunchFailed(f"{router_} is not answering (the launcher lost its session){where}")
     for child in sup.running():
         if child.stopped():
-            return LaunchFailed(f"{_named(child)} (pid {child.pid}) is stopped (SIGSTOP){where}")
+            return LaunchFailed(f"{_named(child, uavs)} (pid {child.pid}) is stopped (SIGSTOP){where}")
     if failed:
         child = failed[0]
         said = progress.recorder_stopped if child.role == "recorder" else ""  # its log may be on a full disk
         why = f": {said}" if said else _why(child)
-        return LaunchFailed(f"{_named(child)} (pid {child.pid}) {child.describe_exit()}{where}{why}")
+        return LaunchFailed(f"{_named(child, uavs)} (pid {child.pid}) {child.describe_exit()}{where}{why}")
     uav_id, tick = min(lost.items(), key=lambda item: item[1])
     pid = f" (pid {uavs[uav_id].pid})" if uav_id in uavs else ""
     return LaunchFailed(f"UAV {uav_id}{pid} lost at tick {tick} (its liveliness token is gone)")
 
 
-def _named(child: Child) -> str:
+def _named(child: Child, uavs: dict[str, Child] | None = None) -> str:
+    hosted = [u for u, c in (uavs or {}).items() if c is child]
+    if len(hosted) > 1:  # (--per-process: the process took all of them with it)
+        return f"the process of UAVs {', '.join(hosted)}"
     return f"UAV {child.name.removeprefix('uav-')}" if child.role == "uav" else child.name
 
 

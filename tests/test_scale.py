@@ -1,0 +1,213 @@
+"""Scale: spatial interest (cells), several UAV agents per process, the large-airspace generator.
+
+* the cell geometry covers every in-range position, and re-subscribes only after the margin;
+* the clock counts each tick's states by cell;
+* in-memory agents with spatial interest (each UAV hears only the cells it subscribed to) equal
+  the engine bit for bit under a communication range, and a too-small interest does not;
+* for real: a lockstep launch with `--interest spatial` equals the engine with that range, its
+  UAVs hear fewer states than all-to-all; `--per-process K` hosts K agents per OS process and a
+  killed process is named with every UAV it took.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.conftest import ROOT, child_env
+from tests.test_distributed import recorded_ticks
+from zenswarm.agents.memory import fly_in_memory
+from zenswarm.cells import Interest, cell_of, cells_within, interest_for
+from zenswarm.comm import CommParams
+from zenswarm.engine import simulate
+from zenswarm.scenario import load_scenario
+from zenswarm.sim_clock.clock import Lockstep
+
+PAPER4 = ROOT / "scenarios" / "paper-4.toml"
+
+
+def test_a_cell_holds_its_points_and_negative_coordinates_round_down() -> None:
+    assert cell_of(0.0, 0.0, 100.0) == "0_0"
+    assert cell_of(99.9, 100.0, 100.0) == "0_1"
+    assert cell_of(-0.1, -250.0, 100.0) == "-1_-3"
+
+
+@pytest.mark.parametrize("size", [30.0, 100.0, 250.0])
+def test_the_cells_within_a_radius_cover_every_point_within_it_and_no_cell_beyond(size: float) -> None:
+    rng = np.random.default_rng(7)
+    for x, y in rng.uniform(-1000, 1000, (20, 2)):
+        got = cells_within(x, y, 150.0, size)
+        for a in rng.uniform(0, 2 * math.pi, 200):
+            r = 150.0 * math.sqrt(rng.uniform())
+            assert cell_of(x + r * math.cos(a), y + r * math.sin(a), size) in got
+        for cell in got:  # each named cell has a point within the radius
+            ix, iy = map(int, cell.split("_"))
+            dx = max(ix * size - x, 0.0, x - (ix + 1) * size)
+            dy = max(iy * size - y, 0.0, y - (iy + 1) * size)
+            assert dx * dx + dy * dy <= 150.0**2
+
+
+def test_interest_resubscribes_only_after_flying_the_margin_and_always_covers_the_next_tick() -> None:
+    it = Interest(range=100.0, step=1.0, margin=20.0, size=50.0)
+    added, removed = it.update(0.0, 0.0)
+    assert added == cells_within(0.0, 0.0, 120.0, 50.0) and removed == frozenset()
+    changed_at = []
+    for x in np.arange(1.0, 200.0, 1.0):
+        if it.update(x, 0.3 * x)[0]:
+            changed_at.append(x)
+        assert cells_within(x + 1.0, 0.3 * x, 100.0, 50.0) <= it.cells  # the next tick's needs
+    gaps = np.diff([0.0, *changed_at]) * math.hypot(1.0, 0.3)
+    assert len(changed_at) >= 2 and gaps.min() >= 19.0  # not before (margin − step) flown
+
+
+def test_interest_needs_a_range_and_a_margin_of_at_least_one_tick() -> None:
+    with pytest.raises(ValueError, match="communication range"):
+        interest_for(None, 7.5, 0.1)
+    with pytest.raises(ValueError, match="less than one tick"):
+        interest_for(100.0, 7.5, 0.1, margin=0.5)
+    it = interest_for(200.0, 7.5, 0.1)
+    assert (it.size, it.margin, it.step) == (200.0, 20.0, 0.75)
+
+
+def test_the_lockstep_clock_counts_each_ticks_states_by_cell() -> None:
+    c = Lockstep(["a", "b", "c"], total=10)
+    c.on_state("a", 0, "0_0")
+    c.on_state("b", 0, "0_0")
+    c.on_state("c", 0, "5_-1")
+    adv = c.poll()
+    assert adv is not None and not hasattr(adv, "reason")
+    assert adv.cells == {"0_0": 2, "5_-1": 1}  # type: ignore[union-attr]
+    c.on_state("a", 1, "1_0")
+    c.on_left("b", 1)
+    c.on_state("c", 1, "5_-1")
+    assert c.poll().cells == {"1_0": 1, "5_-1": 1}  # type: ignore[union-attr]
+
+
+@pytest.mark.parametrize(("range_m", "size"), [(100.0, 40.0), (100.0, 100.0), (60.0, 150.0)])
+def test_in_memory_agents_with_spatial_interest_equal_the_engine(range_m: float, size: float) -> None:
+    scenario = load_scenario(PAPER4).with_comm(CommParams(range=range_m), 0)
+    engine = simulate(scenario)
+    unlimited = simulate(load_scenario(PAPER4))
+    assert unlimited.position.shape != engine.position.shape or not np.array_equal(
+        unlimited.position, engine.position, equal_nan=True
+    )  # the range matters here
+    got = fly_in_memory(scenario, interest=lambda: interest_for(range_m, 7.5, 0.1, size=size))
+    assert np.array_equal(got, engine.position, equal_nan=True)
+
+
+def test_an_interest_narrower_than_the_range_changes_the_flight() -> None:
+    """The equality above is no accident of the scenario: hearing less than the range flies otherwise."""
+    scenario = load_scenario(PAPER4).with_comm(CommParams(range=100.0), 0)
+    engine = simulate(scenario)
+    got = fly_in_memory(scenario, interest=lambda: Interest(range=30.0, step=0.75, margin=0.75, size=20.0))
+    assert got.shape != engine.position.shape or not np.array_equal(got, engine.position, equal_nan=True)
+
+
+# -- for real: router, clock, recorder, UAV processes -------------------------------------------
+
+
+def _launch(
+    out: Path, *extra: str, scenario: Path = PAPER4, timeout: float = 240
+) -> subprocess.CompletedProcess[str]:
+    cmd = [
+        sys.executable,
+        "-m",
+        "zenswarm.cli",
+        "launch",
+        str(scenario),
+        "--out",
+        str(out),
+        "--no-plots",
+        *extra,
+    ]
+    return subprocess.run(cmd, env=child_env(), capture_output=True, text=True, timeout=timeout)
+
+
+def _heard(out: Path) -> dict[str, int]:
+    got = {}
+    for log in (out / "logs").glob("uav*.log"):
+        for m in re.finditer(r"uav (\S+): arrived .*? peer states heard (\d+)", log.read_text()):
+            got[m.group(1)] = int(m.group(2))
+    return got
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+def test_a_spatial_lockstep_launch_equals_the_engine_under_the_range(tmp_path: Path) -> None:
+    from zenswarm.analysis.outputs import read_trajectory
+
+    result = _launch(tmp_path, "--range", "100", "--interest", "spatial", "--cell-size", "50")
+    assert result.returncode == 0, result.stderr
+    engine = simulate(load_scenario(PAPER4).with_comm(CommParams(range=100.0), 0))
+    got = read_trajectory(tmp_path / "trajectory.npz")
+    assert np.array_equal(got.position, engine.position, equal_nan=True)
+    heard = _heard(tmp_path)
+    assert len(heard) == 9
+    ticks = engine.position.shape[0]
+    assert max(heard.values()) < 0.7 * 8 * ticks  # all-to-all: 8 peers' states every tick
+
+
+@pytest.mark.zenoh
+def test_spatial_interest_without_a_range_is_bad_input(tmp_path: Path) -> None:
+    result = _launch(tmp_path, "--interest", "spatial")
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines()[-1] == (
+        "zenswarm: error: --interest spatial: spatial interest needs a communication range"
+        " ([comm] range or --range)"
+    )
+
+
+@pytest.mark.zenoh
+@pytest.mark.slow
+def test_per_process_hosts_several_agents_and_still_equals_the_engine(tmp_path: Path) -> None:
+    from zenswarm.analysis.outputs import read_trajectory
+
+    result = _launch(tmp_path, "--per-process", "4")
+    assert result.returncode == 0, result.stderr
+    assert "9 UAVs in 3 processes" in result.stdout
+    pids = json.loads((tmp_path / "pids.json").read_text())
+    assert sorted(k for k in pids if k.startswith("uav")) == ["uav-uav9", "uavs-uav1-uav4", "uavs-uav5-uav8"]
+    got = read_trajectory(tmp_path / "trajectory.npz")
+    assert np.array_equal(got.position, simulate(load_scenario(PAPER4)).position, equal_nan=True)
+    assert len(_heard(tmp_path)) == 9  # every agent said how it ended
+
+
+@pytest.mark.zenoh
+def test_a_killed_process_of_several_agents_is_named_with_all_its_uavs(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "zenswarm.cli", "launch", str(PAPER4), "--out", str(tmp_path), "--no-plots"]
+    proc = subprocess.Popen(
+        [*cmd, "--per-process", "3"],
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 90
+        while recorded_ticks(tmp_path) < 50:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the run did not start"
+            time.sleep(0.1)
+        pid = json.loads((tmp_path / "pids.json").read_text())["uavs-uav4-uav6"]
+        import os
+
+        os.kill(pid, signal.SIGKILL)
+        _out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1
+    assert re.search(
+        rf"error: the process of UAVs uav4, uav5, uav6 \(pid {pid}\) died with signal KILL \(9\) at tick \d+",
+        err,
+    ), err
