@@ -1,0 +1,179 @@
+"""Lockstep at scale: ticks/s and total memory for N UAVs in a crossing airspace, spatial interest on.
+
+For each N of `--sizes` a `zenswarm airspace` of N/`--per-swarm` swarms (50 UAVs each by default,
+`--seed`) is flown by `zenswarm launch --interest spatial --per-process K` for its first `--ticks`
+ticks (the file's t_max cut to that); at the first size `--all-to-all-at` (default 100) it is also
+flown with `--interest all`, for the ratio. Per run it prints and records:
+
+* `ticks_per_s`: the clock's rate, Start to Stop;
+* `rss_mb_total`: the largest sum, over the samples taken every 2 s, of the RSS of every process
+  of the launch (router, recorder, clock, UAV processes; not the launcher), and per UAV;
+* `cpu_s`: CPU seconds used by the router, the clock, the recorder and the UAV processes (from
+  /proc, the last sample before they exit), the share of each;
+* `msgs_per_uav_tick`: the peer states a UAV took in per tick (its log's "peer states heard"),
+  the mean over the UAVs, and `cell_changes` / `declare_ms`: re-subscriptions per UAV and the
+  time they cost;
+* `violations`, `min_inter_swarm_m` from metrics.json (over the ticks flown);
+* `load`: `uptime`'s load averages before and after.
+
+Writes benchmarks/results/scale.json. Not a test; heavy at 1000 UAVs (run it with `nice`).
+
+    python -m benchmarks.scale [--sizes 100 300 1000] [--ticks 200] [--per-process 50] [--seed 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # run as a script from a checkout
+    sys.path.insert(0, str(ROOT))
+
+from benchmarks.lockstep import clock_rate, env, rss_mb  # noqa: E402
+
+SAMPLE_S = 2.0
+TICK_S = os.sysconf("SC_CLK_TCK")
+
+
+def load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of `pid` and its threads so far."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / TICK_S
+
+
+def airspace(path: Path, n: int, per_swarm: int, seed: int, ticks: int) -> None:
+    from zenswarm.airspace import AirspaceConfig, generate_airspace
+
+    swarms = max(1, n // per_swarm)
+    text = generate_airspace(seed, AirspaceConfig(swarms=swarms, per_swarm=n // swarms))
+    text = re.sub(r"(?m)^t_max = .*$", f"t_max = {ticks * 0.1:.1f}", text)
+    path.write_text(text)
+
+
+def run(scn: Path, out: Path, interest: str, per_process: int) -> dict[str, object]:
+    cmd = [sys.executable, "-m", "zenswarm.cli", "launch", str(scn), "--out", str(out), "--no-plots"]
+    cmd += ["--interest", interest, "--per-process", str(per_process)]
+    before = load()
+    started = time.monotonic()
+    proc = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    rss_total = 0.0
+    cpu: dict[str, float] = {}
+    pids_file = out / "pids.json"
+    while proc.poll() is None:
+        time.sleep(SAMPLE_S)
+        try:
+            pids: dict[str, int] = json.loads(pids_file.read_text())
+        except (OSError, ValueError):
+            continue
+        rss = [r for r in (rss_mb(p) for p in pids.values()) if r is not None]
+        rss_total = max(rss_total, sum(rss))
+        for name, pid in pids.items():
+            used = cpu_s(pid)
+            if used is not None:
+                cpu[name] = used
+    stdout, stderr = proc.communicate()
+    wall = time.monotonic() - started
+    if proc.returncode != 0:
+        raise SystemExit(f"launch of {scn.name} ({interest}) failed:\n{stderr[-2000:]}")
+    metrics = json.loads((out / "metrics.json").read_text())
+    heard, ticks, changes, declare = [], [], [], []
+    for log in (out / "logs").glob("uav*.log"):
+        for m in re.finditer(
+            r"at tick (\d+) after .*? peer states heard (\d+)"
+            r"(?:, cell subscriptions changed (\d+) times \((\d+\.\d+) ms\))?",
+            log.read_text(),
+        ):
+            ticks.append(int(m.group(1)))
+            heard.append(int(m.group(2)))
+            if m.group(3) is not None:
+                changes.append(int(m.group(3)))
+                declare.append(float(m.group(4)))
+    n = metrics["n_uavs"]
+    roles = {"router": 0.0, "clock": 0.0, "recorder": 0.0, "uavs": 0.0}
+    for name, used in cpu.items():
+        roles["uavs" if name.startswith("uav") else name] = roles.get(name, 0.0) + used
+    return {
+        "interest": interest,
+        "n": n,
+        "processes": -(-n // per_process),
+        "ticks": metrics["steps"],
+        "ticks_per_s": clock_rate(out / "logs" / "clock.log"),
+        "wall_s": round(wall, 1),
+        "rss_mb_total": round(rss_total, 1),
+        "rss_mb_per_uav": round(rss_total / n, 2),
+        "cpu_s": {k: round(v, 1) for k, v in roles.items()},
+        "msgs_per_uav_tick": round(sum(heard) / max(1, sum(ticks)), 2),
+        "uavs_reporting": len(heard),
+        "cell_changes_per_uav": round(statistics.mean(changes), 2) if changes else None,
+        "declare_ms_per_uav": round(statistics.mean(declare), 2) if declare else None,
+        "violations": metrics["violations"],
+        "min_inter_swarm_m": metrics["min_inter_swarm_distance_m"],
+        "load_before": before,
+        "load_after": load(),
+        "launch_line": stdout.strip().splitlines()[-2] if stdout.strip() else "",
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--sizes", type=int, nargs="+", default=[100, 300, 1000])
+    parser.add_argument("--ticks", type=int, default=200, help="ticks flown per run (default 200)")
+    parser.add_argument("--per-swarm", type=int, default=50, help="UAVs per swarm (default 50)")
+    parser.add_argument("--per-process", type=int, default=50, help="UAV agents per process (default 50)")
+    parser.add_argument("--seed", type=int, default=1, help="airspace seed (default 1)")
+    parser.add_argument("--all-to-all-at", type=int, default=100, help="also fly this size all-to-all")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "scale.json")
+    args = parser.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in args.sizes:
+            scn = Path(tmp) / f"airspace-{n}.toml"
+            airspace(scn, n, args.per_swarm, args.seed, args.ticks)
+            for interest in ["spatial", *(["all"] if n == args.all_to_all_at else [])]:
+                row = run(scn, Path(tmp) / f"run-{n}-{interest}", interest, args.per_process)
+                rows.append(row)
+                cpu = row["cpu_s"]
+                print(
+                    f"N={n:5d} {interest:7s} {row['processes']:3d} proc  {row['ticks_per_s']:6.2f} ticks/s  "
+                    f"RSS {row['rss_mb_total']:8.0f} MB ({row['rss_mb_per_uav']:.1f}/UAV)  "
+                    f"{row['msgs_per_uav_tick']:6.1f} msgs/UAV/tick  violations {row['violations']}  "
+                    f"cpu s router/clock/recorder/uavs {cpu['router']}/{cpu['clock']}/{cpu['recorder']}/"  # type: ignore[index]
+                    f"{cpu['uavs']}  load {row['load_before']} -> {row['load_after']}",  # type: ignore[index]
+                    flush=True,
+                )
+    spatial = {r["n"]: r for r in rows if r["interest"] == "spatial"}
+    full = [r for r in rows if r["interest"] == "all"]
+    if full and full[0]["n"] in spatial:
+        ratio = float(spatial[full[0]["n"]]["ticks_per_s"]) / float(full[0]["ticks_per_s"])  # type: ignore[arg-type]
+        print(f"spatial / all-to-all at N={full[0]['n']}: {ratio:.2f}× the tick rate")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(
+        json.dumps(
+            {"cpus": os.cpu_count(), "args": vars(args) | {"out": str(args.out)}, "rows": rows}, indent=1
+        )
+        + "\n"
+    )
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
