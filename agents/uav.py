@@ -7,7 +7,8 @@ for the tick-k snapshot, decide, publish the tick-(k+1) state, or publish `Left`
 swarm arrived. Exits on `Stop`, SIGTERM/SIGINT, or (with `--watch-parent`) when the launcher that
 started it is gone; and with a one-line error (exit 1) `CLOCK_GONE_TIMEOUT_S` after the clock's
 liveliness token vanished (it died, or stopped for longer than zenoh's lease), or after the session
-lost the router for as long, or after `SILENCE_TIMEOUT_S` without any message. Realtime: every
+lost the router for as long, or after `SILENCE_TIMEOUT_S` without any message (not counted before
+`Start` while the clock's token is there: it is waiting for the others to join). Realtime: every
 `STATS_EVERY` ticks it publishes its health counters (`UavStats`); in both modes a final `UavStats`
 precedes `Left` or the exit on `Stop` (the recorder's sign that no state follows).
 
@@ -23,6 +24,7 @@ import asyncio
 import collections
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from zenswarm import keys
@@ -105,10 +107,12 @@ class UavProcess:
         self._period = 0.0
         self.skipped = 0  # realtime: ticks coasted through because this process was late
         self._clock_seen = False
+        self._started = False
         self._clock_gone_at: float | None = None  # loop time the clock's token vanished
         self._router_gone_at: float | None = None  # loop time the session was first seen without a router
 
-    async def run(self) -> Outcome:
+    async def run(self, on_joined: Callable[[], None] | None = None) -> Outcome:
+        """Fly until the end; `on_joined()` is called once this UAV has joined."""
         async with Bus(self.connect, auth=self.auth) as bus:
             await bus.refuse_live_run(self.run_id, ("uav", self.me.id))
             # lazy: peer states only queue; the clock's tick (which follows them on the router's
@@ -124,6 +128,8 @@ class UavProcess:
             clock = bus.watch_liveliness(keys.alive(self.run_id, "clock", CLOCK_ID))
             bus.declare_token(keys.alive(self.run_id, "uav", self.me.id))
             self._control(bus, Joined, tick=0, t=0.0, swarm=self.me.swarm)
+            if on_joined is not None:
+                on_joined()
             return await self._loop(bus, sub, clock)
 
     def _move(self, bus: Bus, sub: Subscription[Sample], pos: tuple[float, float, float]) -> None:
@@ -173,6 +179,11 @@ class UavProcess:
         self._stats_seq += 1
         bus.publish(self.stats_key, encode(msg))
 
+    def _joining(self) -> bool:
+        """Before Start, while the clock's token is there: the clock is waiting for the others to
+        join (bounded by its own join timeout), which is no silence (1000 UAVs join for minutes)."""
+        return not self._started and self._clock_seen and self._clock_gone_at is None
+
     def _check_clock(self, bus: Bus, clock: Subscription[Presence], now: float) -> None:
         """Raise AgentError once the clock's token (after we saw it) or the router link has been
         gone for `CLOCK_GONE_TIMEOUT_S`."""
@@ -210,6 +221,8 @@ class UavProcess:
                 self._check_clock(bus, clock, now)
                 checked_at = now
             timeout = min(IDLE_CHECK_S, max(0.0, heard_at + SILENCE_TIMEOUT_S - now))
+            if self._joining():
+                timeout = IDLE_CHECK_S
             if self._ticks:
                 limit = (
                     SNAPSHOT_TIMEOUT_S if self._ticks[0].mode == "lockstep" else REALTIME_GRACE * self._period
@@ -223,7 +236,7 @@ class UavProcess:
             except TimeoutError:
                 batch = []
                 if not self._ticks:
-                    if loop.time() - heard_at < SILENCE_TIMEOUT_S:
+                    if loop.time() - heard_at < SILENCE_TIMEOUT_S or self._joining():
                         continue
                     raise AgentError(
                         f"no message for {SILENCE_TIMEOUT_S:.0f} s: is the clock running?"
@@ -281,6 +294,7 @@ class UavProcess:
             case Tick():
                 self._ticks.append(msg)
             case Start():
+                self._started = True
                 self._period = msg.period
                 bus.publish(self.state_key, encode(self.logic.start(msg)))
             case Left():
@@ -334,17 +348,29 @@ async def run_uavs(
     interests: list[Interest | None],
 ) -> int:
     """Fly several UAVs in this process (`launch --per-process K`): each is its own `UavProcess`
-    (own session, user, token and neighbour table) on this event loop; one that fails does not
-    stop the others. Returns the worst exit code."""
+    (own session, user, token and neighbour table) on this event loop; they join one after the
+    other; one that fails does not stop the others. Returns the worst exit code."""
     started = time.monotonic()
+
+    joining = asyncio.Semaphore(1)  # one join at a time: 1000 simultaneous handshakes time out
 
     async def one(proc: UavProcess) -> int:
         name = f"uav {proc.me.id}"
+        await joining.acquire()
+        held = [True]
+
+        def joined() -> None:
+            if held:
+                held.clear()
+                joining.release()
+
         try:
-            outcome = await proc.run()
+            outcome = await proc.run(joined)
         except ServiceError as exc:
             print(f"{name}: error: {exc}", file=sys.stderr)
             return exc.exit_code
+        finally:
+            joined()
         print(
             f"{name}: {outcome.reason} at tick {outcome.tick} after {time.monotonic() - started:.1f} s"
             f" (stale peer states {proc.logic.stale_total}, ticks skipped {proc.skipped},"

@@ -7,9 +7,9 @@ flown with `--interest all`, for the ratio. Per run it prints and records:
 
 * `ticks_per_s`: the clock's rate, Start to Stop;
 * `rss_mb_total`: the largest sum, over the samples taken every 2 s, of the RSS of every process
-  of the launch (router, recorder, clock, UAV processes; not the launcher), and per UAV;
-* `cpu_s`: CPU seconds used by the router, the clock, the recorder and the UAV processes (from
-  /proc, the last sample before they exit), the share of each;
+  of the launch (pids.json: launcher, router, recorder, clock, UAV processes), and per UAV;
+* `cpu_s`: CPU seconds used by the router, the clock, the recorder, the UAV processes and the
+  launcher (from /proc, the last sample before they exit);
 * `msgs_per_uav_tick`: the peer states a UAV took in per tick (its log's "peer states heard"),
   the mean over the UAVs, and `cell_changes` / `declare_ms`: re-subscriptions per UAV and the
   time they cost;
@@ -27,6 +27,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import statistics
 import subprocess
 import sys
@@ -90,7 +91,10 @@ def run(scn: Path, out: Path, interest: str, per_process: int) -> dict[str, obje
     stdout, stderr = proc.communicate()
     wall = time.monotonic() - started
     if proc.returncode != 0:
-        raise SystemExit(f"launch of {scn.name} ({interest}) failed:\n{stderr[-2000:]}")
+        kept = Path(tempfile.gettempdir()) / f"scale-failed-{out.name}"
+        shutil.rmtree(kept, ignore_errors=True)
+        shutil.copytree(out / "logs", kept)
+        raise SystemExit(f"launch of {scn.name} ({interest}) failed (logs in {kept}):\n{stderr[-2000:]}")
     metrics = json.loads((out / "metrics.json").read_text())
     heard, ticks, changes, declare = [], [], [], []
     for log in (out / "logs").glob("uav*.log"):
