@@ -211,3 +211,70 @@ def test_a_killed_process_of_several_agents_is_named_with_all_its_uavs(tmp_path:
         rf"error: the process of UAVs uav4, uav5, uav6 \(pid {pid}\) died with signal KILL \(9\) at tick \d+",
         err,
     ), err
+
+
+# -- the airspace generator ----------------------------------------------------------------------
+
+
+def test_the_airspace_is_seeded_separated_at_start_and_its_routes_cross() -> None:
+    from zenswarm.airspace import AirspaceConfig, airspace_scenario, generate_airspace
+
+    cfg = AirspaceConfig(swarms=8, per_swarm=12)
+    assert generate_airspace(3, cfg) == generate_airspace(3, cfg)
+    assert generate_airspace(3, cfg) != generate_airspace(4, cfg)
+    s = airspace_scenario(3, cfg)
+    assert len(s.uavs) == 96 and len({u.swarm for u in s.uavs}) == 8
+    assert s.comm.range == 200.0
+    pos = np.array([u.position for u in s.uavs])
+    swarm = np.array([u.swarm for u in s.uavs])
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+    other = swarm[:, None] != swarm[None]
+    assert d[other].min() >= cfg.min_initial_distance_m
+    assert d[~other & (d > 0)].min() >= cfg.d0  # members d0 apart
+    assert np.ptp(pos[:, 0]) > 2000.0 and np.ptp(pos[:, 1]) > 2000.0  # several km across
+    # straight routes start → target; count the pairs of swarms whose routes cross in the plane
+    routes = {u.swarm: (np.array(u.position[:2]), np.array(u.target[:2])) for u in s.uavs}
+
+    def crosses(a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> bool:
+        (p, p2), (q, q2) = a, b
+        r, t = p2 - p, q2 - q
+        den = r[0] * t[1] - r[1] * t[0]
+        if abs(den) < 1e-9:
+            return False
+        u = ((q - p)[0] * t[1] - (q - p)[1] * t[0]) / den
+        v = ((q - p)[0] * r[1] - (q - p)[1] * r[0]) / den
+        return 0 <= u <= 1 and 0 <= v <= 1
+
+    labels = sorted(routes)
+    pairs = [(a, b) for n, a in enumerate(labels) for b in labels[n + 1 :]]
+    assert sum(crosses(routes[a], routes[b]) for a, b in pairs) >= len(pairs) // 2
+
+
+def test_the_airspace_command_writes_a_scenario_and_names_bad_input(tmp_path: Path) -> None:
+    out = tmp_path / "a.toml"
+    cmd = [
+        sys.executable,
+        "-m",
+        "zenswarm.cli",
+        "airspace",
+        "--swarms",
+        "3",
+        "--per-swarm",
+        "5",
+        "--seed",
+        "2",
+    ]
+    ok = subprocess.run(
+        [*cmd, "--out", str(out)], env=child_env(), capture_output=True, text=True, timeout=60
+    )
+    assert ok.returncode == 0, ok.stderr
+    assert len(load_scenario(out).uavs) == 15
+    bad = subprocess.run(
+        [*cmd, "--out", str(out), "--range", "-1"],
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert bad.returncode == 2
+    assert bad.stderr == "zenswarm: error: --range must be a finite number in (0, 1e+06], got -1.0\n"
