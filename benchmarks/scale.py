@@ -19,6 +19,7 @@ flown with `--interest all`, for the ratio. Per run it prints and records:
 Writes benchmarks/results/scale.json. Not a test; heavy at 1000 UAVs (run it with `nice`).
 
     python -m benchmarks.scale [--sizes 100 300 1000] [--ticks 200] [--per-process 50] [--seed 1]
+    python -m benchmarks.scale --cells --sizes 300 --ticks 600    # cell size and margin, no launch
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a script from a checkout
@@ -134,6 +137,58 @@ def run(scn: Path, out: Path, interest: str, per_process: int) -> dict[str, obje
     }
 
 
+def cells_table(
+    n: int, per_swarm: int, seed: int, ticks: int, sizes: list[float], margins: list[float], start: int = 0
+) -> list[dict[str, object]]:
+    """Cell size and margin against the range, on the airspace's straight-line flight (no model, no
+    bus) from tick `start`: per UAV and tick, the cells subscribed, the peer states those cells
+    hold (what it takes in) against those within range (what it needs), and re-subscriptions per
+    UAV per 100 s."""
+    from zenswarm.airspace import AirspaceConfig, airspace_scenario
+    from zenswarm.cells import Interest, cell_of
+
+    swarms = max(1, n // per_swarm)
+    s = airspace_scenario(seed, AirspaceConfig(swarms=swarms, per_swarm=n // swarms))
+    r = s.comm.range
+    assert r is not None
+    p0 = np.array([u.position for u in s.uavs])
+    v = np.array([u.velocity for u in s.uavs])
+    out: list[dict[str, object]] = []
+    for size in sizes:
+        for margin in margins:
+            interests = [Interest(range=r, step=7.5 * 0.1, margin=margin, size=size) for _ in s.uavs]
+            subscribed = taken = needed = 0
+            for k in range(start, start + ticks):
+                pos = p0 + v * (k * 0.1)
+                count: dict[str, int] = {}
+                for x, y in pos[:, :2].tolist():
+                    c = cell_of(x, y, size)
+                    count[c] = count.get(c, 0) + 1
+                d2 = ((pos[:, None, :2] - pos[None, :, :2]) ** 2).sum(axis=2)
+                needed += int((d2 <= r * r).sum()) - len(pos)
+                for it, (x, y) in zip(interests, pos[:, :2].tolist(), strict=True):
+                    it.update(x, y)
+                    subscribed += len(it.cells)
+                    taken += sum(count.get(c, 0) for c in it.cells) - 1
+            uav_ticks = ticks * len(s.uavs)
+            out.append(
+                {
+                    "n": len(s.uavs),
+                    "from_tick": start,
+                    "range_m": r,
+                    "cell_m": size,
+                    "margin_m": margin,
+                    "cells_per_uav": round(subscribed / uav_ticks, 1),
+                    "states_taken_per_uav_tick": round(taken / uav_ticks, 1),
+                    "states_in_range_per_uav_tick": round(needed / uav_ticks, 1),
+                    "resubscriptions_per_uav_per_100s": round(
+                        sum(it.changes - 1 for it in interests) / len(interests) / (ticks * 0.1) * 100, 2
+                    ),
+                }
+            )
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -145,7 +200,33 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=1, help="airspace seed (default 1)")
     parser.add_argument("--all-to-all-at", type=int, default=100, help="also fly this size all-to-all")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "scale.json")
+    parser.add_argument(
+        "--cells",
+        action="store_true",
+        help="instead: cell size (range/2, range, 2·range) and margin (5, 20, 50 m) on straight-line"
+        " flight of the first size's airspace, no launch",
+    )
+    parser.add_argument(
+        "--from-tick", type=int, default=2500, help="--cells: first tick (default 2500: the swarms meet)"
+    )
     args = parser.parse_args()
+    if args.cells:
+        sizes, margins = [100.0, 200.0, 400.0], [5.0, 20.0, 50.0]
+        table = cells_table(
+            args.sizes[0], args.per_swarm, args.seed, args.ticks, sizes, margins, args.from_tick
+        )
+        for row in table:
+            r = row
+            print(
+                f"N={r['n']} range {r['range_m']:g} m cell {r['cell_m']:g} m margin {r['margin_m']:g} m:"
+                f" {r['cells_per_uav']} cells/UAV, states taken {r['states_taken_per_uav_tick']}"
+                f" vs in range {r['states_in_range_per_uav_tick']} per UAV-tick,"
+                f" {r['resubscriptions_per_uav_per_100s']} re-subscriptions per UAV per 100 s",
+                flush=True,
+            )
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"cells": table}, indent=1) + "\n")
+        return 0
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
