@@ -26,6 +26,7 @@ at the end. The former format `ZSWLOG1` (no marker) is still read, resynchronisi
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import errno
 import itertools
@@ -36,10 +37,10 @@ import sys
 import time
 import zlib
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Final, NamedTuple
+from typing import TYPE_CHECKING, Any, BinaryIO, Final, NamedTuple
 
 import msgspec
 import numpy as np
@@ -67,6 +68,9 @@ from zenswarm.model import natural_key
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
 from zenswarm.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from zenswarm.analysis.outputs import FigureOptions
 
 MAGIC: Final = b"ZSWLOG2\n"
 MAGIC_V1: Final = b"ZSWLOG1\n"
@@ -275,27 +279,37 @@ def _resync(data: bytes, pos: int, sync: bytes) -> Loss:
     return Loss(pos, nxt - pos, records)
 
 
-def read_log(path: Path) -> LogContents:
-    """Every intact record of a `states.log`; unreadable spans are skipped and listed
-    (`LogContents.losses`), never raised. ValueError if the file is not a recording."""
-    data = Path(path).read_bytes()
+def iter_records(path: Path, data: bytes | None = None) -> Iterator[tuple[int, _Record | Loss]]:
+    """(offset, record) of every record of a `states.log` in file order, a `Loss` for each
+    unreadable span (see `read_log`). ValueError if the file is not a recording."""
+    data = Path(path).read_bytes() if data is None else data
     if data.startswith(MAGIC):
         sync, pos = SYNC, len(MAGIC)
     elif data.startswith(MAGIC_V1):
         sync, pos = b"", len(MAGIC_V1)
     else:
         raise ValueError(f"{path}: not a zenswarm recording (bad magic)")
-    log = LogContents(None, [], size=len(data))
-    wall = math.nan
     while pos < len(data):
         got = _record_at(data, pos, sync)
         if got is None:
             loss = _resync(data, pos, sync)
-            log.losses.append(loss)
+            yield pos, loss
             pos += loss.size
             continue
-        rec, pos = got
-        if isinstance(rec, LogHeader):
+        yield pos, got[0]
+        pos = got[1]
+
+
+def read_log(path: Path) -> LogContents:
+    """Every intact record of a `states.log`; unreadable spans are skipped and listed
+    (`LogContents.losses`), never raised. ValueError if the file is not a recording."""
+    data = Path(path).read_bytes()
+    log = LogContents(None, [], size=len(data))
+    wall = math.nan
+    for _offset, rec in iter_records(path, data):
+        if isinstance(rec, Loss):
+            log.losses.append(rec)
+        elif isinstance(rec, LogHeader):
             if log.header is None:
                 log.header = rec
         elif isinstance(rec, Received):
@@ -311,6 +325,28 @@ def read_log(path: Path) -> LogContents:
     return log
 
 
+def header_mismatch(log: LogContents) -> str | None:
+    """Why the messages of `log` are not those of the run its header describes, or None. The
+    recorder takes only its own run's messages, and states only from the header's UAVs with their
+    swarms, so any other is a recording that was mixed up (another run appended, a file spliced)."""
+    h = log.header
+    if h is None:
+        return None
+    runs = collections.Counter(m.run_id for m in log.messages if m.run_id != h.run_id)
+    if runs:
+        (other, n), *_ = runs.most_common(1)
+        total = sum(runs.values())
+        return f"its header is of run {h.run_id!r}, but {total} messages are of another ({other!r}: {n})"
+    swarm_of = dict(zip(h.ids, h.swarm, strict=True))
+    strangers = sorted(
+        {m.sender for m in log.messages if isinstance(m, UavState) and swarm_of.get(m.sender) != m.swarm}
+    )
+    if strangers:
+        shown = ", ".join(strangers[:5]) + (", …" if len(strangers) > 5 else "")
+        return f"states of UAVs its header does not list, or in another swarm ({shown})"
+    return None
+
+
 def trajectory_from_log(path: Path | LogContents) -> Trajectory:
     """Rebuild the run's `Trajectory` from a recording (rows NaN where a UAV had no state). A state
     counts if its sender and swarm are the header's and its tick within the run (0..max_steps);
@@ -319,6 +355,10 @@ def trajectory_from_log(path: Path | LogContents) -> Trajectory:
     h = log.header
     if h is None:
         raise ValueError(f"{path}: no header record")
+    problem = header_mismatch(log)
+    if problem is not None:
+        where = path if isinstance(path, Path) else "the recording"
+        raise ValueError(f"{where}: {problem}; refusing to rebuild the run from it")
     params = msgspec.json.decode(h.params_json.encode(), type=Params)
     row = {u: n for n, u in enumerate(h.ids)}
     swarm_of = dict(zip(h.ids, h.swarm, strict=True))
@@ -414,7 +454,7 @@ def recording_warning(metrics: dict[str, object]) -> str | None:
     return "warning: recording " + "; ".join(parts) + " (metrics.json 'recording')"
 
 
-def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
+def finalize(out_dir: Path, *, plots: bool = True, figures: FigureOptions | None = None) -> dict[str, Any]:
     """Write metrics.json, trajectory.npz (and figures) from `out_dir/states.log`; metrics get a
     `recording` section (`recording_section`), a realtime run's a `realtime` section and its
     figures `realtime.png` (`analysis.realtime`)."""
@@ -422,6 +462,9 @@ def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     from zenswarm.analysis.realtime import realtime_section
 
     log = read_log(Path(out_dir) / LOG_FILE)
+    problem = header_mismatch(log)
+    if problem is not None:
+        raise ValueError(f"{Path(out_dir) / LOG_FILE}: {problem}; refusing to rebuild the run from it")
     traj = trajectory_from_log(log)
     realtime = None
     if log.header is not None and log.header.mode == "realtime":
@@ -430,10 +473,10 @@ def finalize(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     if log.rejected is not None:
         info["rejected"] = dict(sorted(log.rejected.items()))
     info["recording"] = recording_section(log, traj)
-    return write_outputs(traj, Path(out_dir), plots=plots, run_info=info, realtime=realtime)
+    return write_outputs(traj, Path(out_dir), plots=plots, run_info=info, realtime=realtime, figures=figures)
 
 
-def report_dir(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
+def report_dir(out_dir: Path, *, plots: bool = True, figures: FigureOptions | None = None) -> dict[str, Any]:
     """Rebuild `out_dir`'s metrics.json, trajectory.npz and figures from its recording.
 
     A folder written by `zenswarm launch` holds `states.log` (every message as recorded); the
@@ -444,10 +487,10 @@ def report_dir(out_dir: Path, *, plots: bool = True) -> dict[str, Any]:
     """
     log = Path(out_dir) / LOG_FILE
     if log.is_file():
-        return finalize(out_dir, plots=plots)
+        return finalize(out_dir, plots=plots, figures=figures)
     from zenswarm.analysis.outputs import render_report
 
-    return render_report(out_dir, plots=plots)
+    return render_report(out_dir, plots=plots, figures=figures)
 
 
 def resumable(path: Path, header: LogHeader) -> LogContents | None:
@@ -767,13 +810,13 @@ async def run_recorder(cfg: RecorderConfig, *, watch_parent: bool = False) -> in
     return await run_service("recorder", lambda: record_run(cfg), watch_parent=watch_parent)
 
 
-def print_report(out_dir: Path, *, plots: bool, prog: str) -> int:
+def print_report(out_dir: Path, *, plots: bool, prog: str, figures: FigureOptions | None = None) -> int:
     """Rebuild `out_dir` from its recording (`report_dir`) and print the summary; the exit code
     (2 with a one-line error starting with `prog` if the folder has nothing to rebuild from)."""
     from zenswarm.analysis.outputs import summary_line
 
     try:
-        metrics = report_dir(out_dir, plots=plots)
+        metrics = report_dir(out_dir, plots=plots, figures=figures)
     except (FileNotFoundError, ValueError) as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2

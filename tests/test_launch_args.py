@@ -33,15 +33,16 @@ def test_rate_in_lockstep_mode_is_an_error(
     # --rate used to be ignored silently in lockstep mode (the clock paces nothing there)
     argv = ["launch", str(SCENARIOS / "t1.toml"), "--out", str(tmp_path), "--rate", "10", *mode]
     assert main(argv) == 2
-    assert capsys.readouterr().err == "zenswarm: --rate applies to --mode realtime only\n"
+    said = "zenswarm: error: --rate applies to --mode realtime only"
+    assert capsys.readouterr().err == f"{said} (a lockstep clock ticks as fast as the UAVs go)\n"
     assert launched == []
 
 
 def test_rate_is_taken_in_realtime_mode_and_optional_in_both(launched: list[str], tmp_path: Path) -> None:
     t1 = str(SCENARIOS / "t1.toml")
-    assert main(["launch", t1, "--out", str(tmp_path), "--mode", "realtime", "--rate", "10"]) == 0
-    assert main(["launch", t1, "--out", str(tmp_path), "--mode", "realtime"]) == 0
-    assert main(["launch", t1, "--out", str(tmp_path)]) == 0
+    assert main(["launch", t1, "--out", str(tmp_path / "a"), "--mode", "realtime", "--rate", "10"]) == 0
+    assert main(["launch", t1, "--out", str(tmp_path / "b"), "--mode", "realtime"]) == 0
+    assert main(["launch", t1, "--out", str(tmp_path / "c")]) == 0
     assert launched == ["realtime", "realtime", "lockstep"]
 
 
@@ -50,6 +51,6 @@ def test_strict_applies_to_realtime_only(
 ) -> None:
     t1 = str(SCENARIOS / "t1.toml")
     assert main(["launch", t1, "--out", str(tmp_path), "--strict"]) == 2
-    assert capsys.readouterr().err == "zenswarm: --strict applies to --mode realtime only\n"
+    assert capsys.readouterr().err == "zenswarm: error: --strict applies to --mode realtime only\n"
     assert main(["launch", t1, "--out", str(tmp_path), "--mode", "realtime", "--strict"]) == 0
     assert launched == ["realtime"]

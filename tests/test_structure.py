@@ -45,6 +45,9 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.avoidance.vo",
             "zenswarm.scenario",
             "zenswarm.views",
+            "zenswarm.kernel_layout",
+            "zenswarm.kernels",
+            "zenswarm.compiled",
             "zenswarm.engine",
             "zenswarm.trajectory",
             "zenswarm.messages",
@@ -53,6 +56,8 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.lifecycle",
             "zenswarm.files",
             "zenswarm.access",
+            "zenswarm.manifest",
+            "zenswarm.progress",
             "zenswarm.cells",
             "zenswarm.airspace",
         ],
@@ -71,6 +76,8 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.analysis.plots",
             "zenswarm.analysis.outputs",
             "zenswarm.analysis.battery_run",
+            "zenswarm.analysis.live",
+            "zenswarm.analysis.timeseries",
         ],
     ),
     (
@@ -89,6 +96,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.analysis.recorder",
             "zenswarm.analysis.__main__",
             "zenswarm.router",
+            "zenswarm.analysis.viewer",
         ],
     ),
     (
@@ -114,6 +122,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.sweep.figures",
         ],
     ),
+    ("export", 3, ["zenswarm.export", "zenswarm.export.tables", "zenswarm.export.foxglove"]),
     (
         "cli",
         4,
@@ -132,12 +141,19 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.commands.sweep",
             "zenswarm.commands.credentials",
             "zenswarm.commands.certs",
+            "zenswarm.commands.params",
             "zenswarm.commands.airspace",
             "zenswarm.conformance",
             "zenswarm.launch",
             "zenswarm.launch.supervisor",
             "zenswarm.launch.secrets",
             "zenswarm.launch.certs",
+            "zenswarm.commands.observe",
+            "zenswarm.commands.echo",
+            "zenswarm.commands.view",
+            "zenswarm.commands.live",
+            "zenswarm.commands.export",
+            "zenswarm.commands.dump",
         ],
     ),
 ]
@@ -145,7 +161,9 @@ LAYERS: list[tuple[str, int, list[str]]] = [
 # third-party package → the only modules that may import it (at any depth)
 RESTRICTED = {
     "zenoh": {"zenswarm.bus"},
+    "numba": {"zenswarm.kernels"},  # the compiled step; the core stays importable without it
     "matplotlib": {"zenswarm.analysis.plots", "zenswarm.optimize.convergence", "zenswarm.sweep.figures"},
+    "rerun": {"zenswarm.analysis.viewer"},
 }
 PURE = ["zenswarm.model", "zenswarm.params", "zenswarm.scenario", "zenswarm.engine", "zenswarm.trajectory"]
 HEAVY = ["zenoh", "asyncio", "matplotlib", "cma", "tqdm"]

@@ -1,6 +1,6 @@
 """Who may do what on a run's router: principals, per-run credentials and the router's ACL (pure).
 
-A run has one Zenoh user per UAV (its id) plus `clock`, `recorder` and `launcher`. Each gets a
+A run has one Zenoh user per UAV (its id) plus `clock`, `recorder`, `launcher` and `observer`. Each gets a
 random password (`new_credentials`); the router checks them (usrpwd) and enforces `router_acl`:
 default deny; every principal may subscribe and query under the run root; each may put only on
 the keys it owns (`owned_keys`) and declare only its own liveliness token. Zenoh's ACL has no
@@ -26,8 +26,9 @@ import msgspec
 from zenswarm import keys
 from zenswarm.files import read_input
 
-SERVICES: Final = ("clock", "recorder", "launcher")
-"""The principals that are not UAVs (each its own Zenoh user)."""
+SERVICES: Final = ("clock", "recorder", "launcher", "observer")
+"""The principals that are not UAVs (each its own Zenoh user). `observer` (the live view, `echo`)
+only reads: it owns no key and no token."""
 PASSWORD_BYTES: Final = 32
 """Entropy of a generated password (bytes; URL-safe base64, so no ':' for the dictionary)."""
 READ: Final = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
@@ -107,6 +108,7 @@ def owned_keys(run_id: str, uavs: Sequence[tuple[str, str]]) -> dict[str, tuple[
         [keys.alive(run_id, "recorder", "recorder")],
     )
     owned["launcher"] = ([keys.control(run_id, "launcher", "launcher")], [])
+    owned["observer"] = ([], [])
     return owned
 
 
@@ -131,6 +133,8 @@ def router_acl(run_id: str, uavs: Sequence[tuple[str, str]]) -> dict[str, Any]:
     subjects: list[dict[str, Any]] = [{"id": "everyone", "usernames": everyone}]
     policies: list[dict[str, Any]] = [{"rules": ["read", "deliver"], "subjects": ["everyone"]}]
     for n, (user, (puts, tokens)) in enumerate(owned.items()):
+        if not puts and not tokens:  # (a reader: the `everyone` policy is all it has)
+            continue
         subject, mine = f"p{n}", []
         for kind, key_exprs in (("put", puts), ("liveliness_token", tokens)):
             if key_exprs:
@@ -153,10 +157,18 @@ def router_overrides(
     uavs: Sequence[tuple[str, str]],
     dictionary_file: Path,
     tls: TlsFiles | None = None,
+    mesh: Mesh | None = None,
 ) -> dict[str, Any]:
     """The router's config over `router.json5`: usrpwd against `dictionary_file`, the run's ACL,
-    and with `tls` a TLS listener that requires client certificates signed by its CA (mTLS)."""
-    transport: dict[str, Any] = {"auth": {"usrpwd": {"dictionary_file": str(dictionary_file)}}}
+    and with `tls` a TLS listener that requires client certificates signed by its CA (mTLS).
+    With `mesh`, the same file serves every router of a mesh (`mesh_acl`): it opens its links to
+    other routers as `mesh.router`."""
+    usrpwd: dict[str, str] = {"dictionary_file": str(dictionary_file)}
+    acl = router_acl(run_id, uavs)
+    if mesh is not None:
+        usrpwd |= {"user": mesh.router.user, "password": mesh.router.password}
+        acl = mesh_acl(acl, run_id, mesh.hub_zid, certified=tls is not None)
+    transport: dict[str, Any] = {"auth": {"usrpwd": usrpwd}}
     if tls is not None:
         transport["link"] = {
             "protocols": ["tls"],
@@ -167,7 +179,9 @@ def router_overrides(
                 "enable_mtls": True,
             },
         }
-    return {"transport": transport, "access_control": router_acl(run_id, uavs)}
+        if mesh is not None:  # a leaf presents the router's certificate on the link it opens
+            transport["link"]["tls"] |= {"connect_certificate": tls.cert, "connect_private_key": tls.key}
+    return {"transport": transport, "access_control": acl}
 
 
 def client_tls(tls: TlsFiles) -> dict[str, Any]:
@@ -267,3 +281,57 @@ def auth_from_args(args: argparse.Namespace, user: str) -> Auth | None:
             if not Path(f).is_file():
                 raise AccessError(f"--tls {args.tls}: no file {Path(f).name}")
     return Auth(creds, tls)
+
+
+ROUTER_USER: Final = "router"
+"""The Zenoh user a router of a mesh opens its links to other routers as (not a service)."""
+HUB_SUBJECT: Final = "hub"
+"""The ACL subject that names the hub of a mesh by its Zenoh id."""
+
+
+class Mesh(msgspec.Struct, frozen=True):
+    """A star of routers: the router principal's credentials and the hub's Zenoh id (hex)."""
+
+    router: Credentials
+    hub_zid: str
+
+
+def new_mesh() -> Mesh:
+    """Fresh router credentials and a random hub id (128 bits; zenoh refuses a leading 0)."""
+    zid = secrets.token_hex(16)
+    return Mesh(Credentials(ROUTER_USER, secrets.token_urlsafe(PASSWORD_BYTES)), "a" + zid[1:])
+
+
+def mesh_acl(acl: dict[str, Any], run_id: str, hub_zid: str, *, certified: bool = False) -> dict[str, Any]:
+    """`acl` (a `router_acl`) for every router of a star mesh: the links between routers relay
+    everything under the run root, both ways. usrpwd authenticates only the side that opens a
+    link, so the hub knows each leaf by its user (`ROUTER_USER`) and a leaf knows the hub, which
+    it connected to, by its Zenoh id (`hub_zid`), which is claimed, not proven. `certified`
+    (mutual TLS): both subjects also need the router's certificate (its common name), which
+    proves the hub. Each router still holds its own clients to their own keys, so a UAV's
+    credentials forge nothing on any router."""
+    root = f"{keys.run_root(run_id)}/**"
+    cert = {"cert_common_names": [ROUTER_USER]} if certified else {}
+    return acl | {
+        "rules": [*acl["rules"], _rule("relay", "ingress", DELIVER, [root])],
+        "subjects": [
+            *acl["subjects"],
+            {"id": "routers", "usernames": [ROUTER_USER], **cert},
+            {"id": HUB_SUBJECT, "zids": [hub_zid], **cert},
+        ],
+        "policies": [
+            *acl["policies"],
+            {"rules": ["relay", "deliver"], "subjects": ["routers", HUB_SUBJECT]},
+        ],
+    }
+
+
+def hub_zid_of(overrides: Mapping[str, Any]) -> str | None:
+    """The hub's Zenoh id in a generated router config (`mesh_acl`), or None (no mesh)."""
+    subjects = overrides.get("access_control", {}).get("subjects", [])
+    for subject in subjects if isinstance(subjects, list) else []:
+        if isinstance(subject, dict) and subject.get("id") == HUB_SUBJECT:
+            zids = subject.get("zids")
+            if isinstance(zids, list) and len(zids) == 1 and isinstance(zids[0], str):
+                return zids[0]
+    return None
