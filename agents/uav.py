@@ -7,7 +7,8 @@ for the tick-k snapshot, decide, publish the tick-(k+1) state, or publish `Left`
 swarm arrived. Exits on `Stop`, SIGTERM/SIGINT, or (with `--watch-parent`) when the launcher that
 started it is gone; and with a one-line error (exit 1) `CLOCK_GONE_TIMEOUT_S` after the clock's
 liveliness token vanished (it died, or stopped for longer than zenoh's lease), or after the session
-lost the router for as long, or after `SILENCE_TIMEOUT_S` without any message. Realtime: every
+lost the router for as long, or after `SILENCE_TIMEOUT_S` without any message (not counted before
+`Start` while the clock's token is there: it is waiting for the others to join). Realtime: every
 `STATS_EVERY` ticks it publishes its health counters (`UavStats`); in both modes a final `UavStats`
 precedes `Left` or the exit on `Stop` (the recorder's sign that no state follows).
 
@@ -23,12 +24,14 @@ import asyncio
 import collections
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from zenswarm import keys
 from zenswarm.access import Auth
 from zenswarm.agents.logic import UavLogic
 from zenswarm.bus import Bus, Presence, Sample, Subscription
+from zenswarm.cells import Interest, cell_of
 from zenswarm.keys import CLOCK_ID
 from zenswarm.lifecycle import ServiceError, run_service
 from zenswarm.messages import (
@@ -75,15 +78,26 @@ class Outcome:
 
 class UavProcess:
     def __init__(
-        self, scenario: Scenario, me: Uav, run_id: str, connect: str, auth: Auth | None = None
+        self,
+        scenario: Scenario,
+        me: Uav,
+        run_id: str,
+        connect: str,
+        auth: Auth | None = None,
+        interest: Interest | None = None,
     ) -> None:
         self.me = me
         self.run_id = run_id
         self.connect = connect
         self.auth = auth
-        self.logic = UavLogic(me, scenario.params, run_id, scenario.comm, scenario.comm_seed, scenario.ids)
+        self.interest = interest
+        self.logic = UavLogic(
+            me, scenario.params, run_id, scenario.comm, scenario.comm_seed, scenario.ids, interest
+        )
         self.inbox = Inbox(run_id, Roster.of(scenario))
         self.state_key = keys.state(run_id, me.swarm, me.id)
+        self.states_heard = 0  # peer states received (spatial interest: of the subscribed cells)
+        self.declare_s = 0.0  # spent (un)declaring cell subscriptions and publishers [s]
         self.control_key = keys.control(run_id, "uav", me.id)
         self.stats_key = keys.stats(run_id, me.id)
         self._control_seq = 0
@@ -93,21 +107,53 @@ class UavProcess:
         self._period = 0.0
         self.skipped = 0  # realtime: ticks coasted through because this process was late
         self._clock_seen = False
+        self._started = False
         self._clock_gone_at: float | None = None  # loop time the clock's token vanished
         self._router_gone_at: float | None = None  # loop time the session was first seen without a router
 
-    async def run(self) -> Outcome:
+    async def run(self, on_joined: Callable[[], None] | None = None) -> Outcome:
+        """Fly until the end; `on_joined()` is called once this UAV has joined."""
         async with Bus(self.connect, auth=self.auth) as bus:
             await bus.refuse_live_run(self.run_id, ("uav", self.me.id))
             # lazy: peer states only queue; the clock's tick (which follows them on the router's
             # link to us) or a control message wakes us, unless we are waiting for late states
-            sub = bus.subscribe(
-                f"{keys.run_root(self.run_id)}/**", remote_only=True, wake_on=keys.wake_prefixes(self.run_id)
-            )
+            root = keys.run_root(self.run_id)
+            wake = keys.wake_prefixes(self.run_id)
+            if self.interest is None:
+                sub = bus.subscribe(f"{root}/**", remote_only=True, wake_on=wake)
+            else:  # the run's control and ticks, and the states of the cells near us (`_move`)
+                sub = bus.subscribe(f"{root}/control/**", remote_only=True, wake_on=wake)
+                sub.add_key(f"{root}/clock/**")
+                self._move(bus, sub, self.me.position)
             clock = bus.watch_liveliness(keys.alive(self.run_id, "clock", CLOCK_ID))
             bus.declare_token(keys.alive(self.run_id, "uav", self.me.id))
             self._control(bus, Joined, tick=0, t=0.0, swarm=self.me.swarm)
+            if on_joined is not None:
+                on_joined()
             return await self._loop(bus, sub, clock)
+
+    def _move(self, bus: Bus, sub: Subscription[Sample], pos: tuple[float, float, float]) -> None:
+        """Spatial interest, at the position just computed and before its state is published:
+        subscribe to the cells the next decision may need (`zenswarm.cells`), and publish under
+        this position's cell."""
+        assert self.interest is not None
+        started = time.perf_counter()
+        added, removed = self.interest.update(pos[0], pos[1])
+        for cell in sorted(added):  # (new ones first: a needed cell is never uncovered)
+            sub.add_key(keys.cell_states(self.run_id, cell))
+        for cell in sorted(removed):
+            sub.remove_key(keys.cell_states(self.run_id, cell))
+        key = keys.state(self.run_id, self.me.swarm, self.me.id, cell_of(pos[0], pos[1], self.interest.size))
+        if key != self.state_key:
+            bus.unpublish(self.state_key)
+            self.state_key = key
+        self.declare_s += time.perf_counter() - started
+
+    def interest_summary(self) -> str:
+        """`, cell subscriptions changed n times (x ms)` under spatial interest, else ""."""
+        if self.interest is None:
+            return ""
+        return f", cell subscriptions changed {self.interest.changes} times ({self.declare_s * 1e3:.1f} ms)"
 
     def _control(self, bus: Bus, cls: type[Joined] | type[Left], **fields: object) -> None:
         msg = cls(v=SCHEMA_VERSION, run_id=self.run_id, sender=self.me.id, seq=self._control_seq, **fields)  # type: ignore[arg-type]
@@ -132,6 +178,11 @@ class UavProcess:
         )
         self._stats_seq += 1
         bus.publish(self.stats_key, encode(msg))
+
+    def _joining(self) -> bool:
+        """Before Start, while the clock's token is there: the clock is waiting for the others to
+        join (bounded by its own join timeout), which is no silence (1000 UAVs join for minutes)."""
+        return not self._started and self._clock_seen and self._clock_gone_at is None
 
     def _check_clock(self, bus: Bus, clock: Subscription[Presence], now: float) -> None:
         """Raise AgentError once the clock's token (after we saw it) or the router link has been
@@ -170,6 +221,8 @@ class UavProcess:
                 self._check_clock(bus, clock, now)
                 checked_at = now
             timeout = min(IDLE_CHECK_S, max(0.0, heard_at + SILENCE_TIMEOUT_S - now))
+            if self._joining():
+                timeout = IDLE_CHECK_S
             if self._ticks:
                 limit = (
                     SNAPSHOT_TIMEOUT_S if self._ticks[0].mode == "lockstep" else REALTIME_GRACE * self._period
@@ -183,7 +236,7 @@ class UavProcess:
             except TimeoutError:
                 batch = []
                 if not self._ticks:
-                    if loop.time() - heard_at < SILENCE_TIMEOUT_S:
+                    if loop.time() - heard_at < SILENCE_TIMEOUT_S or self._joining():
                         continue
                     raise AgentError(
                         f"no message for {SILENCE_TIMEOUT_S:.0f} s: is the clock running?"
@@ -225,6 +278,8 @@ class UavProcess:
                         bus, Left, tick=out.tick, t=out.t, swarm=out.swarm, reason=out.reason, stale=out.stale
                     )
                     return Outcome("arrived", out.tick)
+                if self.interest is not None:
+                    self._move(bus, sub, out.pos)
                 bus.publish(self.state_key, encode(out))
                 if tick.mode == "realtime" and out.tick // STATS_EVERY > self._stats_at:
                     self._stats_at = out.tick // STATS_EVERY
@@ -234,10 +289,12 @@ class UavProcess:
         msg = self.inbox.accept(sample.key, sample.payload)
         match msg:
             case UavState():
+                self.states_heard += 1
                 self.logic.peer_state(msg)
             case Tick():
                 self._ticks.append(msg)
             case Start():
+                self._started = True
                 self._period = msg.period
                 bus.publish(self.state_key, encode(self.logic.start(msg)))
             case Left():
@@ -259,10 +316,11 @@ async def run_uav(
     *,
     auth: Auth | None = None,
     watch_parent: bool = False,
+    interest: Interest | None = None,
 ) -> int:
     """Fly UAV `me` of `scenario` (its parameters and link conditions) until its swarm arrives or
     the run stops; returns the process exit code."""
-    proc = UavProcess(scenario, me, run_id, connect, auth)
+    proc = UavProcess(scenario, me, run_id, connect, auth, interest)
     started = time.monotonic()
 
     async def body() -> int:
@@ -270,9 +328,64 @@ async def run_uav(
         print(
             f"uav {me.id}: {outcome.reason} at tick {outcome.tick} after {time.monotonic() - started:.1f} s"
             f" (stale peer states {proc.logic.stale_total}, ticks skipped {proc.skipped},"
-            f" rejected messages {proc.inbox.n_rejected}{proc.inbox.by_reason()})",
+            f" rejected messages {proc.inbox.n_rejected}{proc.inbox.by_reason()};"
+            f" peer states heard {proc.states_heard}{proc.interest_summary()})",
             file=sys.stderr,
         )
         return 0
 
     return await run_service(f"uav {me.id}", body, watch_parent=watch_parent)
+
+
+async def run_uavs(
+    scenario: Scenario,
+    mes: list[Uav],
+    run_id: str,
+    connect: str,
+    *,
+    auths: list[Auth | None],
+    watch_parent: bool = False,
+    interests: list[Interest | None],
+) -> int:
+    """Fly several UAVs in this process (`launch --per-process K`): each is its own `UavProcess`
+    (own session, user, token and neighbour table) on this event loop; they join one after the
+    other; one that fails does not stop the others. Returns the worst exit code."""
+    started = time.monotonic()
+
+    joining = asyncio.Semaphore(1)  # one join at a time: 1000 simultaneous handshakes time out
+
+    async def one(proc: UavProcess) -> int:
+        name = f"uav {proc.me.id}"
+        await joining.acquire()
+        held = [True]
+
+        def joined() -> None:
+            if held:
+                held.clear()
+                joining.release()
+
+        try:
+            outcome = await proc.run(joined)
+        except ServiceError as exc:
+            print(f"{name}: error: {exc}", file=sys.stderr)
+            return exc.exit_code
+        finally:
+            joined()
+        print(
+            f"{name}: {outcome.reason} at tick {outcome.tick} after {time.monotonic() - started:.1f} s"
+            f" (stale peer states {proc.logic.stale_total}, ticks skipped {proc.skipped},"
+            f" rejected messages {proc.inbox.n_rejected}{proc.inbox.by_reason()};"
+            f" peer states heard {proc.states_heard}{proc.interest_summary()})",
+            file=sys.stderr,
+        )
+        return 0
+
+    async def body() -> int:
+        procs = [
+            UavProcess(scenario, me, run_id, connect, auth, interest)
+            for me, auth, interest in zip(mes, auths, interests, strict=True)
+        ]
+        codes = await asyncio.gather(*(one(p) for p in procs))
+        return max(codes)
+
+    return await run_service(f"uavs {mes[0].id}..{mes[-1].id}", body, watch_parent=watch_parent)
