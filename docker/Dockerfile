@@ -1,17 +1,32 @@
-# zenswarm services image (UNTESTED here: no docker daemon on the build VM).
-# One image, many roles: the compose file picks the entry point per service.
-FROM python:3.11-slim
+# One image for every service of docker/compose.yaml (setup, router, recorder, clock, uav) and for the
+# CLI (`docker run --rm IMAGE zenswarm simulate scenarios/paper-4.toml --out /tmp/run`).
+# BASE: any image with Python >= 3.11 and its venv module (default: the official slim image).
+# PIP_ARGS: extra pip options; an offline build (`--network=none`) passes "--no-index" and puts every
+# wheel it needs (the dependencies and setuptools) in docker/wheels/, as scripts/compose-test does.
+ARG BASE=python:3.11-slim
+
+FROM ${BASE} AS build
+ARG PIP_ARGS=""
+COPY docker/wheels/ /tmp/wheels/
+COPY pyproject.toml README.md /tmp/src/
+COPY zenswarm /tmp/src/zenswarm
+COPY agents /tmp/src/agents
+COPY sim_clock /tmp/src/sim_clock
+COPY analysis /tmp/src/analysis
+COPY broker_config /tmp/src/broker_config
+COPY scenarios /tmp/src/scenarios
+RUN python3 -m venv /opt/venv \
+    && /opt/venv/bin/pip install --no-cache-dir --disable-pip-version-check \
+        --find-links /tmp/wheels ${PIP_ARGS} /tmp/src
+
+# the wheels and the sources stay in the build stage: only the installed venv is shipped
+FROM ${BASE}
+ENV PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 PATH=/opt/venv/bin:$PATH
+COPY --from=build /opt/venv /opt/venv
 WORKDIR /app
-ENV PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1
-COPY pyproject.toml README.md ./
-COPY zenswarm ./zenswarm
-COPY agents ./agents
-COPY sim_clock ./sim_clock
-COPY analysis ./analysis
-COPY broker_config ./broker_config
-COPY scenarios ./scenarios
-RUN pip install --no-cache-dir .
-# 7447/tcp: the zenoh protocol (router only)
+COPY scenarios /app/scenarios
+COPY docker/service.py /app/docker/service.py
+RUN python -c "import zenswarm.bus, zenswarm.analysis.plots" && zenswarm --help > /dev/null
+# 7447/tcp: the zenoh protocol (router only; compose.yaml publishes nothing on the host)
 EXPOSE 7447
-# the router's config and users come from a mounted secrets folder (`zenswarm credentials`)
-CMD ["python", "-m", "zenswarm.router", "--listen", "tcp/0.0.0.0:7447", "--auth", "/secrets/router.json5"]
+CMD ["zenswarm", "--help"]
