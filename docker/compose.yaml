@@ -8,6 +8,11 @@
 # Settings: SCENARIO (a path inside the image, default scenarios/paper-4.toml), MODE, RATE,
 # ZENSWARM_IMAGE (tag), ZENSWARM_RESULTS (host folder, relative to docker/), BASE (build base).
 x-service: &service
+  # every service names the same build, so any Compose builds (or finds) the one image before it starts
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+    args: { BASE: "${BASE:-python:3.11-slim}" }
   image: ${ZENSWARM_IMAGE:-zenswarm:latest}
   init: true
   networks: [swarm]
@@ -21,10 +26,6 @@ x-service: &service
 services:
   setup:
     <<: *service
-    build:
-      context: ..
-      dockerfile: docker/Dockerfile
-      args: { BASE: "${BASE:-python:3.11-slim}" }
     command: ["python", "docker/service.py", "setup"]
     depends_on: {}
     volumes:
