@@ -6,13 +6,14 @@
 # only on the internal network `swarm`: nothing is published on the host. How the replicas of
 # `uav` pick their UAVs, and which container can read which credentials: docker/service.py.
 # Settings: SCENARIO (a path inside the image, default scenarios/paper-4.toml), MODE, RATE,
-# ZENSWARM_IMAGE (tag), ZENSWARM_RESULTS (host folder, relative to docker/), BASE (build base).
+# ZENSWARM_IMAGE (tag), ZENSWARM_RESULTS (host folder, relative to docker/), BASE (build base),
+# PIP_ARGS (e.g. --no-index with the wheels in docker/wheels/: a build that downloads nothing).
 x-service: &service
   # every service names the same build, so any Compose builds (or finds) the one image before it starts
   build:
     context: ..
     dockerfile: docker/Dockerfile
-    args: { BASE: "${BASE:-python:3.11-slim}" }
+    args: { BASE: "${BASE:-python:3.11-slim}", PIP_ARGS: "${PIP_ARGS:-}" }
   image: ${ZENSWARM_IMAGE:-zenswarm:latest}
   init: true
   networks: [swarm]
