@@ -44,6 +44,7 @@ RUN_INFO = Path("/run-info")
 SECRETS = Path("/secrets")
 RESULTS = Path("/results")
 VOLUMES = Path("/volumes")  # setup only: the secrets volumes, one folder per kind
+STAGING = Path("/dev/shm/zenswarm-secrets")  # setup only, a tmpfs: no password in a container layer
 KINDS = ("router", "clock", "recorder", "uav")
 ROUTER = "tcp/router:7447"
 DNS = ("127.0.0.11", 53)  # Docker's embedded DNS server
@@ -176,8 +177,7 @@ def setup(scenario_path: Path) -> int:
     rid = fresh_run_id(scenario.name, datetime.now(UTC), secrets.token_hex(3))
     for name in ("done", "run-id"):
         (RUN_INFO / name).unlink(missing_ok=True)
-    staging = Path("/dev/shm/zenswarm-secrets")  # a tmpfs: the passwords never touch the image's layers
-    s = write_secrets(staging, rid, scenario, router_sees=SECRETS)
+    s = write_secrets(STAGING, rid, scenario, router_sees=SECRETS)
     try:
         owner = {"router.json5": "router", "users.txt": "router", "clock.json": "clock"}
         owner |= {"recorder.json": "recorder"} | {f"{u}.json": "uav" for u in scenario.ids}
@@ -188,7 +188,7 @@ def setup(scenario_path: Path) -> int:
             if path.name in owner:  # launcher.json stays behind: no launcher here
                 _write_private(VOLUMES / owner[path.name] / path.name, path.read_bytes())
     finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        shutil.rmtree(STAGING, ignore_errors=True)
     _write_atomic(RUN_INFO / "run-id", rid + "\n")
     print(f"setup: run {rid}: {len(scenario.ids)} UAVs, credentials in {len(KINDS)} volumes")
     return 0

@@ -1,7 +1,8 @@
 """docker/: the containerised deployment.
 
-* the pure parts of docker/service.py: a replica's UAV from its container name, the PTR query and
-  its reply (what the embedded DNS answers), the fresh run id;
+* docker/service.py: a replica's UAV from its container name, the PTR query and its reply (what
+  the embedded DNS answers), the fresh run id, and the setup role's secrets (one volume per kind
+  of service, owner-only, fresh on every `up`);
 * the real thing (marker `docker`, as root): scripts/compose-test builds the image offline, flies
   paper-4 with `--scale uav=9` in lockstep, compares the recording with `zenswarm simulate` and
   tears everything down.
@@ -10,6 +11,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import re
 import shutil
@@ -17,6 +19,7 @@ import struct
 import subprocess
 import sys
 from datetime import UTC, datetime
+from pathlib import Path
 from types import ModuleType
 
 import pytest
@@ -109,6 +112,52 @@ def test_a_fresh_run_id_is_a_valid_run_id():
         assert name_problem(r) is None
         keys.state(r, "A", "uav1")  # raises if the id cannot be a key chunk
     assert service.fresh_run_id("paper-4", now, "000001") != service.fresh_run_id("paper-4", now, "000002")
+
+
+@pytest.fixture
+def volumes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """The setup role's mount points as folders under `tmp_path`."""
+    for kind in service.KINDS:
+        (tmp_path / "volumes" / kind).mkdir(parents=True)
+    (tmp_path / "run-info").mkdir()
+    monkeypatch.setattr(service, "VOLUMES", tmp_path / "volumes")
+    monkeypatch.setattr(service, "RUN_INFO", tmp_path / "run-info")
+    monkeypatch.setattr(service, "STAGING", tmp_path / "staging")
+    return tmp_path
+
+
+def test_setup_gives_each_kind_of_service_only_its_own_secrets(volumes: Path):
+    scenario = ROOT / "scenarios" / "paper-4.toml"
+    assert service.setup(scenario) == 0
+    files = {kind: sorted(p.name for p in (volumes / "volumes" / kind).iterdir()) for kind in service.KINDS}
+    assert files == {
+        "router": ["router.json5", "users.txt"],
+        "clock": ["clock.json"],
+        "recorder": ["recorder.json"],
+        "uav": [f"uav{i}.json" for i in range(1, 10)],
+    }
+    for path in (volumes / "volumes").rglob("*"):
+        assert path.is_dir() or path.stat().st_mode & 0o777 == 0o600, path
+    rid = (volumes / "run-info" / "run-id").read_text().strip()
+    assert rid.startswith("paper-4-three-swarms-")
+    router = json.loads((volumes / "volumes" / "router" / "router.json5").read_text())
+    assert rid in json.dumps(router["access_control"])  # the ACL pins this run
+    assert "/secrets/users.txt" in json.dumps(router)  # the dictionary where the router mounts it
+    assert not (volumes / "staging").exists()
+
+
+def test_a_second_setup_is_a_fresh_run(volumes: Path):
+    scenario = ROOT / "scenarios" / "paper-4.toml"
+    service.setup(scenario)
+    first = (volumes / "run-info" / "run-id").read_text()
+    password = (volumes / "volumes" / "uav" / "uav1.json").read_bytes()
+    (volumes / "run-info" / "done").write_text(json.dumps({"run_id": first.strip(), "exit_code": 0}))
+    (volumes / "volumes" / "uav" / "uav10.json").write_text("{}")  # another scenario's leftover
+    service.setup(scenario)
+    assert (volumes / "run-info" / "run-id").read_text() != first
+    assert (volumes / "volumes" / "uav" / "uav1.json").read_bytes() != password
+    assert not (volumes / "run-info" / "done").exists()  # the router must not stop the new run at once
+    assert not (volumes / "volumes" / "uav" / "uav10.json").exists()
 
 
 def _can_run_compose_test() -> str | None:
