@@ -4,8 +4,8 @@
   the embedded DNS answers), the fresh run id, and the setup role's secrets (one volume per kind
   of service, owner-only, fresh on every `up`);
 * the real thing (marker `docker`, as root): scripts/compose-test builds the image offline, flies
-  paper-4 with `--scale uav=9` in lockstep, compares the recording with `zenswarm simulate` and
-  tears everything down.
+  paper-4 with `--scale uav=9` in lockstep, compares the recording with `zenswarm simulate`, kills
+  a replica in a second flight, and tears everything down.
 """
 
 from __future__ import annotations
@@ -188,5 +188,6 @@ def test_compose_flies_paper_4_in_containers_equal_to_the_engine():
     assert float(delta.group(1)) <= 1e-9
     assert "9 replicas flew uav1 uav2 uav3 uav4 uav5 uav6 uav7 uav8 uav9" in out
     assert "a second up: fresh run id" in out
+    assert re.search(r"docker kill of replica 5 mid-flight: clock: lost: uav5 \(tick \d+\);", out), out
     assert "zenswarm evaluate --scenes paper runs in the image" in out
     assert "compose-test: OK" in out.splitlines()
