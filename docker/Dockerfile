@@ -2,22 +2,25 @@
 # CLI (`docker run --rm IMAGE zenswarm simulate scenarios/paper-4.toml --out /tmp/run`).
 # BASE: any image with Python >= 3.11 and its venv module (default: the official slim image).
 # PIP_ARGS: extra pip options; an offline build (`--network=none`) passes "--no-index" and puts every
-# wheel it needs (the dependencies and setuptools) in docker/wheels/, as scripts/compose-test does.
+# wheel it needs (requirements.lock's and setuptools) in docker/wheels/, as scripts/compose-test does.
 ARG BASE=python:3.11-slim
 
 FROM ${BASE} AS build
 ARG PIP_ARGS=""
 COPY docker/wheels/ /tmp/wheels/
-COPY pyproject.toml README.md /tmp/src/
+COPY pyproject.toml README.md requirements.lock /tmp/src/
 COPY zenswarm /tmp/src/zenswarm
 COPY agents /tmp/src/agents
 COPY sim_clock /tmp/src/sim_clock
 COPY analysis /tmp/src/analysis
 COPY broker_config /tmp/src/broker_config
 COPY scenarios /tmp/src/scenarios
+# the locked versions (requirements.lock), then zenswarm itself without letting pip pick others
 RUN python3 -m venv /opt/venv \
     && /opt/venv/bin/pip install --no-cache-dir --disable-pip-version-check \
-        --find-links /tmp/wheels ${PIP_ARGS} /tmp/src
+        --find-links /tmp/wheels ${PIP_ARGS} -r /tmp/src/requirements.lock \
+    && /opt/venv/bin/pip install --no-cache-dir --disable-pip-version-check \
+        --find-links /tmp/wheels ${PIP_ARGS} --no-deps /tmp/src
 
 # the wheels and the sources stay in the build stage: only the installed venv is shipped
 FROM ${BASE}
