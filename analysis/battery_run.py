@@ -68,10 +68,11 @@ def scene_metrics(traj: Trajectory, d0: float, separation: Separation | None = N
 
 def evaluate_scene(scenario: Scenario) -> Row:
     """Simulate one scenario and return its table row (without `scene`)."""
+    from zenswarm.compiled import default_path
     from zenswarm.engine import simulate
 
     started = time.monotonic()
-    traj = simulate(scenario)
+    traj = simulate(scenario, path=default_path())  # a worker flies many scenes: numba's start-up pays
     row = scene_metrics(traj, scenario.params.d0)
     labels = scenario.labels
     kinds = {u.swarm: u.uav_type for u in scenario.uavs}

@@ -28,16 +28,18 @@ import json
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 import numpy as np
 
 from zenswarm.analysis.metrics import run_metrics
-from zenswarm.analysis.realtime import RealtimeSeries
 from zenswarm.files import atomic_write
 from zenswarm.params import Params
 from zenswarm.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from zenswarm.analysis.realtime import RealtimeSeries
 
 METRICS_FILE = "metrics.json"
 TRAJECTORY_FILE = "trajectory.npz"

@@ -10,6 +10,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -26,6 +31,7 @@ from zenswarm.trajectory import Trajectory
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
 
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 TRANSCENDENTAL = {"tau_c", "vo_tau_c", "agile"}
 """Variants with a command lag: the fixed-wing turn calls arccos/cos/sin (module docstring)."""
 LAG_BOUND = 1e-14
@@ -153,3 +159,17 @@ def test_uav_logic_equals_the_compiled_engine(rule: str, lag: float, monkeypatch
     assert compiled.agent_path(sc.params) == ("compiled" if lag else "numpy")
     engine = simulate(sc)
     assert np.array_equal(fly_in_memory(sc), engine.position, equal_nan=True)
+
+
+def test_a_short_run_flies_numpy_without_loading_numba() -> None:
+    code = (
+        "import sys; from zenswarm.engine import Engine; from zenswarm.scenario import load_scenario;"
+        "from zenswarm.compiled import engine_path;"
+        f"e = Engine(load_scenario({str(SCENARIOS / 'paper-4.toml')!r}));"
+        "p = e.params.with_overrides({'tau_c': 1.0}, source='test');"
+        "print(e.path, 'numba' in sys.modules, engine_path(9, 2500, p), engine_path(1000, 2500, e.params))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != compiled.ENV}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    want = "compiled" if compiled.available() else "numpy"
+    assert out.stdout.split() == ["numpy", "False", want, want]

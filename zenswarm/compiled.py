@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from functools import lru_cache
 from typing import Any
 
@@ -120,6 +121,28 @@ def default_path() -> str:
     if wanted not in ("", "compiled", "auto"):
         raise ValueError(f'{ENV}={wanted!r}: use "numpy" or "compiled"')
     return "compiled" if available() else "numpy"
+
+
+SHORT_RUN_AGENT_STEPS = 30_000
+"""A run of at most this many agent-steps (UAVs × steps to t_max) flies the NumPy step when numba is
+not loaded yet: loading it (≈ 0.3 s of import and ≈ 0.5 s to ready its CPU target for the cached
+machine code, CPU time) costs more than such a run on the NumPy path (≈ 10-30 µs per agent-step at
+small N)."""
+
+
+def engine_path(n: int, steps: int, p: Params) -> str:
+    """The step of an in-process run of `n` UAVs over at most `steps` steps (`path=None` in the engine).
+
+    `default_path()`, except that a short run whose paths are bit-equal (no command lag, `tau_c` = 0)
+    flies the NumPy reference while numba is not loaded and `ZENSWARM_ENGINE` does not ask for the
+    compiled step: the results are the same, and `zenswarm simulate` of a small scene need not pay
+    numba's start-up.
+    """
+    wanted = os.environ.get(ENV, "").strip().lower()
+    short = n * steps <= SHORT_RUN_AGENT_STEPS
+    if wanted in ("", "auto") and short and p.tau_c == 0 and "zenswarm.kernels" not in sys.modules:
+        return "numpy"  # (without importing numba to ask whether it is there)
+    return default_path()
 
 
 def agent_path(p: Params) -> str:
@@ -338,4 +361,13 @@ def _writable(x: Any, dtype: Any) -> Any:
     return out if out.flags.writeable else out.copy()
 
 
-__all__ = ["EPS", "available", "compiled_decide", "decide", "default_path", "kernel_args", "supports"]
+__all__ = [
+    "EPS",
+    "available",
+    "compiled_decide",
+    "decide",
+    "default_path",
+    "engine_path",
+    "kernel_args",
+    "supports",
+]

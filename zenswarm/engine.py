@@ -21,7 +21,7 @@ from typing import Literal
 import numpy as np
 
 from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
-from zenswarm.compiled import decide, default_path, run_steps, supports
+from zenswarm.compiled import decide, engine_path, run_steps, supports
 from zenswarm.model import F64, I64, Bool, Fleet, dense_pairs
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
@@ -85,10 +85,11 @@ class Engine:
 
     def __init__(self, scenario: Scenario, neighbours: Neighbours = "auto", path: str | None = None) -> None:
         self.scenario = scenario
-        self.path = default_path() if path is None else path  # the step: "compiled" or "numpy"
         self.params = scenario.params
         self.neighbours: Neighbours = neighbours
         fleet = scenario.fleet()
+        # the step: "compiled" or "numpy"
+        self.path = engine_path(len(fleet.pos), self.params.max_steps, self.params) if path is None else path
         self.fleet = fleet
         self.pos = fleet.pos.copy()
         self.vel = fleet.vel.copy()
@@ -294,7 +295,7 @@ def simulate(
 ) -> Trajectory:
     """Run `scenario` to arrival of every swarm or `t_max`; `on_step(step, total)` reports progress.
 
-    `path` is the step ("compiled" or "numpy"; `zenswarm.compiled.default_path` if None)."""
+    `path` is the step ("compiled" or "numpy"; `zenswarm.compiled.engine_path` if None)."""
     engine = Engine(scenario, neighbours, path)
     p = scenario.params
     total = engine.max_steps
