@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import scipy
 
+from benchmarks import cstep
 from benchmarks.baseline_loop import LoopEngine
 from benchmarks.scenes import grid_scene
 from zenswarm import compiled
@@ -59,6 +60,10 @@ PLAN = {
     3000: (10, 3, 1, 1, 40),
     10000: (3, 3, 0, 0, 12),
 }
+C_STEPS = {10: 3000, 30: 2000, 100: 500, 300: 100, 1000: 20, 3000: 4, 10000: 1}
+"""Steps per repetition of the C step (dense pairs, O(N²) per step), paper rule only."""
+COMPILED_DENSE_MAX_N = 1000
+"""The compiled engine on dense pairs too (the C step's pair set) up to this N."""
 QUICK_SIZES = (10, 30, 100, 300, 1000)
 QUICK_PLAN = {n: (max(e // 2, 5), 3, ls, min(lr, 2), max(c // 2, 5)) for n, (e, _, ls, lr, c) in PLAN.items()}
 
@@ -104,6 +109,16 @@ def _compiled_steps(engine: Engine, steps: int) -> Callable[[], None]:
     return run
 
 
+def _c_steps(base: Engine, steps: int) -> Callable[[], None]:
+    state = cstep.CStep(base)
+
+    def run() -> None:
+        if state.run(steps) != steps:
+            raise RuntimeError("the scene ended early in the C step")
+
+    return run
+
+
 def _loop_steps(loop: LoopEngine, steps: int) -> Callable[[], None]:
     def run() -> None:
         for _ in range(steps):
@@ -142,6 +157,16 @@ def bench_size(n: int, plan: tuple[int, int, int, int, int], rule: str) -> dict[
     has_compiled = compiled.available()
     if has_compiled:  # compile (or load the cache) before timing
         _compiled_steps(copy.deepcopy(base), 2)()
+    has_c = rule == "paper" and cstep.available()
+    cc_steps = min(C_STEPS.get(n, 1), base.max_steps - base.step_count)
+    cd_steps = min(c_steps, base.max_steps - base.step_count)
+    dense_too = has_compiled and has_c and DENSE_MAX_N < n <= COMPILED_DENSE_MAX_N
+    cc_times: list[tuple[float, float]] = []
+    cd_times: list[tuple[float, float]] = []
+    if dense_too:
+        warm = copy.deepcopy(base)
+        warm.neighbours = "dense"
+        _compiled_steps(warm, 2)()
     for rep in range(max(e_reps, l_reps)):
         if rep < e_reps:
             engine = copy.deepcopy(base)
@@ -151,9 +176,13 @@ def bench_size(n: int, plan: tuple[int, int, int, int, int], rule: str) -> dict[
             if has_compiled:
                 engine = copy.deepcopy(base)
                 engine.path = "compiled"
-                c_times.append(
-                    _time(_compiled_steps(engine, min(c_steps, engine.max_steps - engine.step_count)))
-                )
+                c_times.append(_time(_compiled_steps(engine, cd_steps)))
+            if has_c:
+                cc_times.append(_time(_c_steps(base, cc_steps)))
+            if dense_too:
+                engine = copy.deepcopy(base)
+                engine.path, engine.neighbours = "compiled", "dense"
+                cd_times.append(_time(_compiled_steps(engine, cd_steps)))
         if rep < l_reps:
             loop = LoopEngine(base)
             l_times.append(_time(_loop_steps(loop, l_steps)))
@@ -171,6 +200,15 @@ def bench_size(n: int, plan: tuple[int, int, int, int, int], rule: str) -> dict[
     if c_times:
         out["compiled"] = _summary(c_times, n, min(c_steps, base.max_steps - base.step_count))
         out["compiled_over_numpy"] = out["compiled"]["agent_steps_per_s"] / engine_s["agent_steps_per_s"]
+    if cc_times:
+        out["c"] = _summary(cc_times, n, cc_steps)
+        if c_times:
+            out["compiled_over_c"] = out["compiled"][CLOCK] / out["c"][CLOCK]
+        if cd_times:
+            out["compiled_dense"] = _summary(cd_times, n, cd_steps)
+            out["compiled_dense_over_c"] = out["compiled_dense"][CLOCK] / out["c"][CLOCK]
+        elif n <= DENSE_MAX_N and c_times:
+            out["compiled_dense_over_c"] = out["compiled_over_c"]  # the compiled engine is dense here
     if l_times:
         loop_s = _summary(l_times, n, l_steps)
         out["loop"] = loop_s
@@ -195,6 +233,24 @@ def agreement(n: int, steps: int = 3) -> dict[str, Any]:
         "max_abs_dpos_m": float(np.abs(pos - engine.pos).max()),
         "max_abs_dvel_m_s": float(np.abs(vel - engine.vel).max()),
         "same_latches": set(loop.latched) == {(int(k) // n, int(k) % n) for k in engine.latch_keys},
+    }
+
+
+def c_agreement(n: int = 30, steps: int = 20) -> dict[str, Any] | None:
+    """Max deviation between the C step and the NumPy engine after `steps` steps from the same state."""
+    if not cstep.available():
+        return None
+    engine = warmed_engine(n, path="numpy")
+    c = cstep.CStep(engine)
+    for _ in range(steps):
+        engine.step()
+    c.run(steps)
+    return {
+        "n": n,
+        "steps": steps,
+        "max_abs_dpos_m": float(np.abs(c.pos - engine.pos).max()),
+        "max_abs_dvel_m_s": float(np.abs(c.vel - engine.vel).max()),
+        "same_latches": bool(np.array_equal(c.latch_keys, np.sort(engine.latch_keys))),
     }
 
 
@@ -310,6 +366,16 @@ def main(argv: list[str] | None = None) -> int:
         f"engine vs loop, N=100, {agree['steps']} steps: max |Δp| = {agree['max_abs_dpos_m']:.1e} m, "
         f"max |Δv| = {agree['max_abs_dvel_m_s']:.1e} m/s, same CPA latches: {agree['same_latches']}"
     )
+    c_agree = c_agreement()
+    if c_agree is None:
+        print(f"C step: skipped ({cstep.why_not})")
+    else:
+        print(
+            f"C step vs NumPy engine, N={c_agree['n']}, {c_agree['steps']} steps: "
+            f"max |Δp| = {c_agree['max_abs_dpos_m']:.1e} m, "
+            f"max |Δv| = {c_agree['max_abs_dvel_m_s']:.1e} m/s, "
+            f"same CPA latches: {c_agree['same_latches']}"
+        )
     kd = dense_vs_kdtree()
     print(
         f"bit-equality, N={kd['n']}, {kd['steps']} steps: "
@@ -358,6 +424,26 @@ def main(argv: list[str] | None = None) -> int:
                 flush=True,
             )
 
+    c_rows = [r for r in rows if "c" in r]
+    if c_rows:
+        print(
+            "\nthe C step (benchmarks/c/step.c, paper rule, dense pairs: all N−1 others per UAV) beside"
+            f" the compiled engine, agent-steps per {'CPU' if args.cpu else 'wall'} second"
+        )
+        print(f"{'N':>6} {'C':>9} {'compiled':>9} {'comp/C':>8} {'comp dense':>10} {'dense/C':>8}")
+        for r in c_rows:
+            dense = r.get("compiled_dense", r.get("compiled") if r["n"] <= DENSE_MAX_N else None)
+            print(
+                f"{r['n']:>6} {_fmt_rate(_rate(r, 'c')):>9} {_fmt_rate(_rate(r, 'compiled')):>9} "
+                f"{r.get('compiled_over_c', 0):>7.2f}× "
+                f"{_fmt_rate(float(dense[CLOCK])) if dense else '-':>10} "
+                f"{r['compiled_dense_over_c']:>7.2f}×"
+                if "compiled_dense_over_c" in r
+                else f"{r['n']:>6} {_fmt_rate(_rate(r, 'c')):>9} {_fmt_rate(_rate(r, 'compiled')):>9} "
+                f"{r.get('compiled_over_c', 0):>7.2f}× {'-':>10} {'-':>8}",
+                flush=True,
+            )
+
     def rate(n: int, rule: str) -> float:
         return next((_rate(r, "compiled") for r in rows if r["n"] == n and r["rule"] == rule), 0.0)
 
@@ -397,6 +483,7 @@ def main(argv: list[str] | None = None) -> int:
         "paper4_whole_run": papers,
         "paper4_fresh_process": fresh,
         "engine_vs_loop": agree,
+        "c_vs_engine": c_agree,
         "bit_equality": kd,
         "targets": targets,
     }
