@@ -276,8 +276,8 @@ class Engine:
             self._next_arrival_check = self.step_count + steps_before_arrival(dist, self._v_bound, p)
             return
         labels = self.scenario.labels
-        for code in np.unique(sub.swarm[arrived]):
-            self.arrival_time[labels[int(code)]] = self.step_count * p.dt
+        for code in sorted(set(sub.swarm[arrived].tolist())):  # (np.unique would import numpy.ma: 20 ms)
+            self.arrival_time[labels[code]] = self.step_count * p.dt
         gone = self._g[arrived]
         self.active[gone] = False
         n = len(self.active)
