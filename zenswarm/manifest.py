@@ -42,21 +42,26 @@ _FALLBACK = (
 def git_revision(folder: Path = _PACKAGE_DIR) -> str | None:
     """The commit of the git checkout holding `folder`, with `-dirty` if tracked files changed;
     None outside a checkout or without git."""
-    try:
-        head = subprocess.run(
-            ["git", "-C", str(folder), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5
-        )
-        if head.returncode != 0:
-            return None
-        changed = subprocess.run(
-            ["git", "-C", str(folder), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
-    except (OSError, subprocess.SubprocessError):
+    git = ["git", "-C", str(folder)]
+    try:  # both at once: each is a process start, which a loaded machine makes slow
+        head = subprocess.Popen([*git, "rev-parse", "HEAD"], **_PIPES)
+        changed = subprocess.Popen([*git, "status", "--porcelain", "--untracked-files=no"], **_PIPES)
+    except OSError:
         return None
-    return head.stdout.strip() + ("-dirty" if changed.stdout.strip() else "")
+    try:
+        rev, _ = head.communicate(timeout=5)
+        dirty, _ = changed.communicate(timeout=10)
+    except subprocess.SubprocessError:
+        for proc in (head, changed):
+            proc.kill()
+            proc.wait()
+        return None
+    if head.returncode != 0:
+        return None
+    return rev.strip() + ("-dirty" if dirty.strip() else "")
+
+
+_PIPES: dict[str, Any] = {"stdout": subprocess.PIPE, "stderr": subprocess.DEVNULL, "text": True}
 
 
 def package_versions() -> dict[str, str]:
