@@ -58,7 +58,7 @@ def git_revision(folder: Path = _PACKAGE_DIR) -> str | None:
         return None
     if head.returncode != 0:
         return None
-    return rev.strip() + ("-dirty" if dirty.strip() else "")
+    return str(rev).strip() + ("-dirty" if str(dirty).strip() else "")
 
 
 _PIPES: dict[str, Any] = {"stdout": subprocess.PIPE, "stderr": subprocess.DEVNULL, "text": True}
