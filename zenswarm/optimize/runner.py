@@ -19,8 +19,11 @@ from __future__ import annotations
 
 import math
 import statistics
+import sys
 import time
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +35,27 @@ from zenswarm.optimize.objective import summarize
 from zenswarm.optimize.parallel import evaluate_grid, training_scenes, worker_pool
 from zenswarm.optimize.results import PARAMS_FILE, finish, named_values
 from zenswarm.optimize.scenes import VALIDATION_SEED, split_mix
+
+CMA_UNUSED_IMPORTS = ("scipy.stats", "matplotlib.pyplot")
+"""What `import cma` imports for features this loop never calls: scipy.stats for its surrogate fitness
+models' Kendall tau (it falls back to its own) and pyplot for `cma.plot`; ≈ 1 CPU-second together."""
+
+
+@contextmanager
+def _without_unused_cma_imports() -> Iterator[None]:
+    """While `import cma` runs, the `CMA_UNUSED_IMPORTS` not yet imported read as missing."""
+    blocked = [m for m in CMA_UNUSED_IMPORTS if m not in sys.modules]
+    for m in blocked:
+        sys.modules[m] = None  # type: ignore[assignment]  # what the import system reads as "not installed"
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # cma warns that cma.plot is unavailable
+            yield
+    finally:
+        for m in blocked:
+            if sys.modules.get(m, 0) is None:
+                del sys.modules[m]
+
 
 SIGMA_STOP = 1e-3
 
@@ -64,7 +88,8 @@ def run(
     log: Callable[[str], None] = print,
 ) -> dict[str, Any]:
     """Run (or resume) the optimisation into `out`; returns the summary written to summary.json."""
-    import cma
+    with _without_unused_cma_imports():
+        import cma
 
     from zenswarm.progress import Progress
 
