@@ -74,6 +74,9 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
     aim: Literal["own", "swarm"] = "swarm"
     """What a UAV steers for (module docstring, step 0): "own", its swarm's end point; "swarm", the
     end point plus its offset from its swarm's centroid, so the members fly parallel to arrival."""
+    hull: NonNegative = 0.0
+    """Radius of the own-swarm neighbourhood that a UAV's choice also protects [m] (module docstring,
+    step 7): its mates within it are checked as if they flew the UAV's candidate; 0 turns it off."""
     b_on: NonNegative = 5.0
     """Buffer over d0 of the planned miss; a pair latches below d0 + b_on [m]."""
     b_off: NonNegative = 8.0
@@ -152,6 +155,7 @@ class VoRule:
             q,
             p,
             enc.age,
+            hull_mates(enc, q),
         )
         # the safety net acts on every other-swarm pair inside d0
         net = enc.other[enc.r[enc.other] < p.d0]
@@ -243,13 +247,15 @@ def select(
     q: VoParams,
     p: Params,
     age: F64 | None = None,
+    mates: I64 | None = None,
 ) -> tuple[F64, Bool, I64]:
     """The rule for the `focal` UAVs: direction (3, M) unit, new latches (P,), threats (M,).
 
     `vel` (3, N) [m/s] are all fleet velocities, `goal_dir` (3, M) the focal unit target
     directions ĝ, `other` the indices of the other-swarm pairs within D_safe2 (sorted), `diff`
     (6, P) the pair rows (v_j − v_i, p_j − p_i) of the model, `latched` (P,) the previous latches,
-    `age` (N,) [s] how old each fleet row's state is (None: all 0).
+    `age` (N,) [s] how old each fleet row's state is (None: all 0), `mates` the indices of the
+    same-swarm pairs whose UAVs the focal choice also protects (step 7; None: none).
     """
     n, m = vel.shape[1], len(focal)
     in_o = np.zeros(len(latched), dtype=np.bool_)
@@ -280,16 +286,21 @@ def select(
     # 1) latch test with the preferred velocity, on every other-swarm pair in range
     q_slot = slot.take(pair_i.take(other))
     d = diff.take(other, axis=1)
-    rel = d[3:]
     vj = vel.take(pair_j.take(other), axis=1)
     vi_q = vi.take(q_slot, axis=1)
     w = vj - 0.5 * vi_q
-    pp, pw, pb = dot(rel, rel), dot(rel, w), dot(rel, vj)
     ww, wb, bb = dot(w, w), dot(w, vj), dot(vj, vj)
+    # the checked pairs: each other-swarm pair (i, j), and with a hull also (m, j) for every mate m
+    # of i, displaced by p_m − p_i and flying i's candidate; `first` starts each (i, j) block
+    rel, src, first = hull_pairs(d[3:], q_slot, m, slot, pair_i, diff, mates)
+    if src is not None:
+        vj, w, ww, wb, bb = vj.take(src, axis=1), w.take(src, axis=1), ww[src], wb[src], bb[src]
+    pp, pw, pb = dot(rel, rel), dot(rel, w), dot(rel, vj)
     vu_pref = dot(vi, u_pref)
     cos_pref = np.where(moving, vu_pref / (np.where(moving, vi_n, 1.0) * v0), 1.0)
     t_pref = turn_time(cos_pref, vu_pref, fixed_wing.take(focal), vi_n * vi_n)
-    up_q = u_pref.take(q_slot, axis=1)
+    v_slot = q_slot if src is None else q_slot.take(src)
+    up_q = u_pref.take(v_slot, axis=1)
     mu2_pref = miss2(
         pp,
         pw,
@@ -301,14 +312,20 @@ def select(
         dot(w, up_q),
         dot(vj, up_q),
         v0 * v0,
-        t_pref.take(q_slot),
+        t_pref.take(v_slot),
         horizon,
     )
-    allowance = stale_allowance(age, pair_j.take(other), bb, fixed_wing, q, p)
+    peer = pair_j.take(other)
+    allowance = stale_allowance(age, peer if src is None else peer.take(src), bb, fixed_wing, q, p)
     thr = p.d0 + np.where(latched.take(other), q.b_off, q.b_on)
+    if src is not None:
+        thr = thr.take(src)
     if allowance is not None:
         thr = thr + allowance
-    bad = mu2_pref < thr * thr
+    short = mu2_pref - thr * thr
+    if first is not None:
+        short = np.minimum.reduceat(short, first)
+    bad = short < 0.0
     in_o[other[bad]] = True
     threats = np.bincount(q_slot[bad], minlength=m).astype(np.int64, copy=False)
     conflicted = np.flatnonzero(threats > 0)
@@ -316,8 +333,8 @@ def select(
         return direction, in_o, threats
 
     # 2) joint selection for the conflicted focal UAVs, against all their other-swarm pairs
-    use = np.flatnonzero(threats.take(q_slot) > 0)  # pairs are sorted by focal: blocks stay contiguous
-    qs = q_slot.take(use)
+    use = np.flatnonzero(threats.take(v_slot) > 0)  # pairs are sorted by focal: blocks stay contiguous
+    qs = v_slot.take(use)
     a_c, b_c, g_c, delta, gamma = candidate_grid(
         q.yaw_step, q.yaw_count, q.pitch_step, q.pitch_count, p.pitch_min, p.pitch_max
     )
@@ -432,3 +449,40 @@ def stale_allowance(
 
 
 RULE = VoRule()
+
+
+def hull_mates(enc: Encounter, q: VoParams) -> I64 | None:
+    """The same-swarm pairs within `q.hull` (sorted, as the pairs), or None when the hull is off."""
+    if q.hull <= 0.0:
+        return None
+    out: I64 = np.flatnonzero((enc.swarm[enc.pair_i] == enc.swarm[enc.pair_j]) & (enc.r < q.hull))
+    return out
+
+
+def hull_pairs(
+    rel: F64, q_slot: I64, m: int, slot: I64, pair_i: I64, diff: F64, mates: I64 | None
+) -> tuple[F64, I64 | None, I64 | None]:
+    """The relative positions (3, V) of the checked pairs, the other-swarm pair of each (V,) and
+    where each other-swarm pair's block starts (Q,); (rel, None, None) without a hull.
+
+    Other-swarm pair o = (i, j) expands to (i, j) itself, then (m, j) for each mate m of i in pair
+    order, with relative position (p_j − p_i) − (p_m − p_i): the mate flies i's candidate (step 7).
+    Blocks follow the pairs, so they stay sorted by focal.
+    """
+    if mates is None or not len(mates):
+        return rel, None, None
+    mate_slot = slot.take(pair_i.take(mates))
+    keep = mate_slot >= 0
+    mate_slot, offsets = mate_slot[keep], diff[3:].take(mates[keep], axis=1)
+    n_m = np.bincount(mate_slot, minlength=m)
+    hull_n = n_m + 1  # per focal slot: itself, then its mates
+    h_start = np.cumsum(hull_n) - hull_n
+    table = np.zeros((3, int(hull_n.sum())))
+    mate_rank = np.arange(len(mate_slot)) - (np.cumsum(n_m) - n_m).take(mate_slot)
+    table[:, h_start.take(mate_slot) + 1 + mate_rank] = offsets
+    reps = hull_n.take(q_slot)
+    first = np.cumsum(reps) - reps
+    src = np.repeat(np.arange(len(q_slot)), reps)
+    within = np.arange(len(src)) - first.take(src)
+    out: F64 = rel.take(src, axis=1) - table.take(h_start.take(q_slot.take(src)) + within, axis=1)
+    return out, src, first
