@@ -45,6 +45,9 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.avoidance.vo",
             "zenswarm.scenario",
             "zenswarm.views",
+            "zenswarm.kernel_layout",
+            "zenswarm.kernels",
+            "zenswarm.compiled",
             "zenswarm.engine",
             "zenswarm.trajectory",
             "zenswarm.messages",
@@ -53,6 +56,8 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.lifecycle",
             "zenswarm.files",
             "zenswarm.access",
+            "zenswarm.manifest",
+            "zenswarm.progress",
         ],
     ),
     ("transport", 1, ["zenswarm.broker_config", "zenswarm.bus"]),
@@ -69,6 +74,8 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.analysis.plots",
             "zenswarm.analysis.outputs",
             "zenswarm.analysis.battery_run",
+            "zenswarm.analysis.live",
+            "zenswarm.analysis.timeseries",
         ],
     ),
     (
@@ -87,6 +94,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.analysis.recorder",
             "zenswarm.analysis.__main__",
             "zenswarm.router",
+            "zenswarm.analysis.viewer",
         ],
     ),
     (
@@ -112,6 +120,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.sweep.figures",
         ],
     ),
+    ("export", 3, ["zenswarm.export", "zenswarm.export.tables", "zenswarm.export.foxglove"]),
     (
         "cli",
         4,
@@ -130,11 +139,18 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.commands.sweep",
             "zenswarm.commands.credentials",
             "zenswarm.commands.certs",
+            "zenswarm.commands.params",
             "zenswarm.conformance",
             "zenswarm.launch",
             "zenswarm.launch.supervisor",
             "zenswarm.launch.secrets",
             "zenswarm.launch.certs",
+            "zenswarm.commands.observe",
+            "zenswarm.commands.echo",
+            "zenswarm.commands.view",
+            "zenswarm.commands.live",
+            "zenswarm.commands.export",
+            "zenswarm.commands.dump",
         ],
     ),
 ]
@@ -142,7 +158,9 @@ LAYERS: list[tuple[str, int, list[str]]] = [
 # third-party package → the only modules that may import it (at any depth)
 RESTRICTED = {
     "zenoh": {"zenswarm.bus"},
+    "numba": {"zenswarm.kernels"},  # the compiled step; the core stays importable without it
     "matplotlib": {"zenswarm.analysis.plots", "zenswarm.optimize.convergence", "zenswarm.sweep.figures"},
+    "rerun": {"zenswarm.analysis.viewer"},
 }
 PURE = ["zenswarm.model", "zenswarm.params", "zenswarm.scenario", "zenswarm.engine", "zenswarm.trajectory"]
 HEAVY = ["zenoh", "asyncio", "matplotlib", "cma", "tqdm"]

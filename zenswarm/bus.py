@@ -12,7 +12,8 @@ subscribers yield `Presence(key, alive)`; waiting on a subscription that has clo
 `BusError` (so does iterating it: a subscription never just ends).
 
 `Bus(endpoint, auth=Auth(...))` authenticates (usrpwd and/or mutual TLS, `zenswarm.access`); a
-session the router refuses raises `AuthError` naming the endpoint and the user (exit code 2).
+session the router refuses raises `AuthError` naming the endpoint and the user, an endpoint where
+no router answers `ConnectError` naming it (both exit code 2).
 
 `run_router(endpoint, overrides)` runs the embedded router (a session in mode "router") until
 SIGTERM/SIGINT; `overrides` (top-level config sections: auth, ACL, TLS) go over `router.json5`.
@@ -29,6 +30,7 @@ import signal
 import socket
 import threading
 import time
+from collections.abc import Sequence
 from types import TracebackType
 from typing import Any, Generic, NamedTuple, Self, TypeVar
 
@@ -37,6 +39,7 @@ import zenoh
 from zenswarm import broker_config, keys
 from zenswarm.access import Auth, client_tls
 from zenswarm.lifecycle import RunIdTaken, ServiceError, run_id_conflict
+from zenswarm.messages import wire_encoding
 
 T = TypeVar("T")
 OPEN_TIMEOUT_S = 10.0
@@ -67,6 +70,13 @@ class BusError(ServiceError):
     """The session could not be opened (router unreachable) or was used after close, or a
     subscription was waited on after it closed (the session was lost or closed). A service that
     meets one stops with it as its one-line error (`zenswarm.lifecycle.run_service`)."""
+
+
+class ConnectError(BusError):
+    """No router answered at the endpoint (nothing listens there, or it did not answer in time): bad
+    input, exit code 2; the message names the endpoint."""
+
+    exit_code = 2
 
 
 class AuthError(BusError):
@@ -120,6 +130,18 @@ def _accepts_connections(endpoint: str) -> bool:
             return True
     except (OSError, ValueError):
         return False
+
+
+_ENCODINGS: dict[str, zenoh.Encoding] = {}
+
+
+def _encoding(payload: bytes) -> zenoh.Encoding:
+    """The zenoh `Encoding` of a message payload (one object per distinct encoding)."""
+    name = wire_encoding(payload)
+    enc = _ENCODINGS.get(name)
+    if enc is None:
+        enc = _ENCODINGS[name] = zenoh.Encoding(name)
+    return enc
 
 
 class _Bridge(Generic[T]):
@@ -389,18 +411,19 @@ class Bus:
             async with asyncio.timeout(OPEN_TIMEOUT_S):
                 self._session = await asyncio.to_thread(zenoh.open, conf)
         except TimeoutError:
-            raise BusError(
+            raise ConnectError(
                 f"no zenoh router answered at {self.connect} within {OPEN_TIMEOUT_S:.0f} s"
             ) from None
-        except zenoh.ZError as exc:
+        except zenoh.ZError:
             if await asyncio.to_thread(_accepts_connections, self.connect):
                 user = self.auth.user if self.auth is not None else "(none)"
                 raise AuthError(
                     f"the zenoh router at {self.connect} refused the session of user {user}"
                     " (wrong or unknown user or password, or a missing or untrusted certificate)"
                 ) from None
-            first = str(exc).split(" at /", 1)[0].strip()  # (no Rust source path)
-            raise BusError(f"cannot connect to the zenoh router at {self.connect}: {first}") from None
+            raise ConnectError(
+                f"cannot connect to the zenoh router at {self.connect}: nothing accepts connections there"
+            ) from None
         return self
 
     async def __aexit__(
@@ -437,7 +460,9 @@ class Bus:
         return self._session is not None and bool(self._session.info.routers_zid())
 
     def publish(self, key: str, payload: bytes) -> None:
-        """Put `payload` on `key` through a declared publisher (reliable: congestion BLOCK; batched)."""
+        """Put `payload` on `key` through a declared publisher (reliable: congestion BLOCK; batched),
+        with the zenoh encoding that names its format and schema (`messages.wire_encoding`), so
+        any zenoh subscriber can tell what it receives."""
         pub = self._publishers.get(key)
         if pub is None:
             # not `express`: an express message bypasses batching and goes out as its own frame,
@@ -446,7 +471,7 @@ class Bus:
             # of once per burst; in lockstep fan-out that divides the tick rate by about 3
             pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
             self._publishers[key] = pub
-        pub.put(payload)
+        pub.put(payload, encoding=_encoding(payload))
 
     def subscribe(
         self, key_expr: str, *, remote_only: bool = False, wake_on: tuple[str, ...] = ()
@@ -567,13 +592,17 @@ def run_router(
     config: str = "router.json5",
     ready: threading.Event | None = None,
     stop: threading.Event | None = None,
+    connect: Sequence[str] = (),
 ) -> None:
     """Run a zenoh router on `listen` until SIGTERM/SIGINT (or `stop` is set, when given);
-    `overrides` are top-level config sections (`transport`, `access_control`) over `config`.
+    `overrides` are top-level config sections (`transport`, `access_control`) over `config`;
+    `connect`: other routers to link with (zenoh retries until they answer).
     Raises ValueError for a config zenoh refuses, RuntimeError when it cannot listen."""
     _init_log()
     try:
         conf = _config(config, overrides, listen=listen)
+        if connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     except (zenoh.ZError, ValueError) as exc:
         raise ValueError(f"invalid router config: {str(exc).split(' at /', 1)[0]}") from None
     stop = stop or threading.Event()
