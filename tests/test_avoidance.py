@@ -305,6 +305,24 @@ def test_steering_with_the_swarm_offset_keeps_a2_where_the_one_end_point_did_not
     assert min_intra_swarm(old, after_s=20.0) == pytest.approx(A2_REGRESSION[index], abs=0.01)
 
 
+# scenes of the same battery in which another swarm's UAV passing a swarm at vo's planned miss
+# squeezed two of its members below d0 (perfect links; their min intra-swarm distance in m without
+# the hull), and what a hull of 40 m leaves of it
+SQUEEZE = {176: 9.82, 169: 13.13}
+HULL: Rule = (("rule", "vo"), ("hull", 40.0))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("index", sorted(SQUEEZE))
+def test_a_hull_keeps_a2_where_a_passing_swarm_squeezed_two_members(index: int) -> None:
+    old = simulate(with_rule(encounter(index), "vo"))
+    assert min_intra_swarm(old, after_s=20.0) == pytest.approx(SQUEEZE[index], abs=0.01)
+    new = simulate(with_rule(encounter(index), HULL))
+    assert min_intra_swarm(new, after_s=20.0) >= 15.0  # A2
+    assert min_inter_swarm(new) >= 15.0  # A1
+    assert all(t is not None for t in new.arrival_time.values()), new.arrival_time
+
+
 # --- stale states ------------------------------------------------------------------------------
 
 # sha256 (first 16 hex digits) of the position array of each paper scene flown with `vo` before

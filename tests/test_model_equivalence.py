@@ -44,6 +44,8 @@ VARIANTS: dict[str, dict[str, object]] = {
     "vo_raw_target": {"avoidance": "vo", "target_mode": "raw"},
     "vo_no_safety_net": {"avoidance": "vo", "inter_sep_net": False},
     "vo_wide_buffer": {"avoidance": {"rule": "vo", "b_on": 40.0, "b_off": 60.0}},  # most pairs latched
+    "vo_hull": {"avoidance": {"rule": "vo", "hull": 40.0}},  # mates checked as flying the candidate
+    "vo_hull_wide": {"avoidance": {"rule": "vo", "hull": 80.0, "b_on": 40.0, "b_off": 60.0, "aim": "own"}},
     "vo_agile": {
         "avoidance": {"rule": "vo", "yaw_count": 3, "pitch_count": 1},
         "theta_max": 0.6,

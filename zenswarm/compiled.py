@@ -60,6 +60,7 @@ from zenswarm.kernel_layout import (
     S_D_SAFE2,
     S_D_SEP,
     S_DT,
+    S_HULL,
     S_INV_SQRT_DSAFE2,
     S_INV_SQRT_DSEP,
     S_K_AGE,
@@ -220,6 +221,7 @@ def kernel_args(p: Params) -> tuple[F64, I64, F64, F64, F64, F64]:
         )
         sc[S_K_AGE], sc[S_K_NOISE], sc[S_SIGMA] = q.k_age, q.k_noise, q.sigma
         sc[S_SAFE_D] = p.d0 + q.b_on
+        sc[S_HULL] = q.hull
         a_c, b_c, g_c, delta, gamma = candidate_grid(
             q.yaw_step, q.yaw_count, q.pitch_step, q.pitch_count, p.pitch_min, p.pitch_max
         )

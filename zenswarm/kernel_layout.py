@@ -45,8 +45,9 @@ from __future__ import annotations
     S_SIGMA,
     S_V0V0,
     S_SAFE_D,
+    S_HULL,
     S_COUNT,
-) = range(42)
+) = range(43)
 (
     I_RULE,  # 0 paper, 1 vo
     I_FRICTION,

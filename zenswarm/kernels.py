@@ -37,6 +37,7 @@ from zenswarm.kernel_layout import (
     S_D_SAFE2,
     S_D_SEP,
     S_DT,
+    S_HULL,
     S_INV_SQRT_DSAFE2,
     S_INV_SQRT_DSEP,
     S_K_AGE,
@@ -315,6 +316,8 @@ def _vo(  # type: ignore[no-untyped-def]
     g_c,
     const,
     work,
+    swarm,
+    r,
 ):
     """zenswarm.avoidance.vo.select for focal UAV i (pairs a..b): (direction, threats).
 
@@ -339,33 +342,16 @@ def _vo(  # type: ignore[no-untyped-def]
     t_pref = _turn_time(cos_pref, vu_pref, fw, vi_n * vi_n, sc)
     threats = 0
     used = 0
+    hull = sc[S_HULL]
     for k in range(a, b):
         if not other[k]:
             continue
         j = pair_j[k]
-        r0, r1, r2 = diff[k, 3], diff[k, 4], diff[k, 5]
         b0, b1, b2 = vel[j, 0], vel[j, 1], vel[j, 2]
         w0, w1, w2 = b0 - 0.5 * vi0, b1 - 0.5 * vi1, b2 - 0.5 * vi2
-        pp = _dot(r0, r1, r2, r0, r1, r2)
-        pw = _dot(r0, r1, r2, w0, w1, w2)
-        pb = _dot(r0, r1, r2, b0, b1, b2)
         ww = _dot(w0, w1, w2, w0, w1, w2)
         wb = _dot(w0, w1, w2, b0, b1, b2)
         bb = _dot(b0, b1, b2, b0, b1, b2)
-        mu2 = _miss2(
-            pp,
-            pw,
-            pb,
-            ww,
-            wb,
-            bb,
-            _dot(r0, r1, r2, up0, up1, up2),
-            _dot(w0, w1, w2, up0, up1, up2),
-            _dot(b0, b1, b2, up0, up1, up2),
-            v0 * v0,
-            t_pref,
-            horizon,
-        )
         allow = 0.0
         thr = sc[S_D0] + (sc[S_OFF] if latched[k] else sc[S_ON])
         if has_age:  # stale_allowance
@@ -374,16 +360,46 @@ def _vo(  # type: ignore[no-untyped-def]
                 rate = math.sqrt(bb) * omega if fixed_wing[j] else sc[S_A_MAX]
                 allow = sc[S_K_AGE] * (rate * (0.5 * ag * ag)) + sc[S_K_NOISE] * sc[S_SIGMA]
             thr = thr + allow
-        if mu2 < thr * thr:
+        # hull_pairs: (i, j) itself (km = -1), then (m, j) for each mate m of i in pair order
+        short = 0.0
+        for km in range(a - 1, b):
+            if km >= a:
+                if hull <= 0.0:
+                    break
+                if swarm[pair_j[km]] != swarm[i] or not r[km] < hull:
+                    continue
+                r0, r1, r2 = diff[k, 3] - diff[km, 3], diff[k, 4] - diff[km, 4], diff[k, 5] - diff[km, 5]
+            else:
+                r0, r1, r2 = diff[k, 3], diff[k, 4], diff[k, 5]
+            pp = _dot(r0, r1, r2, r0, r1, r2)
+            pw = _dot(r0, r1, r2, w0, w1, w2)
+            pb = _dot(r0, r1, r2, b0, b1, b2)
+            mu2 = _miss2(
+                pp,
+                pw,
+                pb,
+                ww,
+                wb,
+                bb,
+                _dot(r0, r1, r2, up0, up1, up2),
+                _dot(w0, w1, w2, up0, up1, up2),
+                _dot(b0, b1, b2, up0, up1, up2),
+                v0 * v0,
+                t_pref,
+                horizon,
+            )
+            sh = mu2 - thr * thr
+            short = sh if km < a else _min(short, sh)
+            row = scratch[used]
+            row[0], row[1], row[2], row[3], row[4], row[5] = pp, pw, pb, ww, wb, bb
+            row[6], row[7], row[8] = r0, r1, r2
+            row[9], row[10], row[11] = w0, w1, w2
+            row[12], row[13], row[14] = b0, b1, b2
+            row[15] = allow
+            used += 1
+        if short < 0.0:
             out_latched[k] = True
             threats += 1
-        row = scratch[used]
-        row[0], row[1], row[2], row[3], row[4], row[5] = pp, pw, pb, ww, wb, bb
-        row[6], row[7], row[8] = r0, r1, r2
-        row[9], row[10], row[11] = w0, w1, w2
-        row[12], row[13], row[14] = b0, b1, b2
-        row[15] = allow
-        used += 1
     if threats == 0:
         return g[0], g[1], g[2], 0
 
@@ -630,7 +646,8 @@ def decide_pairs(  # type: ignore[no-untyped-def]
     for s in range(m):
         i = focal[s]
         most = max(most, _search(pair_i, i, True) - _search(pair_i, i, False))
-    work = (np.empty((4, N_EXTRA + len(a_c))), np.empty((most, 16)))
+    rows = most * (most + 1) if sc[S_HULL] > 0.0 else most  # with a hull: (1 + mates) rows per pair
+    work = (np.empty((4, N_EXTRA + len(a_c))), np.empty((rows, 16)))
     for s in range(m):
         i = focal[s]
         a = _search(pair_i, i, False)
@@ -697,6 +714,8 @@ def decide_pairs(  # type: ignore[no-untyped-def]
                 g_c,
                 const,
                 work,
+                swarm,
+                r,
             )
             for k in range(a, b):
                 if other[k] and r[k] < sc[S_D0]:

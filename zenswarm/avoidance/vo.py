@@ -38,6 +38,15 @@ terms, the safety net and `constrain` are the model's, unchanged. Per focal UAV 
    state (a = 0: always the own one, every one under perfect links) gets e_j = 0, so the rule is
    then exactly the rule without ages.
 
+7. Hull (`hull` > 0). A swarm that another swarm's UAV passes is squeezed when only its nearest
+   members swerve: they turn into their mates (acceptance A2; docs/avoidance-study/intra-swarm.md).
+   With a hull, focal i also checks, for each other-swarm pair (i, j), the pairs (m, j) of its
+   mates m within `hull` (same swarm, in pair order) as if each flew i's candidate from its own
+   place: relative position (p_j − p_i) − (p_m − p_i), i's velocity and turn. The latch test and the
+   joint miss take the minimum over those pairs too, so the members near a threat swerve together,
+   as one body, instead of into each other. Every operation is one of the steps above on more
+   pairs, so the runtimes stay bit-equal.
+
 What it needs from the broadcasts: p_j, v_j and the swarm label of each peer (as the paper rule),
 and, from the receive path, how old each held state is.
 
@@ -114,6 +123,7 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
     docs: ClassVar[Mapping[str, tuple[str, str]]] = MappingProxyType(
         {
             "aim": ("-", "steer for the swarm's end point (own) or that plus the member's offset (swarm)"),
+            "hull": ("m", "radius of the mates a UAV's choice also protects, as flying its candidate; 0 off"),
             "b_on": ("m", "buffer over d0 of the planned miss; a pair latches below d0 + b_on"),
             "b_off": ("m", "buffer over d0 that keeps a latched pair latched (hysteresis)"),
             "yaw_step": ("rad", "yaw spacing of the candidate grid"),
