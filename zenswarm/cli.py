@@ -33,6 +33,7 @@ COMMANDS: dict[str, str] = {
     "view": "zenswarm.commands.view",
     "export": "zenswarm.commands.export",
     "dump": "zenswarm.commands.dump",
+    "airspace": "zenswarm.commands.airspace",
 }
 
 HELPS: dict[str, str] = {
@@ -56,6 +57,7 @@ HELPS: dict[str, str] = {
     "view": "serve a live 3D view of a run in the browser (rerun's web viewer)",
     "export": "export a run as MCAP (Foxglove), CSV or Parquet",
     "dump": "print a run's states.log as JSON lines",
+    "airspace": "generate a large airspace: M swarms of K UAVs on crossing routes (one scenario file)",
 }
 """Each command's one-line help for `zenswarm --help` (its module's `HELP`), without importing it;
 a command missing here is imported to read it."""
