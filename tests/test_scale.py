@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import json
 import math
 import re
@@ -23,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import ROOT, child_env
+from tests.conftest import ROOT, child_env, free_endpoint, wait_accepting
 from tests.test_distributed import recorded_ticks
 from zenswarm.agents.memory import fly_in_memory
 from zenswarm.cells import Interest, cell_of, cells_within, interest_for
@@ -278,3 +280,59 @@ def test_the_airspace_command_writes_a_scenario_and_names_bad_input(tmp_path: Pa
     )
     assert bad.returncode == 2
     assert bad.stderr == "zenswarm: error: --range must be a finite number in (0, 1e+06], got -1.0\n"
+
+
+JOINERS = 450
+"""Sessions for the router test: above the 351 an embedded router took with zenoh's shared memory on."""
+
+
+@pytest.mark.zenoh
+def test_one_router_with_auth_takes_hundreds_of_sessions_and_routes_for_the_last(tmp_path: Path) -> None:
+    from zenswarm import keys
+    from zenswarm.access import Auth, load_credentials
+    from zenswarm.airspace import AirspaceConfig, airspace_scenario
+    from zenswarm.bus import Bus
+    from zenswarm.launch.secrets import write_secrets
+
+    scenario = airspace_scenario(1, AirspaceConfig(swarms=9, per_swarm=JOINERS // 9))
+    secrets = write_secrets(tmp_path / "secrets", "many", scenario)
+    endpoint = free_endpoint()
+    router = subprocess.Popen(
+        [sys.executable, "-m", "zenswarm.router", "--listen", endpoint, "--auth", str(secrets.router_config)],
+        env=child_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+    async def join_all() -> tuple[int, list[str]]:
+        async with contextlib.AsyncExitStack() as stack:
+            buses = []
+            for uav in scenario.uavs:  # one session per UAV, each its own user, as a launch has them
+                auth = Auth(credentials=load_credentials(secrets.credentials[uav.id]))
+                buses.append(await stack.enter_async_context(Bus(endpoint, auth=auth)))
+                buses[-1].declare_token(keys.alive("many", "uav", uav.id))
+            connected = sum(b.connected() for b in buses)
+            return connected, await buses[0].alive(keys.all_alive("many", "uav"), timeout=5.0)
+
+    try:
+        wait_accepting(endpoint, router)
+        connected, alive = asyncio.run(join_all())
+        assert router.poll() is None
+    finally:
+        router.terminate()
+        router.wait(10)
+    assert len(scenario.uavs) == JOINERS
+    assert connected == JOINERS
+    assert set(alive) == {keys.alive("many", "uav", u.id) for u in scenario.uavs}  # each seen by uav1
+
+
+def test_the_routers_auth_config_goes_in_by_leaf_so_router_json5s_transport_settings_stay() -> None:
+    from zenswarm.access import router_overrides
+    from zenswarm.router import config_paths
+
+    overrides = router_overrides("r", [("A", "uav1")], Path("/srv/users.txt"))
+    paths = config_paths(overrides)
+    assert paths["transport/auth/usrpwd/dictionary_file"] == "/srv/users.txt"
+    assert isinstance(paths["access_control/rules"], list)
+    assert not any(p in paths for p in ("transport", "transport/auth", "access_control"))
+    assert config_paths({"a": {"b": {}, "c": [1]}}) == {"a/b": {}, "a/c": [1]}

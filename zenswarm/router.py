@@ -28,7 +28,7 @@ from typing import Any
 from zenswarm import broker_config
 from zenswarm.access import INSECURE_WARNING, AccessError, exposure_warning, hub_zid_of
 from zenswarm.files import read_input
-from zenswarm.lifecycle import PARENT_POLL_S, ServiceError, die_with_parent
+from zenswarm.lifecycle import PARENT_POLL_S, ServiceError, die_with_parent, raise_open_files_limit
 
 
 def load_overrides(path: Path) -> dict[str, Any]:
@@ -40,6 +40,20 @@ def load_overrides(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict) or not {"transport", "access_control"} <= set(data):
         raise AccessError(f"{path}: expected an object with `transport` and `access_control`")
     return data
+
+
+def config_paths(overrides: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """`overrides` as zenoh config paths to its leaves (`{"transport": {"auth": A}}` gives
+    `{"transport/auth": A}`, recursively; lists are leaves): zenoh replaces the whole section it is
+    given, so inserting `transport` would drop router.json5's own transport settings."""
+    out: dict[str, Any] = {}
+    for key, value in overrides.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, dict) and value:
+            out |= config_paths(value, f"{path}/")
+        else:
+            out[path] = value
+    return out
 
 
 def _mesh_problem(path: Path, overrides: dict[str, Any], connect: str | None) -> str | None:
@@ -83,6 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--print-config-dir", action="store_true", help="print the directory of the config files and exit"
     )
     args = parser.parse_args(argv)
+    raise_open_files_limit()  # one socket per session
     if args.print_config_dir:
         print(broker_config.path("router.json5").parent)
         return 0
@@ -120,7 +135,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         connect = [args.connect] if args.connect else []
-        run_router(args.listen, overrides, config=args.config, stop=stop, connect=connect)
+        paths = None if overrides is None else config_paths(overrides)
+        run_router(args.listen, paths, config=args.config, stop=stop, connect=connect)
     except KeyboardInterrupt:
         return 0
     except ValueError as exc:
