@@ -20,6 +20,7 @@ from zenswarm.access import AccessError, add_auth_arguments, auth_from_args
 from zenswarm.cells import interest_for
 from zenswarm.comm import comm_from_json
 from zenswarm.keys import KeyChunkError
+from zenswarm.lifecycle import raise_open_files_limit
 from zenswarm.messages import Roster
 from zenswarm.params import ParamsError
 from zenswarm.scenario import ScenarioError, load_run_scenario
@@ -60,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     ids = args.uav_id.split(",")
+    raise_open_files_limit()  # a session per agent
     name = f"uav {args.uav_id}" if len(ids) == 1 else f"uavs {ids[0]}..{ids[-1]}"
     try:
         loaded = load_run_scenario(args.scenario, args.params)

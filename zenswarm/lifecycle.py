@@ -17,6 +17,7 @@ a second clock, a second recorder or a second UAV of one id may not).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import ctypes
 import os
 import signal
@@ -42,6 +43,19 @@ def die_with_parent() -> int:
         if os.getppid() != parent:  # it died before the request: the kernel will not signal us
             raise ServiceError(f"parent process {parent} is gone")
     return parent
+
+
+def raise_open_files_limit() -> int:
+    """Raise this process's soft limit of open files to its hard limit (children inherit it) and
+    return the soft limit now in force. A router holds a socket per session and a UAV process ≈ 3
+    descriptors per agent: a soft limit of 1024 (common) would cap a run at about 1000 UAVs."""
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft != hard:
+        with contextlib.suppress(ValueError, OSError):  # (a hard limit above the kernel's nr_open)
+            resource.setrlimit(resource.RLIMIT_NOFILE, (hard, hard))
+    return resource.getrlimit(resource.RLIMIT_NOFILE)[0]
 
 
 _UNIQUE_ROLES = ("clock", "recorder")

@@ -38,7 +38,7 @@ from zenswarm.access import (
 )
 from zenswarm.launch.secrets import ROUTER_CONFIG, Secrets, remove_secrets, write_secrets
 from zenswarm.launch.supervisor import Binding, Child, Supervisor, binding_cpus, usable_cpus
-from zenswarm.lifecycle import ServiceError
+from zenswarm.lifecycle import ServiceError, raise_open_files_limit
 from zenswarm.scenario import Scenario
 
 if TYPE_CHECKING:
@@ -292,6 +292,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_run_or_report(args)
     if scenario is None:
         return 2
+    raise_open_files_limit()  # (inherited by the router and the UAV processes)
     if args.rate is not None and args.mode != "realtime":
         return bad_input(
             "--rate applies to --mode realtime only (a lockstep clock ticks as fast as the UAVs go)"
