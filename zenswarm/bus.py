@@ -610,9 +610,17 @@ class Bus:
         service's role and id; None: a launch, which tolerates none) conflicts with
         (`zenswarm.lifecycle.run_id_conflict`), still after `RUN_CHECK_PATIENCE_S` (the token of a
         killed predecessor vanishes once the router sees its link close: a restart is no conflict)."""
+        # only the tokens that can conflict: a UAV asks for its own id, not the whole run's tokens
+        # (N UAVs joining one after the other would fetch N²/2 tokens: minutes at N = 1000)
+        if member is None:
+            key = keys.all_alive(run_id)
+        elif member[0] == "uav":
+            key = keys.alive(run_id, *member)
+        else:
+            key = keys.all_alive(run_id, member[0])
         deadline = asyncio.get_running_loop().time() + RUN_CHECK_PATIENCE_S
         while True:
-            alive = await self.alive(keys.all_alive(run_id))
+            alive = await self.alive(key)
             problem = run_id_conflict(run_id, self.connect, alive, member)
             if problem is None:
                 return
