@@ -54,6 +54,8 @@ PUSH_WAIT_S = 0.001
 RUN_CHECK_PATIENCE_S = 2.0
 RUN_CHECK_RETRY_S = 0.25
 """`Bus.refuse_live_run`: how long a conflicting member may take to vanish, how often to look."""
+RUN_CHECK_UNANSWERED_S = 60.0
+"""`Bus.refuse_live_run`: how long it asks again while its liveliness query goes unanswered."""
 
 
 class Sample(NamedTuple):
@@ -618,9 +620,19 @@ class Bus:
             key = keys.alive(run_id, *member)
         else:
             key = keys.all_alive(run_id, member[0])
-        deadline = asyncio.get_running_loop().time() + RUN_CHECK_PATIENCE_S
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + RUN_CHECK_PATIENCE_S
+        unanswered = loop.time() + RUN_CHECK_UNANSWERED_S
         while True:
-            alive = await self.alive(key)
+            try:
+                alive = await self.alive(key)
+            except TimeoutError:  # the router is busy (a thousand sessions joining): ask again
+                if loop.time() >= unanswered:
+                    raise BusError(
+                        f"the zenoh router at {self.connect} did not say within"
+                        f" {RUN_CHECK_UNANSWERED_S:.0f} s which members of run {run_id} are live"
+                    ) from None
+                continue
             problem = run_id_conflict(run_id, self.connect, alive, member)
             if problem is None:
                 return
