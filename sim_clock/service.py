@@ -23,7 +23,7 @@ from zenswarm import keys
 from zenswarm.access import Auth
 from zenswarm.bus import Bus, Presence, Sample, Subscription
 from zenswarm.keys import CLOCK_ID
-from zenswarm.lifecycle import ServiceError, run_service
+from zenswarm.lifecycle import ServiceError, join_timeout_s, run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
     Inbox,
@@ -41,7 +41,6 @@ from zenswarm.messages import (
 from zenswarm.params import steps_of
 from zenswarm.sim_clock.clock import Advance, Finish, Lockstep, Realtime
 
-JOIN_TIMEOUT_S = 120.0
 LEFT_GRACE_S = 0.5
 """How long a vanished token waits for the UAV's `Left` before the UAV counts as lost."""
 STALL_TIMEOUT_S = 30.0
@@ -173,15 +172,16 @@ class ClockService:
         need = {keys.alive(cfg.run_id, "uav", u) for u in cfg.uav_ids}
         need |= {f"{keys.run_root(cfg.run_id)}/alive/{w}" for w in cfg.wait_for}
         present: set[str] = set()
+        patience = join_timeout_s(len(cfg.uav_ids))
         try:
-            async with asyncio.timeout(JOIN_TIMEOUT_S):
+            async with asyncio.timeout(patience):
                 while not need <= present:
-                    ev = await alive.next(JOIN_TIMEOUT_S)
+                    ev = await alive.next(patience)
                     if ev.key in need:  # (tokens of anyone else do not grow the set)
                         (present.add if ev.alive else present.discard)(ev.key)
         except TimeoutError:
             missing = sorted(k.rsplit("/", 2)[-2] + "/" + k.rsplit("/", 1)[-1] for k in need - present)
-            raise ClockError(f"not joined after {JOIN_TIMEOUT_S:.0f} s: {', '.join(missing)}") from None
+            raise ClockError(f"not joined after {patience:.0f} s: {', '.join(missing)}") from None
 
     def _on_sample(self, sample: Sample) -> None:
         msg = self.inbox.accept(sample.key, sample.payload)

@@ -58,6 +58,16 @@ def raise_open_files_limit() -> int:
     return resource.getrlimit(resource.RLIMIT_NOFILE)[0]
 
 
+JOIN_TIMEOUT_S = 120.0
+JOIN_S_PER_UAV = 0.4
+"""How long the clock and the launcher wait for every UAV to join: agents of a process join one
+after the other, and a thousand took over 120 s on a loaded 2-core host."""
+
+
+def join_timeout_s(n_uavs: int) -> float:
+    return max(JOIN_TIMEOUT_S, JOIN_S_PER_UAV * n_uavs)
+
+
 _UNIQUE_ROLES = ("clock", "recorder")
 """Roles of which a run has one member whatever its id."""
 

@@ -38,7 +38,7 @@ from zenswarm.access import (
 )
 from zenswarm.launch.secrets import ROUTER_CONFIG, Secrets, remove_secrets, write_secrets
 from zenswarm.launch.supervisor import Binding, Child, Supervisor, binding_cpus, usable_cpus
-from zenswarm.lifecycle import ServiceError, raise_open_files_limit
+from zenswarm.lifecycle import ServiceError, join_timeout_s, raise_open_files_limit
 from zenswarm.scenario import Scenario
 
 if TYPE_CHECKING:
@@ -53,7 +53,6 @@ UAV-ticks coasted: metrics.json "realtime"); 130 interrupted (SIGINT, Ctrl-C), 1
 EXIT_OVERLOADED = 3
 OUTCOMES = {0: "ok", 1: "failed", EXIT_OVERLOADED: "overloaded", 130: "interrupted", 143: "terminated"}
 """manifest.json's `outcome` of a launch, by exit code."""
-JOIN_TIMEOUT_S = 120.0
 FINISH_TIMEOUT_S = 120.0
 """After the clock's Stop: how long the recorder may take to write the outputs."""
 POLL_S = 0.1
@@ -567,7 +566,7 @@ async def _supervise(
             present: set[str] = set()
             lost: dict[str, int] = {}
             started = False
-            join_deadline = time.monotonic() + JOIN_TIMEOUT_S
+            join_deadline = time.monotonic() + join_timeout_s(len(uavs))
             finish_deadline: float | None = None
             with Bar(total, label="launch", unit="ticks") as bar:
                 while True:
@@ -608,7 +607,7 @@ async def _supervise(
                     if not started and time.monotonic() > join_deadline:
                         missing = sorted(set(uavs) - present)
                         raise LaunchFailed(
-                            f"UAVs not joined after {JOIN_TIMEOUT_S:.0f} s: {', '.join(missing)}"
+                            f"UAVs not joined after {join_timeout_s(len(uavs)):.0f} s: {', '.join(missing)}"
                         )
                     if clock.exit_code is not None and finish_deadline is None:
                         finish_deadline = time.monotonic() + FINISH_TIMEOUT_S
