@@ -1,5 +1,5 @@
 # A distributed run in containers (Compose v2 `docker compose` and v1.29 `docker-compose` both read it).
-# From the repository root (README, "Containers"):
+# From the repository root (docs/deploy.md, "Containers"):
 #   docker compose -f docker/compose.yaml up --build --scale uav=9
 # Each `up` flies a fresh run id with fresh passwords (the setup service) and ends by itself once
 # the recorder has written runs/compose/<run id>/ (runs/compose/latest). The router is reachable
