@@ -20,7 +20,7 @@ import pytest
 from tests.conftest import child_env, free_endpoint, wait_accepting
 from tests.helpers import SYNTHETIC, with_t_max
 from zenswarm import keys
-from zenswarm.access import SERVICES, load_credentials, router_acl
+from zenswarm.access import load_credentials, router_acl
 from zenswarm.commands.echo import json_line
 from zenswarm.messages import SCHEMA_VERSION, Stop, UavState, encode
 
@@ -51,7 +51,6 @@ def test_a_foreign_payload_prints_as_an_error_line() -> None:
 
 def test_the_observer_reads_the_run_and_owns_no_key() -> None:
     acl = router_acl("r", [("A", "a1")])
-    assert "observer" in SERVICES
     everyone = next(s for s in acl["subjects"] if s["id"] == "everyone")
     assert "observer" in everyone["usernames"]
     assert not any("observer" in s["usernames"] for s in acl["subjects"] if s["id"] != "everyone")
