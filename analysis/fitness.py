@@ -278,7 +278,7 @@ def pairwise_sum(
 def _swarm_members(codes: tuple[int, ...]) -> tuple[I64, ...]:
     """The UAV indices of each label code present, by code."""
     c = np.asarray(codes, dtype=np.int64)
-    return tuple(np.flatnonzero(c == k) for k in np.unique(c).tolist())
+    return tuple(np.flatnonzero(c == k) for k in sorted(set(codes)))  # (np.unique: +28 ms importing numpy.ma)
 
 
 @functools.lru_cache(maxsize=64)

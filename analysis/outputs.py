@@ -26,6 +26,7 @@ from __future__ import annotations
 import io
 import json
 import shutil
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -57,22 +58,27 @@ def metrics_json(metrics: dict[str, Any]) -> bytes:
 
 def trajectory_npz(traj: Trajectory) -> bytes:
     """The self-contained trajectory.npz content (see the module docstring)."""
+    arrays = {
+        "format": np.array(NPZ_FORMAT),
+        "t": np.asarray(traj.t, dtype=np.float64),
+        "ids": np.array(traj.ids, dtype=str),
+        "swarm": np.array(traj.swarm, dtype=str),
+        "uav_type": np.array(traj.uav_type, dtype=str),
+        "target": np.asarray(traj.target, dtype=np.float64).reshape(-1, 3),
+        "position": np.asarray(traj.position, dtype=np.float64),
+        "velocity": np.asarray(traj.velocity, dtype=np.float64),
+        "scenario": np.array(traj.scenario),
+        "engine": np.array(traj.engine),
+        "params_json": np.array(msgspec.json.encode(traj.params).decode()),
+        "arrival_time_json": np.array(json.dumps(traj.arrival_time, sort_keys=True)),
+    }
     buf = io.BytesIO()
-    np.savez_compressed(
-        buf,
-        format=np.array(NPZ_FORMAT),
-        t=np.asarray(traj.t, dtype=np.float64),
-        ids=np.array(traj.ids, dtype=str),
-        swarm=np.array(traj.swarm, dtype=str),
-        uav_type=np.array(traj.uav_type, dtype=str),
-        target=np.asarray(traj.target, dtype=np.float64).reshape(-1, 3),
-        position=np.asarray(traj.position, dtype=np.float64),
-        velocity=np.asarray(traj.velocity, dtype=np.float64),
-        scenario=np.array(traj.scenario),
-        engine=np.array(traj.engine),
-        params_json=np.array(msgspec.json.encode(traj.params).decode()),
-        arrival_time_json=np.array(json.dumps(traj.arrival_time, sort_keys=True)),
-    )
+    # np.savez_compressed, but at zlib level 1: as small for trajectories (doubles hardly compress, the
+    # NaN rows of arrived UAVs do at any level), in about two thirds of the time
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+        for name, value in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, value, allow_pickle=False)
     return buf.getvalue()
 
 

@@ -96,6 +96,24 @@ def test_simulate_writes_a_manifest(tmp_path: Path) -> None:
 
 
 @pytest.mark.zenoh
+def test_the_manifest_reads_package_versions_as_importlib_metadata_does() -> None:
+    from importlib import metadata
+
+    from zenswarm.manifest import _name, package_versions
+
+    wanted = {
+        _name(r.split(";")[0]) for r in metadata.requires("zenswarm") or [] if 'extra == "dev"' not in r
+    }
+    expected = {}
+    for name in wanted:
+        try:
+            expected[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    assert package_versions() == expected
+    assert "numpy" in expected
+
+
 def test_a_launch_writes_a_manifest_when_it_starts_and_when_it_ends(tmp_path: Path) -> None:
     scene = with_t_max(SCENARIOS / "t1.toml", 3.0, tmp_path)
     out = tmp_path / "run"

@@ -260,7 +260,7 @@ class Engine:
         if leaving.any():
             labels = self.scenario.labels
             gone = blocks.receiver[leaving]
-            for code in np.unique(f.swarm[gone]).tolist():
+            for code in sorted(set(f.swarm[gone].tolist())):  # (plain np.unique imports numpy.ma)
                 if self.arrival_time[labels[code]] is None:
                     self.arrival_time[labels[code]] = self.step_count * self.params.dt
             self.active[gone] = False

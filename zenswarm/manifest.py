@@ -13,9 +13,10 @@ import hashlib
 import json
 import os
 import platform
+import re
 import subprocess
+import sys
 from datetime import datetime
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -66,19 +67,50 @@ _PIPES: dict[str, Any] = {"stdout": subprocess.PIPE, "stderr": subprocess.DEVNUL
 
 def package_versions() -> dict[str, str]:
     """zenswarm's installed dependencies (the optional extras where installed, not the dev tools) and
-    their versions."""
-    try:
-        wanted = [r.split(";")[0] for r in metadata.requires("zenswarm") or [] if 'extra == "dev"' not in r]
-    except metadata.PackageNotFoundError:
-        wanted = list(_FALLBACK)
-    names = {_name(r) for r in wanted}
+    their versions, read from the `*.dist-info` folders on `sys.path` as `importlib.metadata` finds
+    them (first on the path wins), without its import and e-mail parser (≈ 30 ms a run)."""
+    dists = _distributions()
+    own = dists.get("zenswarm")
+    wanted = list(_FALLBACK) if own is None else _requires(own[1])
     out = {}
-    for name in sorted(names):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            continue
+    for name in sorted({_name(r) for r in wanted}):
+        found = dists.get(_normal(name))
+        if found is not None:
+            out[name] = found[0]
     return out
+
+
+def _distributions() -> dict[str, tuple[str, Path]]:
+    """Normalised name -> (version, dist-info folder) of every distribution on `sys.path`."""
+    out: dict[str, tuple[str, Path]] = {}
+    for entry in sys.path:
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            continue
+        for folder in names:
+            if folder.endswith(".dist-info") and "-" in folder:
+                name, version = folder[: -len(".dist-info")].rsplit("-", 1)
+                out.setdefault(_normal(name), (version, Path(entry or ".") / folder))
+    return out
+
+
+def _requires(dist_info: Path) -> list[str]:
+    """The `Requires-Dist` lines of a dist-info's METADATA, without the dev extra's."""
+    try:
+        text = (dist_info / "METADATA").read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return list(_FALLBACK)
+    head = text.split("\n\n", 1)[0]  # the headers end at the first blank line
+    lines = [
+        ln[len("Requires-Dist:") :].strip() for ln in head.splitlines() if ln.startswith("Requires-Dist:")
+    ]
+    return [ln.split(";")[0] for ln in lines if 'extra == "dev"' not in ln]
+
+
+def _normal(name: str) -> str:
+    """A distribution name normalised as PEP 503 does (`Eclipse_Zenoh` -> `eclipse-zenoh`)."""
+    return re.sub(r"[-_.]+", "-", name).lower()
 
 
 def _name(requirement: str) -> str:

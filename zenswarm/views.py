@@ -114,7 +114,7 @@ class CommViews:
                 pos[receiver],
             )
             got = sent.received
-            for arrival in np.unique(sent.arrival_tick[got]).tolist():
+            for arrival in sorted(set(sent.arrival_tick[got].tolist())):
                 m = got & (sent.arrival_tick == arrival)
                 batch = (link[m], tick[m], sent.pos[m], sent.vel[m])
                 self.in_flight.setdefault(int(arrival), []).append(batch)
