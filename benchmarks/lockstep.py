@@ -178,9 +178,11 @@ def bench_swarm(uav_id: str) -> str:
 
 
 def bench_state(run_id: str, uav_id: str, seq: int, tick: int) -> bytes:
-    """A UAV's encoded `UavState` of the size the full system sends (fixed numbers, no model)."""
+    """A UAV's encoded `UavState` of the size the full system sends (no model): at its start
+    position of `scenario_toml`, with its goal there, so that the clock's roster check accepts it."""
     from zenswarm.messages import SCHEMA_VERSION, UavState, encode
 
+    m, s = (int(uav_id[3:]) - 1) % 10, (int(uav_id[3:]) - 1) // 10
     return encode(
         UavState(
             v=SCHEMA_VERSION,
@@ -191,9 +193,9 @@ def bench_state(run_id: str, uav_id: str, seq: int, tick: int) -> bytes:
             t=tick * 0.1,
             swarm=bench_swarm(uav_id),
             uav_type="fixed_wing",
-            pos=(1.1, 2.2, 3.3),
+            pos=(30.0 * (m % 5) + 0.1, 3000.0 * s + 30.0 * (m // 5) + 0.1, 0.1),
             vel=(5.1, 0.1, 0.1),
-            goal=(5000.0, 0.1, 0.1),
+            goal=(5000.0, 3000.0 * s, 0.0),
         )
     )
 
