@@ -210,7 +210,8 @@ class UavLogic:
     """One UAV's lockstep/realtime decision state machine.
 
     `comm` (with the run's `seed` and every UAV id of the scenario in canonical order, `ids`)
-    sets the link conditions; None or perfect links keep the direct path."""
+    sets the link conditions; None or perfect links keep the direct path. `processes` (how many UAV
+    processes fly the run, None: unknown) picks the step (`zenswarm.compiled.agent_path`)."""
 
     def __init__(
         self,
@@ -221,9 +222,12 @@ class UavLogic:
         seed: int = 0,
         ids: list[str] | None = None,
         interest: Interest | None = None,
+        processes: int | None = None,
     ) -> None:
         self.me = me
         self.interest = interest
+        self.path = agent_path(params, processes)
+        """The step `decide` runs (`zenswarm.compiled.agent_path` for a run of `processes` UAV processes)."""
         """Spatial interest (`zenswarm.cells`): lockstep readiness counts only the needed cells."""
         self._needed: tuple[int, frozenset[str]] = (-1, frozenset())  # (of tick, cells)
         self.params = params
@@ -246,6 +250,21 @@ class UavLogic:
                 raise ValueError("imperfect links need every UAV id of the scenario (`ids`)")
             self.receiver = CommReceiver(comm, seed, ids, me.id, params.dt)
         self.state = self._make_state(0, me.position, me.velocity)
+
+    def warm(self) -> None:
+        """Load the compiled step now (from numba's cache, ≈ 0.5 s), not while the first tick waits."""
+        if self.path == "compiled":
+            pair_i, pair_j = self._pairs(1, 0)
+            fleet = fleet_of([self.state])
+            decide(
+                fleet,
+                np.zeros(1, dtype=np.int64),
+                pair_i,
+                pair_j,
+                np.zeros(0, dtype=np.bool_),
+                self.params,
+                path=self.path,
+            )
 
     # -- inputs ---------------------------------------------------------------------------------
     def start(self, msg: Start) -> UavState:
@@ -381,7 +400,7 @@ class UavLogic:
             if self.latched
             else np.zeros(len(others), dtype=np.bool_)
         )
-        decision = decide(fleet, focal, pair_i, pair_j, latched, p, path=agent_path(p))
+        decision = decide(fleet, focal, pair_i, pair_j, latched, p, path=self.path)
         self.decisions += 1
         self.stale_decisions += self.stale_total > stale_before
         self.latched = {others[k] for k in decision.latched.nonzero()[0].tolist()}

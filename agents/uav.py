@@ -85,6 +85,7 @@ class UavProcess:
         connect: str,
         auth: Auth | None = None,
         interest: Interest | None = None,
+        processes: int | None = None,
     ) -> None:
         self.me = me
         self.run_id = run_id
@@ -92,7 +93,7 @@ class UavProcess:
         self.auth = auth
         self.interest = interest
         self.logic = UavLogic(
-            me, scenario.params, run_id, scenario.comm, scenario.comm_seed, scenario.ids, interest
+            me, scenario.params, run_id, scenario.comm, scenario.comm_seed, scenario.ids, interest, processes
         )
         self.inbox = Inbox(run_id, Roster.of(scenario))
         self.state_key = keys.state(run_id, me.swarm, me.id)
@@ -115,6 +116,7 @@ class UavProcess:
         """Fly until the end; `on_joined()` is called once this UAV has joined."""
         async with Bus(self.connect, auth=self.auth) as bus:
             await bus.refuse_live_run(self.run_id, ("uav", self.me.id))
+            self.logic.warm()  # (before joining: the clock starts once all have joined)
             # lazy: peer states only queue; the clock's tick (which follows them on the router's
             # link to us) or a control message wakes us, unless we are waiting for late states
             root = keys.run_root(self.run_id)
@@ -320,7 +322,8 @@ async def run_uav(
 ) -> int:
     """Fly UAV `me` of `scenario` (its parameters and link conditions) until its swarm arrives or
     the run stops; returns the process exit code."""
-    proc = UavProcess(scenario, me, run_id, connect, auth, interest)
+    # (one UAV per process: the launch's way, `launch --per-process 1`)
+    proc = UavProcess(scenario, me, run_id, connect, auth, interest, len(scenario.uavs))
     started = time.monotonic()
 
     async def body() -> int:
@@ -381,8 +384,9 @@ async def run_uavs(
         return 0
 
     async def body() -> int:
+        processes = -(-len(scenario.uavs) // len(mes))  # (as many per process as here)
         procs = [
-            UavProcess(scenario, me, run_id, connect, auth, interest)
+            UavProcess(scenario, me, run_id, connect, auth, interest, processes)
             for me, auth, interest in zip(mes, auths, interests, strict=True)
         ]
         codes = await asyncio.gather(*(one(p) for p in procs))

@@ -122,17 +122,26 @@ def default_path() -> str:
     return "compiled" if available() else "numpy"
 
 
-def agent_path(p: Params) -> str:
-    """The step a UAV process uses for `p`, bit-equal to the engine's default path.
+COMPILED_AGENT_PROCESSES = 32
+"""A run of at most this many UAV processes flies the compiled step in each of them (numba adds
+≈ 50 MB of private memory per process, and LLVM's ≈ 110 MB library, which processes share)."""
 
-    The two paths are bit-equal except for the command-lag turn (`tau_c` > 0), so a UAV process
-    flies the NumPy reference, which spares it numba's ≈ 90 MB, unless `p` has a command lag and the
-    engine's default is compiled, or `ZENSWARM_ENGINE=compiled` asks for the compiled step.
+
+def agent_path(p: Params, processes: int | None = None) -> str:
+    """The step of a UAV process of a run of `processes` UAV processes (None: unknown), bit-equal to
+    the engine's default path.
+
+    The two paths are bit-equal except for the command-lag turn (`tau_c` > 0). A UAV process flies
+    the compiled step when the engine's default is compiled and the run has at most
+    `COMPILED_AGENT_PROCESSES` UAV processes (the compiled single-UAV step costs ≈ 25 µs against
+    ≈ 200 µs of NumPy call overhead; numba's memory, counted per process, stays bounded), or `p` has
+    a command lag, or `ZENSWARM_ENGINE=compiled` asks for it; otherwise the NumPy reference.
     """
     wanted = os.environ.get(ENV, "").strip().lower()
     if wanted == "numpy" or not supports(p):
         return "numpy"
-    if wanted == "compiled" or p.tau_c > 0:
+    few = processes is not None and processes <= COMPILED_AGENT_PROCESSES
+    if wanted == "compiled" or p.tau_c > 0 or few:
         return default_path()
     return "numpy"
 
@@ -267,9 +276,9 @@ def compiled_decide(
     vel, lat, thr = k.decide_pairs(
         np.ascontiguousarray(fleet.pos, dtype=np.float64),
         np.ascontiguousarray(fleet.vel, dtype=np.float64),
-        np.ascontiguousarray(fleet.swarm, dtype=np.int64),
+        _writable(fleet.swarm, np.int64),  # (a UAV's are read-only: one signature, one cached kernel)
         np.ascontiguousarray(fleet.goal, dtype=np.float64),
-        np.ascontiguousarray(fleet.fixed_wing, dtype=np.bool_),
+        _writable(fleet.fixed_wing, np.bool_),
         age,
         np.ascontiguousarray(focal, dtype=np.int64),
         _writable(pair_i, np.int64),
