@@ -141,7 +141,7 @@ def run_floor(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[st
     run_id = f"floor-{len(ids)}"
     bind = binder(binding, len(ids))
     procs = [bind(subprocess.Popen([*ROUTER, "--listen", ep], env=env()))]
-    time.sleep(1.0)
+    wait_for_router(ep, procs[0])
     clock_log = out / "clock.log"
     clock_cmd = [
         sys.executable,
@@ -170,6 +170,23 @@ def run_floor(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[st
     procs[0].terminate()
     procs[0].wait(30)
     return {"ticks_per_s": clock_rate(clock_log), "rss_mb_per_uav": sum(rss) / max(1, len(rss))}
+
+
+def wait_for_router(ep: str, router: subprocess.Popen[bytes]) -> None:
+    """Until the router started for `ep` (tcp/127.0.0.1:port) accepts connections (polled: a
+    loaded machine starts it in seconds, and an agent that finds no router exits)."""
+    import socket
+
+    port = int(ep.rsplit(":", 1)[1])
+    deadline = time.monotonic() + 120
+    while router.poll() is None and time.monotonic() < deadline:
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=1.0).close()
+            time.sleep(0.5)  # (zenoh's listener is up; let the router finish starting)
+            return
+        except OSError:
+            time.sleep(0.2)
+    raise RuntimeError(f"no router at {ep}")
 
 
 def bench_swarm(uav_id: str) -> str:
@@ -245,7 +262,7 @@ def run_raw(scn: Path, out: Path, ids: list[str], binding: Binding) -> dict[str,
     ticks = params.max_steps
     bind = binder(binding, len(ids))
     router = bind(subprocess.Popen([*ROUTER, "--listen", ep], env=env()))
-    time.sleep(1.0)
+    wait_for_router(ep, router)
     log = out / "clock.log"
     with open(log, "wb") as fh:
         me = [sys.executable, __file__]
