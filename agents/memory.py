@@ -24,8 +24,10 @@ def fly_in_memory(
     mode: Mode = "lockstep",
     lose: dict[str, int] | None = None,
     interest: Callable[[], Interest] | None = None,
+    processes: int | None = None,
 ) -> np.ndarray:
     """Every UAV's logic, messages delivered in memory; returns positions (T, N, 3) [m].
+    `processes` stands for the number of UAV processes of a real run (it picks the step).
 
     In `mode` "lockstep" the result equals the engine's bit for bit, also under the scenario's
     link conditions (`scenario.comm`, seeded by `scenario.comm_seed`). `lose` maps UAV ids to the
@@ -41,7 +43,7 @@ def fly_in_memory(
     ids = scenario.ids
     comm, seed = scenario.comm, scenario.comm_seed
     logics = {
-        u.id: UavLogic(u, p, RUN, comm, seed, ids, None if interest is None else interest())
+        u.id: UavLogic(u, p, RUN, comm, seed, ids, None if interest is None else interest(), processes)
         for u in scenario.uavs
     }
     before: dict[str, frozenset[str]] = {}  # each UAV's subscribed cells before its last update

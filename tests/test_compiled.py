@@ -153,3 +153,24 @@ def test_uav_logic_equals_the_compiled_engine(rule: str, lag: float, monkeypatch
     assert compiled.agent_path(sc.params) == ("compiled" if lag else "numpy")
     engine = simulate(sc)
     assert np.array_equal(fly_in_memory(sc), engine.position, equal_nan=True)
+
+
+@pytest.mark.parametrize(
+    "processes", [compiled.COMPILED_AGENT_PROCESSES, compiled.COMPILED_AGENT_PROCESSES + 1]
+)
+def test_uav_logic_step_by_process_count_equals_the_engine(
+    processes: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a run of few UAV processes flies the compiled step in each, a larger one NumPy: both equal the engine
+    from zenswarm.agents.logic import UavLogic
+    from zenswarm.agents.memory import fly_in_memory
+
+    monkeypatch.delenv(compiled.ENV, raising=False)
+    sc = grid_scene(12, swarm_size=6, quadrotor_every=2, seed=2)
+    sc = sc.with_params(sc.params.with_overrides({"t_max": 8.0}, source="test"))
+    few = processes <= compiled.COMPILED_AGENT_PROCESSES
+    logic = UavLogic(sc.uavs[0], sc.params, "r", processes=processes)
+    assert logic.path == ("compiled" if few else "numpy")
+    logic.warm()
+    assert logic.decisions == 0
+    assert np.array_equal(fly_in_memory(sc, processes=processes), simulate(sc).position, equal_nan=True)
