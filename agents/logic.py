@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
 from zenswarm.cells import Interest, cell_of
 from zenswarm.comm import CommParams, predicted_position, timed_out, transmit
-from zenswarm.compiled import agent_path, decide
+from zenswarm.compiled import agent_path, decide, warm
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState, vec3
 from zenswarm.model import Fleet, canonical_order, dense_pairs
 from zenswarm.params import Params
@@ -254,17 +254,7 @@ class UavLogic:
     def warm(self) -> None:
         """Load the compiled step now (from numba's cache, ≈ 0.5 s), not while the first tick waits."""
         if self.path == "compiled":
-            pair_i, pair_j = self._pairs(1, 0)
-            fleet = fleet_of([self.state])
-            decide(
-                fleet,
-                np.zeros(1, dtype=np.int64),
-                pair_i,
-                pair_j,
-                np.zeros(0, dtype=np.bool_),
-                self.params,
-                path=self.path,
-            )
+            warm(self.params)
 
     # -- inputs ---------------------------------------------------------------------------------
     def start(self, msg: Start) -> UavState:

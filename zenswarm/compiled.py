@@ -146,6 +146,21 @@ def agent_path(p: Params, processes: int | None = None) -> str:
     return "numpy"
 
 
+def warm(p: Params) -> None:
+    """Load the compiled step for `p`'s model (from numba's cache, ≈ 0.5 s; compiling it into the
+    cache if it is not there, ≈ 16 CPU-seconds, once) by deciding for a fleet of one UAV."""
+    one = np.zeros((1, 3))
+    fleet = Fleet(
+        pos=one,
+        vel=one + 1.0,
+        swarm=np.zeros(1, dtype=np.int64),
+        goal=one,
+        fixed_wing=np.ones(1, dtype=np.bool_),
+    )
+    none = np.zeros(0, dtype=np.int64)
+    compiled_decide(fleet, np.zeros(1, dtype=np.int64), none, none, np.zeros(0, dtype=np.bool_), p)
+
+
 def supports(p: Params) -> bool:
     """Whether the compiled step implements `p`'s model: the shipped rules, every model variant."""
     return p.rule.name in ("paper", "vo") and type(p.avoidance).__module__.startswith("zenswarm.avoidance")

@@ -394,6 +394,12 @@ async def _launch(
     manifest: RunManifest,
 ) -> int:
     n_uav_processes = -(-len(scenario.uavs) // args.per_process)
+    from zenswarm import compiled
+
+    if compiled.agent_path(scenario.params, n_uav_processes) == "compiled":
+        # (once here, so that the UAV processes find the kernel in numba's cache, not compile it
+        # each at the same time: on a loaded machine that can outlast the clock's join timeout)
+        compiled.warm(scenario.params)
     # UAV processes, clock, recorder (, router, view)
     n_processes = n_uav_processes + 2 + int(not args.connect) + int(args.view)
     sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes))
