@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from functools import lru_cache
 from typing import Any
 
@@ -60,6 +61,7 @@ from zenswarm.kernel_layout import (
     S_D_SAFE2,
     S_D_SEP,
     S_DT,
+    S_HULL,
     S_INV_SQRT_DSAFE2,
     S_INV_SQRT_DSEP,
     S_K_AGE,
@@ -125,6 +127,28 @@ def default_path() -> str:
 COMPILED_AGENT_PROCESSES = 32
 """A run of at most this many UAV processes flies the compiled step in each of them (numba adds
 ≈ 50 MB of private memory per process, and LLVM's ≈ 110 MB library, which processes share)."""
+
+
+SHORT_RUN_AGENT_STEPS = 30_000
+"""A run of at most this many agent-steps (UAVs × steps to t_max) flies the NumPy step when numba is
+not loaded yet: loading it (≈ 0.3 s of import and ≈ 0.5 s to ready its CPU target for the cached
+machine code, CPU time) costs more than such a run on the NumPy path (≈ 10-30 µs per agent-step at
+small N)."""
+
+
+def engine_path(n: int, steps: int, p: Params) -> str:
+    """The step of an in-process run of `n` UAVs over at most `steps` steps (`path=None` in the engine).
+
+    `default_path()`, except that a short run whose paths are bit-equal (no command lag, `tau_c` = 0)
+    flies the NumPy reference while numba is not loaded and `ZENSWARM_ENGINE` does not ask for the
+    compiled step: the results are the same, and `zenswarm simulate` of a small scene need not pay
+    numba's start-up.
+    """
+    wanted = os.environ.get(ENV, "").strip().lower()
+    short = n * steps <= SHORT_RUN_AGENT_STEPS
+    if wanted in ("", "auto") and short and p.tau_c == 0 and "zenswarm.kernels" not in sys.modules:
+        return "numpy"  # (without importing numba to ask whether it is there)
+    return default_path()
 
 
 def agent_path(p: Params, processes: int | None = None) -> str:
@@ -244,6 +268,7 @@ def kernel_args(p: Params) -> tuple[F64, I64, F64, F64, F64, F64]:
         )
         sc[S_K_AGE], sc[S_K_NOISE], sc[S_SIGMA] = q.k_age, q.k_noise, q.sigma
         sc[S_SAFE_D] = p.d0 + q.b_on
+        sc[S_HULL] = q.hull
         a_c, b_c, g_c, delta, gamma = candidate_grid(
             q.yaw_step, q.yaw_count, q.pitch_step, q.pitch_count, p.pitch_min, p.pitch_max
         )
@@ -362,4 +387,13 @@ def _writable(x: Any, dtype: Any) -> Any:
     return out if out.flags.writeable else out.copy()
 
 
-__all__ = ["EPS", "available", "compiled_decide", "decide", "default_path", "kernel_args", "supports"]
+__all__ = [
+    "EPS",
+    "available",
+    "compiled_decide",
+    "decide",
+    "default_path",
+    "engine_path",
+    "kernel_args",
+    "supports",
+]
