@@ -30,6 +30,10 @@ WORKDIR /app
 COPY scenarios /app/scenarios
 COPY docker/service.py /app/docker/service.py
 RUN python -c "import zenswarm.bus, zenswarm.analysis.plots" && zenswarm --help > /dev/null
+# numba's machine code for the UAV step, compiled once here into the venv (≈ 16 CPU s): UAV containers
+# that start at the same time then load it (≈ 0.5 s each) instead of each compiling it before joining
+RUN python -c "from zenswarm.compiled import warm; from zenswarm.scenario import load_scenario; \
+warm(load_scenario('scenarios/paper-4.toml').params)"
 # 7447/tcp: the zenoh protocol (router only; compose.yaml publishes nothing on the host)
 EXPOSE 7447
 CMD ["zenswarm", "--help"]
