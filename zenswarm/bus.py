@@ -105,6 +105,12 @@ def _init_log() -> None:
 
 def _config(name: str, overrides: dict[str, Any] | None = None, **endpoints: str) -> zenoh.Config:
     conf = zenoh.Config.from_file(str(broker_config.path(name)))
+    try:
+        lease = broker_config.lease_ms()
+    except ValueError as exc:
+        raise BusError(str(exc)) from None
+    if lease is not None:
+        conf.insert_json5("transport/link/tx/lease", json.dumps(lease))
     for key, endpoint in endpoints.items():
         conf.insert_json5(f"{key}/endpoints", json.dumps([endpoint]))
     for key, value in (overrides or {}).items():

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import re
 import secrets
 import signal
@@ -36,6 +37,7 @@ from zenswarm.access import (
     principals,
     tls_files,
 )
+from zenswarm.broker_config import LEASE_ENV
 from zenswarm.launch.secrets import ROUTER_CONFIG, Secrets, remove_secrets, write_secrets
 from zenswarm.launch.supervisor import Binding, Child, Supervisor, binding_cpus, usable_cpus
 from zenswarm.lifecycle import ServiceError, join_timeout_s, raise_open_files_limit
@@ -54,6 +56,12 @@ EXIT_OVERLOADED = 3
 OUTCOMES = {0: "ok", 1: "failed", EXIT_OVERLOADED: "overloaded", 130: "interrupted", 143: "terminated"}
 """manifest.json's `outcome` of a launch, by exit code."""
 FINISH_TIMEOUT_S = 120.0
+LARGE_RUN_UAVS = 500
+"""A launch of more UAVs than this gets `LARGE_RUN_LEASE_S` unless --lease or ZENSWARM_LEASE says."""
+LARGE_RUN_LEASE_S = 60.0
+"""While a thousand sessions join one router on a small host, router and clients miss each other's
+keep-alives for longer than zenoh's 10 s lease and close the links (measured: 1000 UAVs on 2 cores);
+ROS 2's rmw_zenoh raises its lease to 60 s for the same reason."""
 """After the clock's Stop: how long the recorder may take to write the outputs."""
 POLL_S = 0.1
 
@@ -127,6 +135,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " only after flying this far (default: range / 10)",
     )
     parser.add_argument(
+        "--lease",
+        type=float,
+        metavar="S",
+        help="zenoh link lease of every process of the run: a link silent this long is closed (default:"
+        f" ${{ZENSWARM_LEASE}}, else zenoh's 10 s, {LARGE_RUN_LEASE_S:g} s above {LARGE_RUN_UAVS} UAVs)",
+    )
+    parser.add_argument(
         "--per-process",
         type=int,
         default=1,
@@ -150,6 +165,28 @@ def free_loopback_endpoint(tls: bool = False) -> str:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return f"{'tls' if tls else 'tcp'}/127.0.0.1:{s.getsockname()[1]}"
+
+
+def _lease_problem(lease_s: float | None, n_uavs: int) -> str | None:
+    """Check --lease and the environment's lease, then set `ZENSWARM_LEASE` for this process and
+    those it starts (the flag; else the environment's; else `LARGE_RUN_LEASE_S` for a large run)."""
+    from zenswarm import broker_config
+    from zenswarm.commands.common import number_problem
+
+    problem = number_problem("--lease", lease_s, *broker_config.LEASE_RANGE_S)
+    if problem is not None:
+        return problem
+    if lease_s is None:
+        try:
+            if broker_config.lease_ms() is not None:
+                return None
+        except ValueError as exc:
+            return str(exc)
+        if n_uavs <= LARGE_RUN_UAVS:
+            return None
+        lease_s = LARGE_RUN_LEASE_S
+    os.environ[broker_config.LEASE_ENV] = f"{lease_s:g}"
+    return None
 
 
 def _connect_to(listen: str) -> str:
@@ -320,6 +357,9 @@ def run(args: argparse.Namespace) -> int:
     problem = _scale_problem(args, scenario)
     if problem is not None:
         return bad_input(problem)
+    problem = _lease_problem(args.lease, len(scenario.uavs))
+    if problem is not None:
+        return bad_input(problem)
     if args.cpu_binding == "round-robin" and not usable_cpus():
         return bad_input("--cpu-binding round-robin needs Linux (sched_setaffinity)")
     from zenswarm import keys
@@ -424,7 +464,8 @@ async def _launch(
         f"launch {scenario.name}: {n} UAVs in {n_uav_processes} processes, {args.mode}, interest"
         f" {args.interest}, run id {run_id}, output {out}/; "
         f"{comm_summary(scenario)}, seed {scenario.comm_seed}"
-        + (f"; processes bound to CPUs {','.join(map(str, sup.cpus))} round-robin" if sup.cpus else ""),
+        + (f"; processes bound to CPUs {','.join(map(str, sup.cpus))} round-robin" if sup.cpus else "")
+        + (f"; zenoh lease {lease} s" if (lease := os.environ.get(LEASE_ENV)) else ""),
         flush=True,
     )
     try:
