@@ -448,36 +448,55 @@ def _vo(  # type: ignore[no-untyped-def]
         cost[c] = sc[S_W_DEV] * dev + sc[S_W_SMOOTH] * (1.0 - ct) + const[c]
 
     # pair terms: the joint miss per candidate (pairs outer: each pair's dots once; min is exact,
-    # so the order of the minimum does not matter)
+    # so the order of the minimum does not matter; from +inf, which `_min` of a miss leaves as the
+    # miss: the reference's minimum of the rows). The grid's loop has no branch that depends on the
+    # data but the selects of `_miss2`, so LLVM can vectorise it; every lane computes what the
+    # scalar code does, operation by operation.
     mu = cands[3]
+    for c in range(n_c):
+        mu[c] = np.inf
     uu = v0 * v0
+    n_g = len(a_c)
     for s in range(used):
         row = scratch[s]
         pp, pw, pb, ww, wb, bb = row[0], row[1], row[2], row[3], row[4], row[5]
-        rh = _dot(row[6], row[7], row[8], h0, h1, h2)
-        rl = _dot(row[6], row[7], row[8], q0, q1, q2)
-        wh = _dot(row[9], row[10], row[11], h0, h1, h2)
-        wl = _dot(row[9], row[10], row[11], q0, q1, q2)
-        bh = _dot(row[12], row[13], row[14], h0, h1, h2)
-        bl = _dot(row[12], row[13], row[14], q0, q1, q2)
-        for c in range(n_c):
+        r0, r1, r2 = row[6], row[7], row[8]
+        w0, w1, w2 = row[9], row[10], row[11]
+        b0, b1, b2 = row[12], row[13], row[14]
+        allow = row[15]
+        for c in range(N_EXTRA):
             if c == 0:
-                pu = _dot(row[6], row[7], row[8], up0, up1, up2)
-                wu = _dot(row[9], row[10], row[11], up0, up1, up2)
-                bu = _dot(row[12], row[13], row[14], up0, up1, up2)
-            elif c == 1:
-                pu = v0 * _dot(row[6], row[7], row[8], c0, c1, c2)
-                wu = v0 * _dot(row[9], row[10], row[11], c0, c1, c2)
-                bu = v0 * _dot(row[12], row[13], row[14], c0, c1, c2)
+                pu = _dot(r0, r1, r2, up0, up1, up2)
+                wu = _dot(w0, w1, w2, up0, up1, up2)
+                bu = _dot(b0, b1, b2, up0, up1, up2)
             else:
-                e = c - N_EXTRA
-                pu = v0 * (rh * a_c[e] + rl * b_c[e] + row[8] * g_c[e])
-                wu = v0 * (wh * a_c[e] + wl * b_c[e] + row[11] * g_c[e])
-                bu = v0 * (bh * a_c[e] + bl * b_c[e] + row[14] * g_c[e])
+                pu = v0 * _dot(r0, r1, r2, c0, c1, c2)
+                wu = v0 * _dot(w0, w1, w2, c0, c1, c2)
+                bu = v0 * _dot(b0, b1, b2, c0, c1, c2)
             m2 = _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, turn[c], horizon)
             if has_age:
-                m2 = math.sqrt(m2) - row[15]
-            mu[c] = m2 if s == 0 else _min(mu[c], m2)
+                m2 = math.sqrt(m2) - allow
+            mu[c] = _min(mu[c], m2)
+        rh = _dot(r0, r1, r2, h0, h1, h2)
+        rl = _dot(r0, r1, r2, q0, q1, q2)
+        wh = _dot(w0, w1, w2, h0, h1, h2)
+        wl = _dot(w0, w1, w2, q0, q1, q2)
+        bh = _dot(b0, b1, b2, h0, h1, h2)
+        bl = _dot(b0, b1, b2, q0, q1, q2)
+        if has_age:
+            for e in range(n_g):
+                pu = v0 * (rh * a_c[e] + rl * b_c[e] + r2 * g_c[e])
+                wu = v0 * (wh * a_c[e] + wl * b_c[e] + w2 * g_c[e])
+                bu = v0 * (bh * a_c[e] + bl * b_c[e] + b2 * g_c[e])
+                m2 = _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, turn[N_EXTRA + e], horizon)
+                mu[N_EXTRA + e] = _min(mu[N_EXTRA + e], math.sqrt(m2) - allow)
+        else:
+            for e in range(n_g):
+                pu = v0 * (rh * a_c[e] + rl * b_c[e] + r2 * g_c[e])
+                wu = v0 * (wh * a_c[e] + wl * b_c[e] + w2 * g_c[e])
+                bu = v0 * (bh * a_c[e] + bl * b_c[e] + b2 * g_c[e])
+                m2 = _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, turn[N_EXTRA + e], horizon)
+                mu[N_EXTRA + e] = _min(mu[N_EXTRA + e], m2)
     if not has_age:
         for c in range(n_c):
             mu[c] = math.sqrt(mu[c])
