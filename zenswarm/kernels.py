@@ -71,6 +71,11 @@ N_EXTRA = 2
 
 jit = nb.njit(cache=True, fastmath=False, nogil=True)
 inline = nb.njit(cache=True, fastmath=False, nogil=True, inline="always")
+vectorised = nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+"""`jit` for a kernel whose loops over the vo grid LLVM should vectorise: a float division by zero
+gives inf or NaN, as in NumPy, instead of raising ZeroDivisionError, whose check in every iteration
+is an exit from the loop that keeps LLVM from vectorising it (the shipped parameters divide by
+nothing that can be 0 there)."""
 
 
 @inline
@@ -265,12 +270,17 @@ def _acos_approx(c):  # type: ignore[no-untyped-def]
 @inline
 def _turn_time(cos_turn, vu, fw, speed2, sc):  # type: ignore[no-untyped-def]
     """`turn_time` of zenswarm.avoidance.vo.select."""
-    v0 = sc[S_V0]
-    t = _acos_approx(_min(_max(cos_turn, -1.0), 1.0)) / sc[S_OMEGA]
+    return _turn_time_of(cos_turn, vu, fw, speed2, sc[S_V0], sc[S_OMEGA], sc[S_A_MAX], sc[S_TAU_H])
+
+
+@inline
+def _turn_time_of(cos_turn, vu, fw, speed2, v0, omega, a_max, horizon):  # type: ignore[no-untyped-def]
+    """`_turn_time` with the scalars given (a loop over candidates keeps them in registers); the
+    quadrotor's time is a select, not a branch, which LLVM vectorises."""
+    t = _acos_approx(_min(_max(cos_turn, -1.0), 1.0)) / omega
     dv = math.sqrt(_max(speed2 - 2.0 * vu + v0 * v0, 0.0))
-    if not fw:
-        t = _max(t, dv / sc[S_A_MAX])
-    return _min(t, sc[S_TAU_H])
+    t_quad = _max(t, dv / a_max)
+    return _min(t if fw else t_quad, horizon)
 
 
 @inline
@@ -295,7 +305,7 @@ def _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, turn, horizon):  # type: igno
     return _max(_min(d1, d2), 0.0)
 
 
-@jit
+@vectorised
 def _vo(  # type: ignore[no-untyped-def]
     a,
     b,
@@ -427,25 +437,36 @@ def _vo(  # type: ignore[no-untyped-def]
     g_l = _dot(g[0], g[1], g[2], q0, q1, q2)
     vn = vi_n
     cands = work[0]
-    cos_turn = cands[0]
     turn = cands[1]
     cost = cands[2]
-    for c in range(n_c):
+    g0, g1, g2 = g[0], g[1], g[2]
+    speed2 = vn * vn
+    den = (vn if moving else 1.0) * v0
+    a_max, w_dev, w_smooth = sc[S_A_MAX], sc[S_W_DEV], sc[S_W_SMOOTH]
+    for c in range(N_EXTRA):
         if c == 0:
             vu = _dot(vi0, vi1, vi2, up0, up1, up2)
-            gu = _dot(g[0], g[1], g[2], up0, up1, up2)
-        elif c == 1:
-            vu = v0 * _dot(vi0, vi1, vi2, c0, c1, c2)
-            gu = v0 * _dot(g[0], g[1], g[2], c0, c1, c2)
+            gu = _dot(g0, g1, g2, up0, up1, up2)
         else:
-            e = c - N_EXTRA
-            vu = v0 * (vi_h * a_c[e] + vi_l * b_c[e] + vi2 * g_c[e])
-            gu = v0 * (g_h * a_c[e] + g_l * b_c[e] + g[2] * g_c[e])
-        ct = vu / ((vn if moving else 1.0) * v0) if moving else 1.0
-        cos_turn[c] = ct
-        turn[c] = _turn_time(ct, vu, fw, vn * vn, sc)
+            vu = v0 * _dot(vi0, vi1, vi2, c0, c1, c2)
+            gu = v0 * _dot(g0, g1, g2, c0, c1, c2)
+        ct = vu / den if moving else 1.0
+        turn[c] = _turn_time_of(ct, vu, fw, speed2, v0, omega, a_max, horizon)
         dev = 1.0 - gu / v0
-        cost[c] = sc[S_W_DEV] * dev + sc[S_W_SMOOTH] * (1.0 - ct) + const[c]
+        cost[c] = w_dev * dev + w_smooth * (1.0 - ct) + const[c]
+    # the grid, in two loops without data-dependent branches, each with few enough arrays for
+    # LLVM's alias checks, so that it vectorises them (vu is recomputed, the same operations)
+    n_g = len(a_c)
+    for e in range(n_g):
+        vu = v0 * (vi_h * a_c[e] + vi_l * b_c[e] + vi2 * g_c[e])
+        ct = vu / den if moving else 1.0
+        turn[N_EXTRA + e] = _turn_time_of(ct, vu, fw, speed2, v0, omega, a_max, horizon)
+    for e in range(n_g):
+        vu = v0 * (vi_h * a_c[e] + vi_l * b_c[e] + vi2 * g_c[e])
+        gu = v0 * (g_h * a_c[e] + g_l * b_c[e] + g2 * g_c[e])
+        ct = vu / den if moving else 1.0
+        dev = 1.0 - gu / v0
+        cost[N_EXTRA + e] = w_dev * dev + w_smooth * (1.0 - ct) + const[N_EXTRA + e]
 
     # pair terms: the joint miss per candidate (pairs outer: each pair's dots once; min is exact,
     # so the order of the minimum does not matter; from +inf, which `_min` of a miss leaves as the
@@ -456,7 +477,6 @@ def _vo(  # type: ignore[no-untyped-def]
     for c in range(n_c):
         mu[c] = np.inf
     uu = v0 * v0
-    n_g = len(a_c)
     for s in range(used):
         row = scratch[s]
         pp, pw, pb, ww, wb, bb = row[0], row[1], row[2], row[3], row[4], row[5]
@@ -502,11 +522,14 @@ def _vo(  # type: ignore[no-untyped-def]
             mu[c] = math.sqrt(mu[c])
 
     safe_d = sc[S_SAFE_D]
+    w_unsafe, k_unsafe = sc[S_W_UNSAFE], sc[S_K_UNSAFE]
+    for c in range(n_c):  # the costs (vectorised), then the first minimum in candidate order
+        m = mu[c]
+        cost[c] = cost[c] + (w_unsafe + k_unsafe * (safe_d - m) if m < safe_d else 0.0)
     best = 0
     best_cost = 0.0
     for c in range(n_c):
-        m = mu[c]
-        x = cost[c] + (sc[S_W_UNSAFE] + sc[S_K_UNSAFE] * (safe_d - m) if m < safe_d else 0.0)
+        x = cost[c]
         if c == 0:
             best_cost = x
             if x != x:
