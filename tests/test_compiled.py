@@ -173,3 +173,60 @@ def test_a_short_run_flies_numpy_without_loading_numba() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     want = "compiled" if compiled.available() else "numpy"
     assert out.stdout.split() == ["numpy", "False", want, want]
+
+
+# -- the vo grid by bands of base cost (kernels._vo): ties, flat costs and no penalty choose alike
+
+BAND_EDGES: dict[str, dict[str, object]] = {
+    "flat_costs": {"w_dev": 0.0, "w_smooth": 0.0, "w_port": 0.0, "w_pitch": 0.0},  # all bases 0
+    "no_penalty": {"w_unsafe": 0.0, "k_unsafe": 0.0},  # totals are the bases
+    "flat_penalty": {"k_unsafe": 0.0, "w_dev": 0.0, "w_smooth": 0.0},  # unsafe ones tie at w_unsafe
+    "wide_grid": {"yaw_count": 24, "pitch_count": 6, "b_on": 40.0, "b_off": 60.0},
+    "one_candidate": {"yaw_count": 0, "pitch_count": 0},
+}
+
+
+@pytest.mark.parametrize("edge", sorted(BAND_EDGES))
+@pytest.mark.parametrize("types", TYPES)
+def test_the_vo_grid_by_bands_chooses_as_the_reference(edge: str, types: str) -> None:
+    p = Params().with_overrides({"avoidance": {"rule": "vo", **BAND_EDGES[edge]}}, source="test")
+    rng = np.random.default_rng([sorted(BAND_EDGES).index(edge), TYPES.index(types), 23])
+    threats = 0
+    for _ in range(6):
+        fleet = random_fleet(rng, types)
+        n = len(fleet.pos)
+        ref, got = both(fleet, np.arange(n, dtype=np.int64), rng.random((n, n)) < 0.3, p)
+        assert np.array_equal(ref.vel, got.vel), np.abs(ref.vel - got.vel).max()  # type: ignore[attr-defined]
+        assert np.array_equal(ref.latched, got.latched)  # type: ignore[attr-defined]
+        threats += int(ref.threats.sum())  # type: ignore[attr-defined]
+    assert threats > 0
+
+
+def test_a_nan_velocity_decides_as_the_reference() -> None:
+    p = Params().with_overrides({"avoidance": "vo"}, source="test")
+    fleet = random_fleet(np.random.default_rng(9), "mixed")
+    fleet.vel[2] = np.nan
+    n = len(fleet.pos)
+    with np.errstate(invalid="ignore"):
+        ref, got = both(fleet, np.arange(n, dtype=np.int64), np.ones((n, n), dtype=bool), p)
+    assert np.array_equal(ref.vel, got.vel, equal_nan=True)  # type: ignore[attr-defined]
+    assert np.array_equal(ref.latched, got.latched)  # type: ignore[attr-defined]
+
+
+def test_negative_penalty_weights_take_the_reference_scan() -> None:
+    # outside the parameters' bounds (a penalty < 0 breaks the bands' bound): every candidate is
+    # computed and scanned as the reference does
+    import msgspec
+
+    p = Params().with_overrides({"avoidance": "vo"}, source="test")
+    q = msgspec.structs.replace(p.avoidance, w_unsafe=-1.0, k_unsafe=-3.0)
+    p = msgspec.structs.replace(p, avoidance=q)
+    rng = np.random.default_rng(11)
+    threats = 0
+    for _ in range(4):
+        fleet = random_fleet(rng, "mixed")
+        n = len(fleet.pos)
+        ref, got = both(fleet, np.arange(n, dtype=np.int64), rng.random((n, n)) < 0.3, p)
+        assert np.array_equal(ref.vel, got.vel)  # type: ignore[attr-defined]
+        threats += int(ref.threats.sum())  # type: ignore[attr-defined]
+    assert threats > 0

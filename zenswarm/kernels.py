@@ -305,6 +305,58 @@ def _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, turn, horizon):  # type: igno
     return _max(_min(d1, d2), 0.0)
 
 
+BAND = 0.3
+"""The first band of the vo grid's base costs computed in `_vo` (the bands then grow 4× each)."""
+
+
+@inline
+def _band_misses(  # type: ignore[no-untyped-def]
+    scratch, used, idx, n_b, a_c, b_c, g_c, turn, cands, h0, h1, h2, q0, q1, q2, v0, uu, horizon, has_age
+):
+    """The joint miss μ (min over the `used` checked pairs; with ages, min of √μ² − e_j; without, μ²)
+    of the grid candidates idx[:n_b] into cands[8][:n_b]: their constants and turn times copied into
+    contiguous rows of `cands` first, so the loop over them has no data-dependent branch and few
+    arrays, and LLVM vectorises it (4 lanes of the same IEEE operations as the scalar code)."""
+    ca, cb, cg, ct, cm = cands[4], cands[5], cands[6], cands[7], cands[8]
+    for t in range(n_b):
+        e = idx[t]
+        ca[t] = a_c[e]
+        cb[t] = b_c[e]
+        cg[t] = g_c[e]
+        ct[t] = turn[N_EXTRA + e]
+        cm[t] = np.inf
+    for s in range(used):
+        row = scratch[s]
+        pp, pw, pb, ww, wb, bb = row[0], row[1], row[2], row[3], row[4], row[5]
+        r0, r1, r2 = row[6], row[7], row[8]
+        w0, w1, w2 = row[9], row[10], row[11]
+        b0, b1, b2 = row[12], row[13], row[14]
+        allow = row[15]
+        rh = _dot(r0, r1, r2, h0, h1, h2)
+        rl = _dot(r0, r1, r2, q0, q1, q2)
+        wh = _dot(w0, w1, w2, h0, h1, h2)
+        wl = _dot(w0, w1, w2, q0, q1, q2)
+        bh = _dot(b0, b1, b2, h0, h1, h2)
+        bl = _dot(b0, b1, b2, q0, q1, q2)
+        if has_age:
+            for t in range(n_b):
+                pu = v0 * (rh * ca[t] + rl * cb[t] + r2 * cg[t])
+                wu = v0 * (wh * ca[t] + wl * cb[t] + w2 * cg[t])
+                bu = v0 * (bh * ca[t] + bl * cb[t] + b2 * cg[t])
+                m2 = _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, ct[t], horizon)
+                cm[t] = _min(cm[t], math.sqrt(m2) - allow)
+        else:
+            for t in range(n_b):
+                pu = v0 * (rh * ca[t] + rl * cb[t] + r2 * cg[t])
+                wu = v0 * (wh * ca[t] + wl * cb[t] + w2 * cg[t])
+                bu = v0 * (bh * ca[t] + bl * cb[t] + b2 * cg[t])
+                m2 = _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, ct[t], horizon)
+                cm[t] = _min(cm[t], m2)
+    if not has_age:
+        for t in range(n_b):
+            cm[t] = math.sqrt(cm[t])
+
+
 @vectorised
 def _vo(  # type: ignore[no-untyped-def]
     a,
@@ -468,77 +520,126 @@ def _vo(  # type: ignore[no-untyped-def]
         dev = 1.0 - gu / v0
         cost[N_EXTRA + e] = w_dev * dev + w_smooth * (1.0 - ct) + const[N_EXTRA + e]
 
-    # pair terms: the joint miss per candidate (pairs outer: each pair's dots once; min is exact,
-    # so the order of the minimum does not matter; from +inf, which `_min` of a miss leaves as the
-    # miss: the reference's minimum of the rows). The grid's loop has no branch that depends on the
-    # data but the selects of `_miss2`, so LLVM can vectorise it; every lane computes what the
-    # scalar code does, operation by operation.
+    # pair terms: the joint miss of candidates 0 and 1 (from +inf, which `_min` of a miss leaves as
+    # the miss: the reference's minimum over the rows; min is exact, so its order does not matter)
     mu = cands[3]
-    for c in range(n_c):
-        mu[c] = np.inf
+    mu[0] = np.inf
+    mu[1] = np.inf
     uu = v0 * v0
     for s in range(used):
         row = scratch[s]
-        pp, pw, pb, ww, wb, bb = row[0], row[1], row[2], row[3], row[4], row[5]
-        r0, r1, r2 = row[6], row[7], row[8]
-        w0, w1, w2 = row[9], row[10], row[11]
-        b0, b1, b2 = row[12], row[13], row[14]
-        allow = row[15]
         for c in range(N_EXTRA):
             if c == 0:
-                pu = _dot(r0, r1, r2, up0, up1, up2)
-                wu = _dot(w0, w1, w2, up0, up1, up2)
-                bu = _dot(b0, b1, b2, up0, up1, up2)
+                pu = _dot(row[6], row[7], row[8], up0, up1, up2)
+                wu = _dot(row[9], row[10], row[11], up0, up1, up2)
+                bu = _dot(row[12], row[13], row[14], up0, up1, up2)
             else:
-                pu = v0 * _dot(r0, r1, r2, c0, c1, c2)
-                wu = v0 * _dot(w0, w1, w2, c0, c1, c2)
-                bu = v0 * _dot(b0, b1, b2, c0, c1, c2)
-            m2 = _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, turn[c], horizon)
+                pu = v0 * _dot(row[6], row[7], row[8], c0, c1, c2)
+                wu = v0 * _dot(row[9], row[10], row[11], c0, c1, c2)
+                bu = v0 * _dot(row[12], row[13], row[14], c0, c1, c2)
+            m2 = _miss2(row[0], row[1], row[2], row[3], row[4], row[5], pu, wu, bu, uu, turn[c], horizon)
             if has_age:
-                m2 = math.sqrt(m2) - allow
+                m2 = math.sqrt(m2) - row[15]
             mu[c] = _min(mu[c], m2)
-        rh = _dot(r0, r1, r2, h0, h1, h2)
-        rl = _dot(r0, r1, r2, q0, q1, q2)
-        wh = _dot(w0, w1, w2, h0, h1, h2)
-        wl = _dot(w0, w1, w2, q0, q1, q2)
-        bh = _dot(b0, b1, b2, h0, h1, h2)
-        bl = _dot(b0, b1, b2, q0, q1, q2)
-        if has_age:
-            for e in range(n_g):
-                pu = v0 * (rh * a_c[e] + rl * b_c[e] + r2 * g_c[e])
-                wu = v0 * (wh * a_c[e] + wl * b_c[e] + w2 * g_c[e])
-                bu = v0 * (bh * a_c[e] + bl * b_c[e] + b2 * g_c[e])
-                m2 = _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, turn[N_EXTRA + e], horizon)
-                mu[N_EXTRA + e] = _min(mu[N_EXTRA + e], math.sqrt(m2) - allow)
-        else:
-            for e in range(n_g):
-                pu = v0 * (rh * a_c[e] + rl * b_c[e] + r2 * g_c[e])
-                wu = v0 * (wh * a_c[e] + wl * b_c[e] + w2 * g_c[e])
-                bu = v0 * (bh * a_c[e] + bl * b_c[e] + b2 * g_c[e])
-                m2 = _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, turn[N_EXTRA + e], horizon)
-                mu[N_EXTRA + e] = _min(mu[N_EXTRA + e], m2)
-    if not has_age:
-        for c in range(n_c):
-            mu[c] = math.sqrt(mu[c])
-
     safe_d = sc[S_SAFE_D]
     w_unsafe, k_unsafe = sc[S_W_UNSAFE], sc[S_K_UNSAFE]
-    for c in range(n_c):  # the costs (vectorised), then the first minimum in candidate order
-        m = mu[c]
-        cost[c] = cost[c] + (w_unsafe + k_unsafe * (safe_d - m) if m < safe_d else 0.0)
-    best = 0
-    best_cost = 0.0
+    for c in range(N_EXTRA):
+        m = mu[c] if has_age else math.sqrt(mu[c])
+        mu[c] = cost[c] + (w_unsafe + k_unsafe * (safe_d - m) if m < safe_d else 0.0)  # the total
+
+    # the grid, by bands of its cost without the penalty (`cost`, the base): the chosen candidate is
+    # the first minimum of the totals base + penalty in candidate order (the reference's argmin),
+    # and where the penalty is ≥ 0 (w_unsafe, k_unsafe ≥ 0; safe_d − μ > 0 where it applies, and
+    # base + penalty rounds to ≥ base) and every base finite (so no total is NaN: the penalty of a
+    # finite or NaN μ is finite or 0), a candidate whose base exceeds the best total found cannot be
+    # chosen. So the grid's misses are computed band by band, cheapest bases first, until the best
+    # total is below every base left: usually a swerve a few steps from ĝ is safe, and the bands
+    # beyond are never computed. Otherwise (a NaN or infinite base, negative weights) all at once.
+    n_g = len(a_c)
+    idx = work[2]
+    lazy = w_unsafe >= 0.0 and k_unsafe >= 0.0
     for c in range(n_c):
-        x = cost[c]
-        if c == 0:
-            best_cost = x
-            if x != x:
+        if cost[c] - cost[c] != 0.0:  # NaN or ±inf
+            lazy = False
+    best = 0
+    best_total = mu[0]
+    if mu[1] < best_total:
+        best = 1
+        best_total = mu[1]
+    done = -np.inf  # the grid's candidates with base ≤ done are computed
+    step = BAND
+    while True:
+        lo = np.inf
+        if lazy:
+            for e in range(n_g):
+                x = cost[N_EXTRA + e]
+                if x > done and x < lo:
+                    lo = x
+            if not lo < np.inf or best_total < lo:
                 break
-        elif x < best_cost or x != x:
-            best = c
-            best_cost = x
-            if x != x:
-                break
+            hi = lo + step
+            step = 4.0 * step
+        else:
+            hi = np.inf
+        n_b = 0
+        for e in range(n_g):
+            x = cost[N_EXTRA + e]
+            if not lazy or (x > done and x <= hi):
+                idx[n_b] = e
+                n_b += 1
+        _band_misses(
+            scratch,
+            used,
+            idx,
+            n_b,
+            a_c,
+            b_c,
+            g_c,
+            turn,
+            cands,
+            h0,
+            h1,
+            h2,
+            q0,
+            q1,
+            q2,
+            v0,
+            uu,
+            horizon,
+            has_age,
+        )
+        band_mu = cands[8]
+        for t in range(n_b):
+            e = idx[t]
+            m = band_mu[t]
+            x = cost[N_EXTRA + e] + (w_unsafe + k_unsafe * (safe_d - m) if m < safe_d else 0.0)
+            if lazy:
+                # the first minimum: bands are in candidate order, but a later band may hold a
+                # tie of lower index (its base is higher, its penalty lower)
+                if x < best_total or (x == best_total and N_EXTRA + e < best):
+                    best = N_EXTRA + e
+                    best_total = x
+            else:
+                cost[N_EXTRA + e] = x
+        if not lazy:
+            break
+        done = hi
+    if not lazy:  # the reference's scan: the first minimum, or the first NaN
+        cost[0] = mu[0]
+        cost[1] = mu[1]
+        best = 0
+        best_cost = 0.0
+        for c in range(n_c):
+            x = cost[c]
+            if c == 0:
+                best_cost = x
+                if x != x:
+                    break
+            elif x < best_cost or x != x:
+                best = c
+                best_cost = x
+                if x != x:
+                    break
     if best == 0:
         return g[0], g[1], g[2], threats
     if best == 1:
@@ -689,7 +790,8 @@ def decide_pairs(  # type: ignore[no-untyped-def]
         i = focal[s]
         most = max(most, _search(pair_i, i, True) - _search(pair_i, i, False))
     rows = most * (most + 1) if sc[S_HULL] > 0.0 else most  # with a hull: (1 + mates) rows per pair
-    work = (np.empty((4, N_EXTRA + len(a_c))), np.empty((rows, 16)))
+    n_c = N_EXTRA + len(a_c)
+    work = (np.empty((9, n_c)), np.empty((rows, 16)), np.empty(n_c, dtype=np.int64))
     for s in range(m):
         i = focal[s]
         a = _search(pair_i, i, False)
