@@ -384,7 +384,9 @@ def _vo(  # type: ignore[no-untyped-def]
     """zenswarm.avoidance.vo.select for focal UAV i (pairs a..b): (direction, threats).
 
     `g` is the focal's aim direction ĝ (3,); `other` flags its pairs of other swarms within D_safe2;
-    `scratch` (≥ b − a, 16) and `work` (4, ≥ candidates) are reused buffers.
+    `work` holds reused buffers: (9, candidates) per candidate (turn, base cost, the totals of 0 and
+    1, and a band's constants and misses), (≥ checked pairs, 16) per checked pair, and a band's
+    candidate indices.
     """
     v0 = sc[S_V0]
     horizon = sc[S_TAU_H]
