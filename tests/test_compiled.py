@@ -4,7 +4,8 @@
     random fleets and exact reversals, except the command-lag turn (`tau_c` > 0: arccos/cos/sin,
     libm against NumPy's SIMD loops), whose velocities are bounded within 1e-14 m/s, same latches;
 (b) one focal UAV (a UAV process) equals all focal on the compiled path too, bit for bit;
-(c) whole runs: engine, batched engine and imperfect links give bit-equal trajectories on both paths;
+(c) whole runs: engine, batched engine (its multi-step stack too) and imperfect links give bit-equal
+    trajectories on both paths;
 (d) the switch: ZENSWARM_ENGINE=numpy selects the reference.
 """
 
@@ -23,7 +24,7 @@ from tests.test_model_equivalence import TYPES, VARIANTS, random_fleet
 from zenswarm import compiled
 from zenswarm.comm import CommParams
 from zenswarm.engine import simulate
-from zenswarm.model import Fleet, decide, dense_pairs
+from zenswarm.model import Fleet, Gains, decide, dense_pairs
 from zenswarm.optimize.batch import run_blocks
 from zenswarm.params import Params
 from zenswarm.scenario import Scenario
@@ -134,6 +135,76 @@ def test_batched_runs_equal_the_engine_on_the_compiled_path(monkeypatch: pytest.
     monkeypatch.setenv(compiled.ENV, "numpy")
     assert _same(got[0], simulate(sc))
     assert _same(got[1], simulate(sc.with_params(heavier)))
+
+
+def test_stacked_multi_step_runs_equal_the_numpy_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The compiled stack flies the steps between arrival checks and block ends in one call
+    (`compiled.run_stack_steps`); across arrivals and a block end it equals the per-step NumPy path."""
+    from zenswarm.optimize import batch
+    from zenswarm.optimize.scenes import capped, make_scene
+
+    multi = make_scene(11, "multi", 1).scenario  # 3 swarms, CPA threats, arrivals at 67-71 s
+    short = capped(make_scene(11, "multi", 0), 40.0).scenario  # ends at t_max while the others fly
+    base = Params().with_overrides({"avoidance": "paper"}, source="test")
+    blocks = [
+        (multi, base),
+        (short, base),
+        (multi, base.with_overrides({"w1": 1.3, "k": 9.0, "avoidance": {"k_cpa": 60.0}}, source="test")),
+    ]
+    calls: list[int] = []
+    real = batch.run_stack_steps
+
+    def counted(*args: object) -> object:
+        calls.append(len(args[-2]))  # type: ignore[arg-type]
+        return real(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(batch, "run_stack_steps", counted)
+    monkeypatch.setenv(compiled.ENV, "compiled")
+    stats = batch.BatchStats()
+    got = run_blocks(blocks, stats)
+    monkeypatch.setenv(compiled.ENV, "numpy")
+    ref = run_blocks(blocks)
+    assert sum(calls) == stats.calls and len(calls) < stats.calls / 10  # several steps per call
+    assert all(len([t for t in tr.arrival_time.values() if t is not None]) == 3 for tr in (got[0], got[2]))
+    assert got[1].steps == 400
+    for a, b in zip(got, ref, strict=True):
+        assert _same(a, b)
+
+
+@pytest.mark.parametrize("rule", ["paper", "vo"])
+def test_stack_steps_carry_latches_across_calls(rule: str) -> None:
+    """`compiled.run_stack_steps` in calls of uneven length, per-row gains, equals NumPy `decide` per step."""
+    sc = _scene(rule, 40)
+    p, f = sc.params, sc.fleet()
+    n = len(f.pos)
+    pi, pj = dense_pairs(n, np.arange(n, dtype=np.int64))
+    rng = np.random.default_rng(3)
+    w = np.array([[p.w1], [p.w2], [p.w3], [p.w4]]) * rng.uniform(0.5, 2.0, (4, n))
+    gains = Gains(
+        w=w,
+        k=p.k * rng.uniform(0.5, 2.0, n),
+        rule={n_: np.full(n, v) for n_, v in p.rule.gains(p.avoidance, p).items()},
+    )
+    pos, vel, latched = f.pos.copy(), f.vel.copy(), np.zeros(len(pi), dtype=np.bool_)
+    static = (f.swarm, f.goal, f.fixed_wing)
+    ref_pos, ref_latched = [], []
+    for _ in range(120):
+        d = decide(Fleet(pos, vel, *static), np.arange(n, dtype=np.int64), pi, pj, latched, p, gains)
+        latched, vel = d.latched, d.vel
+        pos = pos + vel * p.dt
+        ref_pos.append(pos)
+        ref_latched.append(latched)
+    pos, vel, latched = f.pos.copy(), f.vel.copy(), np.zeros(len(pi), dtype=np.bool_)
+    done, carried = 0, 0
+    for k in (7, 1, 30, 13, 40, 29):
+        out_p, out_v = np.empty((k, n, 3)), np.empty((k, n, 3))
+        latched = compiled.run_stack_steps(pos, vel, static, (pi, pj), latched, p, gains, out_p, out_v)
+        assert np.array_equal(out_p, np.array(ref_pos[done : done + k]))
+        assert np.array_equal(latched, ref_latched[done + k - 1])
+        assert np.array_equal(pos, out_p[-1]) and np.array_equal(vel, out_v[-1])
+        done += k
+        carried += int(latched.sum())
+    assert done == 120 and carried > 0  # latches were set at call boundaries
 
 
 def test_the_switch_selects_the_path(monkeypatch: pytest.MonkeyPatch) -> None:

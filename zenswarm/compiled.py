@@ -357,6 +357,50 @@ def run_steps(
     return out
 
 
+def run_stack_steps(
+    pos: F64,
+    vel: F64,
+    static: tuple[I64, F64, Bool],
+    pairs: tuple[I64, I64],
+    latched: Bool,
+    p: Params,
+    gains: Gains | None,
+    out_pos: F64,
+    out_vel: F64,
+) -> Bool:
+    """`len(out_pos)` steps of a stacked fleet in one compiled call (`zenswarm.kernels.run_stack_steps`):
+    the (n, 3) `pos` [m] / `vel` [m/s] are updated in place and each step's state written to
+    out_pos/out_vel (K, n, 3); `pairs` are the fixed candidate pairs, sorted by (i, j), `latched`
+    each pair's latch before the first step; `gains` the per-row gains (`row_gains`). Returns the
+    latches after the last step."""
+    k = _kernels()
+    sc, ic, a_c, b_c, g_c, const = kernel_args(p)
+    w, kk, kc = row_gains(p, len(pos), gains)
+    swarm, goal, fixed_wing = static
+    out: Bool = k.run_stack_steps(
+        pos,
+        vel,
+        _writable(swarm, np.int64),
+        _writable(goal, np.float64),
+        _writable(fixed_wing, np.bool_),
+        _writable(pairs[0], np.int64),
+        _writable(pairs[1], np.int64),
+        _writable(latched, np.bool_),
+        w,
+        kk,
+        kc,
+        sc,
+        ic,
+        a_c,
+        b_c,
+        g_c,
+        const,
+        out_pos,
+        out_vel,
+    )
+    return out
+
+
 def _writable(x: Any, dtype: Any) -> Any:
     """`x` as a contiguous writable array of `dtype` (numba compiles read-only arrays separately)."""
     out = np.ascontiguousarray(x, dtype=dtype)
@@ -371,5 +415,6 @@ __all__ = [
     "default_path",
     "engine_path",
     "kernel_args",
+    "run_stack_steps",
     "supports",
 ]

@@ -902,6 +902,17 @@ def latched_of(keys, latch_keys):  # type: ignore[no-untyped-def]
     return out
 
 
+@inline
+def _fly(pos, vel, new_vel, dt, out_pos, out_vel, step):  # type: ignore[no-untyped-def]
+    """The engine's update v = v_new, p = p + v_new·dt of every row, the state written to out_*[step]."""
+    for i in range(len(pos)):
+        for c in range(3):
+            vel[i, c] = new_vel[i, c]
+            pos[i, c] = pos[i, c] + new_vel[i, c] * dt
+            out_pos[step, i, c] = pos[i, c]
+            out_vel[step, i, c] = vel[i, c]
+
+
 @jit
 def run_steps(  # type: ignore[no-untyped-def]
     pos,
@@ -961,10 +972,62 @@ def run_steps(  # type: ignore[no-untyped-def]
             const,
         )
         latch_keys = keys[out_latched]
-        for i in range(n):
-            for c in range(3):
-                vel[i, c] = new_vel[i, c]
-                pos[i, c] = pos[i, c] + new_vel[i, c] * dt
-                out_pos[step, i, c] = pos[i, c]
-                out_vel[step, i, c] = vel[i, c]
+        _fly(pos, vel, new_vel, dt, out_pos, out_vel, step)
     return latch_keys
+
+
+@jit
+def run_stack_steps(  # type: ignore[no-untyped-def]
+    pos,
+    vel,
+    swarm,
+    goal,
+    fixed_wing,
+    pair_i,
+    pair_j,
+    latched,
+    w,
+    kk,
+    kc,
+    sc,
+    ic,
+    a_c,
+    b_c,
+    g_c,
+    const,
+    out_pos,
+    out_vel,
+):
+    """`len(out_pos)` steps of a stacked fleet (`zenswarm.optimize.batch`) under perfect links on a
+    fixed candidate pair list (pair_i, pair_j: sorted by (i, j)) with per-row gains w (4, n), kk and
+    kc (n,): `decide`, p += v·dt, as `run_steps`. pos, vel (n, 3) [m, m/s] are updated in place and
+    each step's state written to out_pos/out_vel (K, n, 3); `latched` (P,) holds each pair's latch
+    before the first step; returns the latches after the last step."""
+    n = len(pos)
+    dt = sc[S_DT]
+    age = np.zeros(n)
+    focal = np.arange(n)
+    for step in range(len(out_pos)):
+        new_vel, latched, _ = decide_pairs(
+            pos,
+            vel,
+            swarm,
+            goal,
+            fixed_wing,
+            age,
+            focal,
+            pair_i,
+            pair_j,
+            latched,
+            w,
+            kk,
+            kc,
+            sc,
+            ic,
+            a_c,
+            b_c,
+            g_c,
+            const,
+        )
+        _fly(pos, vel, new_vel, dt, out_pos, out_vel, step)
+    return latched

@@ -20,6 +20,10 @@ as the engine flies them (`zenswarm.engine.Engine`, `zenswarm.views`): one view 
 views of every block's UAVs stacked into one `decide` per step, each UAV testing arrival on its
 own view; bit-equal to `simulate` too (tested).
 
+On the compiled path (`compiled.default_path`, a shipped rule) the steps between two arrival checks
+or block ends fly in one compiled call (`compiled.run_stack_steps`: the same `decide` per step, on
+the same fixed pairs), bit-equal to stepping with `decide` from Python, which the NumPy path does.
+
 Only the flying rows are passed to `decide` (the stack is compacted whenever a swarm arrives or a block
 ends). Arrival is decided per swarm with `swarm_goal_distance` over the flying rows in canonical order,
 which sums each swarm's centroid exactly as the engine does; an arrived swarm is neither stepped nor
@@ -38,7 +42,7 @@ import numpy as np
 
 from zenswarm.arrival import swarm_goal_distance
 from zenswarm.comm import CommParams
-from zenswarm.compiled import decide
+from zenswarm.compiled import decide, default_path, run_stack_steps, supports
 from zenswarm.model import F64, I64, Fleet, Gains, dense_pairs
 from zenswarm.params import Params, steps_of
 from zenswarm.scenario import Scenario
@@ -186,22 +190,36 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
     focal = np.arange(len(rows), dtype=np.int64)
     pos, vel = cur.pos, cur.vel
     whole = len(rows) == n_tot
+    multi_step = default_path() == "compiled" and supports(p)
     k = 0
     next_check = 1
     next_end = int(ends[alive].min()) if alive.any() else 0
     while alive.any():
-        fleet = Fleet(pos, vel, cur.swarm, cur.goal, cur.fixed_wing)
-        d = decide(fleet, focal, pi, pj, latched, p, g_rows)
-        latched = d.latched
-        vel = d.vel
-        pos = pos + vel * dt  # the engine's update: new_pos = pos + decision.vel * dt
-        k += 1
-        calls += 1
-        agent_steps += len(rows)
-        if whole:
-            positions[k], velocities[k] = pos, vel
+        if multi_step:  # the steps up to the next arrival check or block end in one compiled call
+            n_k = min(next_check, next_end) - k
+            m = len(rows)
+            out_p = positions[k + 1 : k + 1 + n_k] if whole else np.empty((n_k, m, 3))
+            out_v = velocities[k + 1 : k + 1 + n_k] if whole else np.empty((n_k, m, 3))
+            static = (cur.swarm, cur.goal, cur.fixed_wing)
+            latched = run_stack_steps(pos, vel, static, (pi, pj), latched, p, g_rows, out_p, out_v)
+            if not whole:
+                positions[k + 1 : k + 1 + n_k, rows], velocities[k + 1 : k + 1 + n_k, rows] = out_p, out_v
+            k += n_k
+            calls += n_k
+            agent_steps += n_k * m
         else:
-            positions[k, rows], velocities[k, rows] = pos, vel
+            fleet = Fleet(pos, vel, cur.swarm, cur.goal, cur.fixed_wing)
+            d = decide(fleet, focal, pi, pj, latched, p, g_rows)
+            latched = d.latched
+            vel = d.vel
+            pos = pos + vel * dt  # the engine's update: new_pos = pos + decision.vel * dt
+            k += 1
+            calls += 1
+            agent_steps += len(rows)
+            if whole:
+                positions[k], velocities[k] = pos, vel
+            else:
+                positions[k, rows], velocities[k, rows] = pos, vel
         leaving: np.ndarray | None = None
         if k >= next_check:  # as the engine: only once some centroid can have reached its goal
             dist = swarm_goal_distance(Fleet(pos, vel, cur.swarm, cur.goal, cur.fixed_wing), inverse)
