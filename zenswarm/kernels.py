@@ -108,6 +108,18 @@ def _search(a, v, right):  # type: ignore[no-untyped-def]
 
 
 @inline
+def _row_starts(pair_i, n):  # type: ignore[no-untyped-def]
+    """Where each UAV's pairs start in the sorted `pair_i` (n + 1 entries; UAV i's are
+    start[i]..start[i + 1]): np.searchsorted of every i at once, in one pass."""
+    start = np.zeros(n + 1, dtype=np.int64)
+    for k in range(len(pair_i)):
+        start[pair_i[k] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    return start
+
+
+@inline
 def _dot(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
     """zenswarm.vectors.dot: products summed left to right."""
     return a0 * b0 + a1 * b1 + a2 * b2
@@ -642,16 +654,17 @@ def decide_pairs(  # type: ignore[no-untyped-def]
         other[k] = swarm[j] != swarm[i] and r[k] < d_safe2
     is_vo = ic[I_RULE] == 1
     g = np.empty(3)
+    start = _row_starts(pair_i, len(pos))
     most = 0  # the most pairs of one focal UAV: the size of the vo rule's per-pair buffer
     for s in range(m):
         i = focal[s]
-        most = max(most, _search(pair_i, i, True) - _search(pair_i, i, False))
+        most = max(most, start[i + 1] - start[i])
     rows = most * (most + 1) if sc[S_HULL] > 0.0 else most  # with a hull: (1 + mates) rows per pair
     work = (np.empty((4, N_EXTRA + len(a_c))), np.empty((rows, 16)))
     for s in range(m):
         i = focal[s]
-        a = _search(pair_i, i, False)
-        b = _search(pair_i, i, True)
+        a = start[i]
+        b = start[i + 1]
         o0, o1, o2 = vel[i, 0], vel[i, 1], vel[i, 2]
         t0, t1, t2 = goal[i, 0] - pos[i, 0], goal[i, 1] - pos[i, 1], goal[i, 2] - pos[i, 2]
         tn = _norm(t0, t1, t2)
