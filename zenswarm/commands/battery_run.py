@@ -54,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         overrides = load_params(args.params) if args.params is not None else None
-        d0_values = {load_scenario(p, overrides).params.d0 for p in paths}  # validate all before running
+        scenarios = [load_scenario(p, overrides) for p in paths]  # validate all before running
+        d0_values = {sc.params.d0 for sc in scenarios}
     except (ScenarioError, ParamsError) as exc:
         print(f"zenswarm: error: {exc}", file=sys.stderr)
         return 2
@@ -80,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
                     flush=True,
                 )
 
-        rows = run_battery(paths, overrides, args.workers, on_done=done)
+        rows = run_battery(paths, overrides, args.workers, on_done=done, scenarios=scenarios)
     summary = summarise(rows)
     d0 = next(iter(d0_values)) if len(d0_values) == 1 else None
     print(format_table(rows))
