@@ -29,7 +29,14 @@ from typing import Any
 
 import numpy as np
 
-from zenswarm.optimize.checkpoint import CHECKPOINT, ResumeError, RunState, load_checkpoint, save_checkpoint
+from zenswarm.optimize.checkpoint import (
+    CHECKPOINT,
+    CheckpointWriter,
+    ResumeError,
+    RunState,
+    load_checkpoint,
+    save_checkpoint,
+)
 from zenswarm.optimize.config import RunConfig
 from zenswarm.optimize.objective import summarize
 from zenswarm.optimize.parallel import evaluate_grid, training_scenes, worker_pool
@@ -125,6 +132,7 @@ def run(
             done=min(st.generation, generations),
             enabled=progress,
         ) as bar,
+        CheckpointWriter(out) as writer,
     ):
         while st.stop is None and st.generation < generations:
             g = st.generation
@@ -174,7 +182,7 @@ def run(
             }
             st.history.append(rec)
             t4 = time.perf_counter()
-            save_checkpoint(out, cfg, st)
+            writer.save(cfg, st)  # this generation's timing is in the next checkpoint
             t5 = time.perf_counter()
             rec["wall"] = {
                 "optimizer_s": (t1 - t0) + (t3 - t2) + (t4 - t3),
@@ -185,9 +193,10 @@ def run(
                 "checkpoint_s": t5 - t4,
                 "total_s": t5 - t0,
             }
-            save_checkpoint(out, cfg, st)
             bar.describe(f"gen {g} best {js[b]:.4f} median {rec['median']:.4f} σ {sigma:.3f}")
             bar.update(1)
+        writer.wait()
+        save_checkpoint(out, cfg, st)  # the last generation with its timing
         bar.finish()  # (patience may stop it before the budget)
         bar.phase("writing outputs")
         summary = finish(cfg, st, out)
