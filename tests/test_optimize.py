@@ -191,8 +191,11 @@ def test_numpy_pairwise_summation_is_reproduced():
         np.testing.assert_array_equal(np.zeros(50) if got is None else got, a.sum(axis=(1, 2)))
 
 
-def test_batched_scoring_equals_the_reference_on_violations_ties_and_missing_rows():
-    """Inter- and intra-swarm violations, d_ij = d_col exactly, NaN rows, a position without velocity."""
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_batched_scoring_equals_the_reference_on_violations_ties_and_missing_rows(engine, monkeypatch):
+    """Inter- and intra-swarm violations, d_ij = d_col exactly, NaN rows, a position without velocity;
+    the pair pass compiled (`kernels.score_pairs`) and in NumPy."""
+    monkeypatch.setenv("ZENSWARM_ENGINE", engine)
     scenes = [capped(make_scene(11, "multi", s), 30.0).scenario for s in (0, 1)]
     scenes.append(capped(make_scene(11, "single", 2), 30.0).scenario)
     p = Params().with_overrides({"d0": 60.0, "d_col": 40.0})  # wide thresholds: many violations

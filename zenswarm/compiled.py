@@ -401,6 +401,42 @@ def run_stack_steps(
     return out
 
 
+def score_pairs(
+    pos: F64,
+    vel: F64,
+    speed: F64,
+    act: Bool,
+    codes: I64,
+    d_col: float,
+    d0: float,
+    dist: F64,
+    risk: I64,
+    cos_sum: F64,
+    cnt_i: I64,
+    min_i: F64,
+    cnt_s: I64,
+    min_s: F64,
+) -> None:
+    """The pair pass of the optimiser's batched scoring (`zenswarm.kernels.score_pairs`) over the
+    samples of pos/vel (m, N, 3) [m, m/s]; writes dist (P, m) [m] and the per-sample outputs."""
+    _kernels().score_pairs(
+        pos,
+        vel,
+        speed,
+        act,
+        _writable(codes, np.int64),
+        d_col,
+        d0,
+        dist,
+        risk,
+        cos_sum,
+        cnt_i,
+        min_i,
+        cnt_s,
+        min_s,
+    )
+
+
 def _writable(x: Any, dtype: Any) -> Any:
     """`x` as a contiguous writable array of `dtype` (numba compiles read-only arrays separately)."""
     out = np.ascontiguousarray(x, dtype=dtype)

@@ -1044,3 +1044,125 @@ def run_stack_steps(  # type: ignore[no-untyped-def]
         )
         _fly(pos, vel, new_vel, dt, out_pos, out_vel, step)
     return latched
+
+
+# -- the optimiser's batched scoring (zenswarm.optimize.batched_scoring) -------------------------
+
+
+@inline
+def _pairwise_block(a, lo, n):  # type: ignore[no-untyped-def]
+    """a[lo:lo + n], n ≤ 128, summed as numpy does: fewer than 8 in turn, else 8 strided accumulators."""
+    if n < 8:
+        res = 0.0
+        for f in range(lo, lo + n):
+            res += a[f]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - n % 8:
+        b = lo + i
+        r0, r1, r2, r3 = r0 + a[b], r1 + a[b + 1], r2 + a[b + 2], r3 + a[b + 3]
+        r4, r5, r6, r7 = r4 + a[b + 4], r5 + a[b + 5], r6 + a[b + 6], r7 + a[b + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    for f in range(lo + i, lo + n):
+        res += a[f]
+    return res
+
+
+@jit
+def _pairwise_sum(a, lo, n):  # type: ignore[no-untyped-def]
+    """a[lo:lo + n] summed in the order of numpy's pairwise summation (analysis.fitness.pairwise_sum):
+    halved at a multiple of 8 above 128 entries, the halves' sums added; without recursion (numba
+    cannot cache a recursive function), by a post-order walk of the halves."""
+    if n <= 128:
+        return _pairwise_block(a, lo, n)
+    seg = np.empty((64, 3), dtype=np.int64)  # (lo, n, state): 0 new, 1 left done, 2 both done
+    vals = np.empty(64)
+    top = 1
+    seg[0, 0], seg[0, 1], seg[0, 2] = lo, n, 0
+    nv = 0
+    while top > 0:
+        s_lo, s_n, state = seg[top - 1, 0], seg[top - 1, 1], seg[top - 1, 2]
+        if s_n <= 128:
+            vals[nv] = _pairwise_block(a, s_lo, s_n)
+            nv += 1
+            top -= 1
+            continue
+        half = s_n // 2
+        half -= half % 8
+        if state == 2:
+            vals[nv - 2] = vals[nv - 2] + vals[nv - 1]
+            nv -= 1
+            top -= 1
+            continue
+        seg[top - 1, 2] = state + 1
+        if state == 0:
+            seg[top, 0], seg[top, 1], seg[top, 2] = s_lo, half, 0
+        else:
+            seg[top, 0], seg[top, 1], seg[top, 2] = s_lo + half, s_n - half, 0
+        top += 1
+    return vals[0]
+
+
+@jit
+def score_pairs(pos, vel, speed, act, codes, d_col, d0, dist, risk, cos_sum, cnt_i, min_i, cnt_s, min_s):  # type: ignore[no-untyped-def]
+    """The pair pass of `batched_scoring._score_group` over samples t of pos, vel (m, N, 3) [m, m/s],
+    speed (m, N) [m/s] of the active velocities, act (m, N), codes (N,) swarm codes: per unordered
+    pair p (i < j, triu order) dist[p, t] = √((dx² + dy²) + dz²); per sample risk = 2·#{d < d_col} +
+    #{d = d_col} over active pairs, cos_sum = Σ of the same-swarm cosines over the (N, N) matrix in
+    numpy's pairwise order, and per inter-/same-swarm pairs cnt = #{d < d0}, min = min d (inf: none)."""
+    m, n = pos.shape[0], pos.shape[1]
+    u = np.empty((n, 3))
+    flat = np.zeros(n * n)
+    for t in range(m):
+        for i in range(n):
+            sp = speed[t, i]
+            f = sp if sp > 1e-9 else 1e-9
+            for c in range(3):
+                u[i, c] = vel[t, i, c] / f if sp > 1e-9 else 0.0
+        lt = 0
+        eq = 0
+        ci = 0
+        cs = 0
+        mi = np.inf
+        ms = np.inf
+        p = 0
+        for i in range(n):
+            for j in range(i + 1, n):
+                dx = pos[t, j, 0] - pos[t, i, 0]
+                dy = pos[t, j, 1] - pos[t, i, 1]
+                dz = pos[t, j, 2] - pos[t, i, 2]
+                d2 = dx * dx
+                d2 = d2 + dy * dy
+                d2 = d2 + dz * dz
+                d = math.sqrt(d2)
+                dist[p, t] = d
+                p += 1
+                if act[t, i] and act[t, j]:
+                    if d < d_col:
+                        lt += 1
+                    elif d == d_col:
+                        eq += 1
+                if codes[i] == codes[j]:
+                    if d < d0:
+                        cs += 1
+                    if d < ms:
+                        ms = d
+                    c = u[j, 0] * u[i, 0] + 0.0
+                    c = c + u[j, 1] * u[i, 1]
+                    c = c + u[j, 2] * u[i, 2]
+                    flat[i * n + j] = c
+                    flat[j * n + i] = c
+                else:
+                    if d < d0:
+                        ci += 1
+                    if d < mi:
+                        mi = d
+        risk[t] = 2 * lt + eq
+        cnt_i[t] = ci
+        cnt_s[t] = cs
+        min_i[t] = mi
+        min_s[t] = ms
+        cos_sum[t] = _pairwise_sum(flat, 0, n * n)

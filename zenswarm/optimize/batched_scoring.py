@@ -19,6 +19,9 @@ reproduced with the analysis' own rounding:
   entries eight strided accumulators, otherwise halved at a multiple of 8), with the zero entries
   (diagonal, other swarms) skipped — adding +0 changes no partial sum, and no cosine is −0.
 * ξ_vel(t), n_act, the pair counts: the same numpy calls on the same per-sample layout.
+* On the compiled path (`compiled.default_path`) the pair pass (distances, ξ_col's counts, the
+  cosines and their pairwise sum, the safety counts and minima) is one loop per sample
+  (`compiled.score_pairs`) with the same operations in the same order; the speeds stay numpy's.
 * Means over samples: `math.fsum` (correctly rounded) of the counted samples, as `_mean_counted`.
 * Violation counts and minima are order-free; a penalty sum is re-done with the layout and the
   `time_chunks` blocks of `analysis.separation` (and its `intrusion_penalty`), only for the scenes
@@ -35,6 +38,7 @@ import numpy as np
 
 from zenswarm.analysis.fitness import OrderParameters, fitness, fitness_from_order, pairwise_sum, time_chunks
 from zenswarm.analysis.separation import Safety, intrusion_penalty, settled, trajectory_separation
+from zenswarm.compiled import default_path, score_pairs
 from zenswarm.trajectory import Trajectory
 
 
@@ -123,13 +127,45 @@ def _score_group(trajs: list[Trajectory], codes: np.ndarray) -> list[RunScore]:
     cnt_i, cnt_s = np.zeros(s_all, dtype=np.int64), np.zeros(s_all, dtype=np.int64)
     min_i, min_s = np.full(s_all, np.inf), np.full(s_all, np.inf)
     step = max(256, _CHUNK_PAIR_SAMPLES // max(n_p, 1))  # samples per chunk: pair arrays stay in cache
+    compiled_pass = default_path() == "compiled"
     for c0 in range(0, s_all, step):
         sl = slice(c0, min(c0 + step, s_all))
         pos_c, vel_c = position[sl], velocity[sl]
         m = len(pos_c)
+        dc = dist[:, sl]
+        if compiled_pass:  # the pair pass in one compiled loop (the same roundings, see above)
+            act = np.isfinite(pos_c).all(axis=2) & np.isfinite(vel_c).all(axis=2)  # (m, N)
+            v = np.where(act[..., None], vel_c, 0.0)
+            n_act = act.sum(axis=1)
+            n_pairs = n_act * (n_act - 1)
+            speed = np.sqrt(np.einsum("tik,tik->ti", v, v))  # (m, N), the analysis' call on its layout
+            risks, cos_sums = np.empty(m, dtype=np.int64), np.empty(m)
+            score_pairs(
+                pos_c,
+                vel_c,
+                speed,
+                act,
+                codes,
+                d_col,
+                d0,
+                dc,
+                risks,
+                cos_sums,
+                cnt_i[sl],
+                min_i[sl],
+                cnt_s[sl],
+                min_s[sl],
+            )
+            col[sl] = np.where(n_pairs > 0, risks.astype(np.float64) / np.maximum(n_pairs, 1), np.nan)
+            m_s = np.stack([act[:, w].sum(axis=1) for w in swarm_cols])  # active UAVs per swarm
+            n_same = (m_s * (m_s - 1)).sum(axis=0)
+            cor[sl] = np.where(n_same > 0, cos_sums / np.maximum(n_same, 1), np.nan)
+            vel[sl] = np.where(
+                n_act > 0, np.where(act, speed, 0.0).sum(axis=1) / np.maximum(n_act, 1), np.nan
+            )
+            continue
         # distances per unordered pair (i < j), pair-major (P, m); NaN where a position is missing
         xyz = np.ascontiguousarray(pos_c.transpose(2, 1, 0))  # (3, N, m)
-        dc = dist[:, sl]
         tmp = np.empty((n_p, m))
         for k in range(3):
             _pair_op(xyz[k], np.subtract, rows, tmp)  # x_j − x_i
