@@ -1,8 +1,5 @@
 """A battery run: every scenario of a folder simulated in parallel, one table row each, a summary.
 
-The scenes fly as stacked fleets of the batched engine (`optimize.batch.run_blocks`, bit-equal to
-`zenswarm simulate` of each), a few tasks per worker of a spawn-context process pool (`stack_tasks`).
-
 A scene passes when its minimum inter-swarm distance is at least the safe distance d0 and every
 swarm arrives before `t_max` (`zenswarm battery-run` prints the table and the pass rate).
 
@@ -79,32 +76,6 @@ def evaluate_scene(scenario: Scenario) -> Row:
     return scene_row(scenario, traj, time.monotonic() - started)
 
 
-def evaluate_stack(paths: list[str], overrides: ParamOverrides | None) -> list[Row]:
-    """Fly the scenes of `paths` as stacked fleets (`optimize.batch.run_blocks`, bit-equal to
-    `simulate` of each) and return their table rows (without `scene`); a row's `wall_s` is its share
-    of the stack's wall time by UAV-samples."""
-    import dataclasses
-
-    import numpy as np
-
-    from zenswarm.optimize.batch import run_blocks
-    from zenswarm.scenario import load_scenario
-
-    started = time.monotonic()
-    scenarios = [load_scenario(p, overrides) for p in paths]
-    trajs = run_blocks([(sc, sc.params) for sc in scenarios])
-    # a stacked run's arrays are strided views of the stack's: the metrics read contiguous ones faster
-    trajs = [
-        dataclasses.replace(
-            tr, position=np.ascontiguousarray(tr.position), velocity=np.ascontiguousarray(tr.velocity)
-        )
-        for tr in trajs
-    ]
-    wall = time.monotonic() - started
-    total = sum(samples(sc) for sc in scenarios)
-    return [scene_row(sc, tr, wall * samples(sc) / total) for sc, tr in zip(scenarios, trajs, strict=True)]
-
-
 def scene_row(scenario: Scenario, traj: Trajectory, wall_s: float) -> Row:
     """The table row (without `scene`) of `scenario` flown as `traj` in `wall_s` seconds."""
     row = scene_metrics(traj, scenario.params.d0)
@@ -123,62 +94,28 @@ def scene_row(scenario: Scenario, traj: Trajectory, wall_s: float) -> Row:
     return row
 
 
+def _worker(path: str, overrides: ParamOverrides | None) -> Row:
+    from zenswarm.scenario import load_scenario
+
+    return evaluate_scene(load_scenario(path, overrides))
+
+
 def samples(scenario: Scenario) -> int:
     """A run's size for memory and balance: UAVs × recorded samples at most."""
     return len(scenario.uavs) * (scenario.params.max_steps + 1)
-
-
-STACK_SAMPLES = 1_000_000
-"""Cap on one stacked task, UAVs × samples (its trajectory arrays: 48 B per UAV-sample)."""
-
-
-def stack_tasks(scenarios: list[Scenario], workers: int, cap: int = STACK_SAMPLES) -> list[list[int]]:
-    """Scene indices cut into stacked tasks, largest first: stackable scenes (`batch.stack_key`)
-    together, sorted by run length, in a multiple of `workers` parts of about equal work (UAV-samples),
-    each at most `cap` unless one scene is larger."""
-    from zenswarm.optimize.batch import stack_key
-
-    sizes = [samples(sc) for sc in scenarios]
-    total = sum(sizes)
-    workers = max(workers, 1)
-    parts = workers * max(1, -(-total // (workers * cap)))
-    target = total / parts if total else 1.0
-    groups: dict[Any, list[int]] = {}
-    for i, sc in enumerate(scenarios):
-        groups.setdefault(stack_key(sc, sc.params), []).append(i)
-    tasks: list[list[int]] = []
-    for members in groups.values():
-        members.sort(key=lambda i: scenarios[i].params.max_steps)
-        task: list[int] = []
-        work = 0
-        for i in members:
-            if task and work + sizes[i] / 2 > target:
-                tasks.append(task)
-                task, work = [], 0
-            task.append(i)
-            work += sizes[i]
-        if task:
-            tasks.append(task)
-    tasks.sort(key=lambda t: -sum(sizes[i] for i in t))
-    return tasks
 
 
 def run_battery(
     paths: list[Path],
     overrides: ParamOverrides | None,
     workers: int,
-    worker: Callable[[str, ParamOverrides | None], Row] | None = None,
+    worker: Callable[[str, ParamOverrides | None], Row] = _worker,
     on_done: Callable[[Row], None] | None = None,
-    scenarios: list[Scenario] | None = None,
 ) -> list[Row]:
-    """Evaluate `paths` in a spawn-context process pool; rows in the order of `paths`.
+    """Evaluate `paths` with `worker` in a spawn-context process pool; rows in the order of `paths`.
 
-    Without `worker` the scenes fly as stacked fleets (`stack_tasks`, `evaluate_stack`; `scenarios`:
-    those of `paths`, if the caller has loaded them), else one by one with `worker`. A scene whose
-    worker raised gets `error` set and `passed = False` (a stack: every scene of it).
+    A scene whose worker raised gets `error` set and `passed = False`.
     """
-    if worker is None:
-        return _run_stacked(paths, overrides, workers, on_done, scenarios)
     rows: dict[str, Row] = {}
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
@@ -195,60 +132,6 @@ def run_battery(
             if on_done is not None:
                 on_done(row)
     return [rows[str(p)] for p in paths]
-
-
-def _run_stacked(
-    paths: list[Path],
-    overrides: ParamOverrides | None,
-    workers: int,
-    on_done: Callable[[Row], None] | None,
-    scenarios: list[Scenario] | None,
-) -> list[Row]:
-    """`run_battery` without a worker: stacked tasks over the pool (in this process when one task)."""
-    import os
-
-    from zenswarm.scenario import load_scenario
-
-    if scenarios is None:
-        scenarios = [load_scenario(p, overrides) for p in paths]
-    tasks = stack_tasks(scenarios, workers)
-    rows: dict[int, Row] = {}
-
-    def finish(task: list[int], result: list[Row] | BaseException) -> None:
-        for n, i in enumerate(task):
-            stem = paths[i].stem
-            if isinstance(result, BaseException):
-                row = {"scene": stem, "error": f"{type(result).__name__}: {result}", "passed": False}
-            else:
-                row = {"scene": stem, **result[n]}
-            rows[i] = row
-            if on_done is not None:
-                on_done(row)
-
-    jobs = [[str(paths[i]) for i in t] for t in tasks]
-    if workers <= 1 or len(tasks) <= 1:
-        for task, job in zip(tasks, jobs, strict=True):
-            try:
-                result: list[Row] | BaseException = evaluate_stack(job, overrides)
-            except Exception as exc:  # noqa: BLE001 - report the scenes of one crashed stack and go on
-                result = exc
-            finish(task, result)
-        return [rows[i] for i in range(len(paths))]
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context) as pool:
-        from concurrent.futures import as_completed
-
-        futures = {
-            pool.submit(evaluate_stack, job, overrides): task for task, job in zip(tasks, jobs, strict=True)
-        }
-        for fut in as_completed(futures):
-            try:
-                result = fut.result()
-            except Exception as exc:  # noqa: BLE001 - report the scenes of one crashed stack and go on
-                result = exc
-            finish(futures[fut], result)
-    return [rows[i] for i in range(len(paths))]
 
 
 def summarise(rows: list[Row]) -> Row:

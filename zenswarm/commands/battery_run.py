@@ -1,5 +1,8 @@
 """Run every scenario of a battery folder in parallel and print a table and the pass rate.
 
+The scenes fly as stacked fleets of the batched engine (`optimize.batch.run_blocks`, bit-equal to
+`zenswarm simulate` of each), a few tasks per worker of a spawn-context process pool (`stack_tasks`).
+
 A scene passes when its minimum inter-swarm distance is at least the safe distance d0 and every
 swarm arrives before `t_max` (numbers: `zenswarm.analysis.battery_run`). Exit 0 when the battery
 ran (whatever the pass rate), 1 if a scene crashed, 2 on bad input.
@@ -10,7 +13,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from zenswarm.params import ParamOverrides
+    from zenswarm.scenario import Scenario
+
+Row = dict[str, Any]
 
 HELP = "run a battery folder of scenarios in parallel; print a table and the pass rate"
 
@@ -62,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from zenswarm.analysis.battery_run import Row, format_summary, format_table, run_battery, summarise
+    from zenswarm.analysis.battery_run import format_summary, format_table, summarise
 
     print(f"battery-run {args.dir}: {len(paths)} scenes, {args.workers} workers", flush=True)
     log_lines = not sys.stderr.isatty()  # no progress bar in a log file: one line per finished scene
@@ -81,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
                     flush=True,
                 )
 
-        rows = run_battery(paths, overrides, args.workers, on_done=done, scenarios=scenarios)
+        rows = run_stacked(paths, scenarios, overrides, args.workers, on_done=done)
     summary = summarise(rows)
     d0 = next(iter(d0_values)) if len(d0_values) == 1 else None
     print(format_table(rows))
@@ -112,3 +124,118 @@ def run(args: argparse.Namespace) -> int:
             close(fig)
         print(f"wrote {args.figure}")
     return 1 if summary["errors"] else 0
+
+
+STACK_SAMPLES = 1_000_000
+"""Cap on one stacked task, UAVs × samples (its trajectory arrays: 48 B per UAV-sample)."""
+
+
+def stack_tasks(scenarios: list[Scenario], workers: int, cap: int = STACK_SAMPLES) -> list[list[int]]:
+    """Scene indices cut into stacked tasks, largest first: stackable scenes (`batch.stack_key`)
+    together, sorted by run length, in a multiple of `workers` parts of about equal work (UAV-samples),
+    each at most `cap` unless one scene is larger."""
+    from zenswarm.analysis.battery_run import samples
+    from zenswarm.optimize.batch import stack_key
+
+    sizes = [samples(sc) for sc in scenarios]
+    total = sum(sizes)
+    workers = max(workers, 1)
+    parts = workers * max(1, -(-total // (workers * cap)))
+    target = total / parts if total else 1.0
+    groups: dict[Any, list[int]] = {}
+    for i, sc in enumerate(scenarios):
+        groups.setdefault(stack_key(sc, sc.params), []).append(i)
+    tasks: list[list[int]] = []
+    for members in groups.values():
+        members.sort(key=lambda i: scenarios[i].params.max_steps)
+        task: list[int] = []
+        work = 0
+        for i in members:
+            if task and work + sizes[i] / 2 > target:
+                tasks.append(task)
+                task, work = [], 0
+            task.append(i)
+            work += sizes[i]
+        if task:
+            tasks.append(task)
+    tasks.sort(key=lambda t: -sum(sizes[i] for i in t))
+    return tasks
+
+
+def evaluate_stack(paths: list[str], overrides: ParamOverrides | None) -> list[Row]:
+    """Fly the scenes of `paths` as stacked fleets (`optimize.batch.run_blocks`, bit-equal to
+    `simulate` of each) and return their table rows (without `scene`); a row's `wall_s` is its share
+    of the stack's wall time by UAV-samples."""
+    import dataclasses
+
+    import numpy as np
+
+    from zenswarm.analysis.battery_run import samples, scene_row
+    from zenswarm.optimize.batch import run_blocks
+    from zenswarm.scenario import load_scenario
+
+    started = time.monotonic()
+    scenarios = [load_scenario(p, overrides) for p in paths]
+    trajs = run_blocks([(sc, sc.params) for sc in scenarios])
+    # a stacked run's arrays are strided views of the stack's: the metrics read contiguous ones faster
+    trajs = [
+        dataclasses.replace(
+            tr, position=np.ascontiguousarray(tr.position), velocity=np.ascontiguousarray(tr.velocity)
+        )
+        for tr in trajs
+    ]
+    wall = time.monotonic() - started
+    total = sum(samples(sc) for sc in scenarios)
+    return [scene_row(sc, tr, wall * samples(sc) / total) for sc, tr in zip(scenarios, trajs, strict=True)]
+
+
+def run_stacked(
+    paths: list[Path],
+    scenarios: list[Scenario],
+    overrides: ParamOverrides | None,
+    workers: int,
+    on_done: Callable[[Row], None] | None = None,
+) -> list[Row]:
+    """The rows of `paths` (their `scenarios`) flown as stacked tasks (`stack_tasks`, `evaluate_stack`)
+    in a spawn-context process pool (in this process when one task); rows in the order of `paths`.
+    A scene of a stack that raised gets `error` set and `passed = False`."""
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    tasks = stack_tasks(scenarios, workers)
+    rows: dict[int, Row] = {}
+
+    def finish(task: list[int], result: list[Row] | BaseException) -> None:
+        for n, i in enumerate(task):
+            stem = paths[i].stem
+            if isinstance(result, BaseException):
+                row = {"scene": stem, "error": f"{type(result).__name__}: {result}", "passed": False}
+            else:
+                row = {"scene": stem, **result[n]}
+            rows[i] = row
+            if on_done is not None:
+                on_done(row)
+
+    jobs = [[str(paths[i]) for i in t] for t in tasks]
+    if workers <= 1 or len(tasks) <= 1:
+        for task, job in zip(tasks, jobs, strict=True):
+            try:
+                result: list[Row] | BaseException = evaluate_stack(job, overrides)
+            except Exception as exc:  # noqa: BLE001 - report the scenes of one crashed stack and go on
+                result = exc
+            finish(task, result)
+        return [rows[i] for i in range(len(paths))]
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context) as pool:
+        futures = {
+            pool.submit(evaluate_stack, job, overrides): task for task, job in zip(tasks, jobs, strict=True)
+        }
+        for fut in as_completed(futures):
+            try:
+                result = fut.result()
+            except Exception as exc:  # noqa: BLE001 - report the scenes of one crashed stack and go on
+                result = exc
+            finish(futures[fut], result)
+    return [rows[i] for i in range(len(paths))]
