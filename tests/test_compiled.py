@@ -169,6 +169,10 @@ def test_stacked_multi_step_runs_equal_the_numpy_path(monkeypatch: pytest.Monkey
     assert got[1].steps == 400
     for a, b in zip(got, ref, strict=True):
         assert _same(a, b)
+    monkeypatch.setenv(compiled.ENV, "compiled")
+    monkeypatch.setattr(batch, "BUFFER_AGENT_STEPS", 500)  # a compacted stack: calls of a few steps
+    for a, b in zip(run_blocks(blocks), ref, strict=True):
+        assert _same(a, b)
 
 
 @pytest.mark.parametrize("rule", ["paper", "vo"])

@@ -54,6 +54,10 @@ ROW_GAINS = ("w1", "w2", "w3", "w4", "k")
 avoidance rule adds its own `row_gains` (the paper rule: `k_cpa`)."""
 
 
+BUFFER_AGENT_STEPS = 1 << 20
+"""Agent-steps per compiled call of a compacted stack, whose states go through a buffer (48 B each)."""
+
+
 @dataclass(slots=True)
 class BatchStats:
     """Work done by batched runs: decide calls (steps), agent-steps, wall and CPU time [s], UAVs."""
@@ -196,8 +200,10 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
     next_end = int(ends[alive].min()) if alive.any() else 0
     while alive.any():
         if multi_step:  # the steps up to the next arrival check or block end in one compiled call
-            n_k = min(next_check, next_end) - k
             m = len(rows)
+            n_k = min(next_check, next_end) - k
+            if not whole:  # the steps go through a buffer: at most `BUFFER_AGENT_STEPS` of them a call
+                n_k = min(n_k, max(1, BUFFER_AGENT_STEPS // max(m, 1)))
             out_p = positions[k + 1 : k + 1 + n_k] if whole else np.empty((n_k, m, 3))
             out_v = velocities[k + 1 : k + 1 + n_k] if whole else np.empty((n_k, m, 3))
             static = (cur.swarm, cur.goal, cur.fixed_wing)
