@@ -73,6 +73,11 @@ def evaluate_scene(scenario: Scenario) -> Row:
 
     started = time.monotonic()
     traj = simulate(scenario, path=default_path())  # a worker flies many scenes: numba's start-up pays
+    return scene_row(scenario, traj, time.monotonic() - started)
+
+
+def scene_row(scenario: Scenario, traj: Trajectory, wall_s: float) -> Row:
+    """The table row (without `scene`) of `scenario` flown as `traj` in `wall_s` seconds."""
     row = scene_metrics(traj, scenario.params.d0)
     labels = scenario.labels
     kinds = {u.swarm: u.uav_type for u in scenario.uavs}
@@ -84,7 +89,7 @@ def evaluate_scene(scenario: Scenario) -> Row:
         types=",".join("FW" if kinds[s] == "fixed_wing" else "Q" for s in labels),
         d0=d0,
         passed=(dist is None or dist >= d0) and row["all_arrived"],
-        wall_s=round(time.monotonic() - started, 2),
+        wall_s=round(wall_s, 2),
     )
     return row
 
@@ -93,6 +98,11 @@ def _worker(path: str, overrides: ParamOverrides | None) -> Row:
     from zenswarm.scenario import load_scenario
 
     return evaluate_scene(load_scenario(path, overrides))
+
+
+def samples(scenario: Scenario) -> int:
+    """A run's size for memory and balance: UAVs × recorded samples at most."""
+    return len(scenario.uavs) * (scenario.params.max_steps + 1)
 
 
 def run_battery(
