@@ -299,40 +299,43 @@ def row_gains(p: Params, n: int, gains: Gains | None) -> tuple[F64, F64, F64]:
     return w, k, np.ascontiguousarray(kc, dtype=np.float64)
 
 
+def _model_args(p: Params, n: int, gains: Gains | None, *, has_age: bool = False) -> tuple[Any, ...]:
+    """The kernels' trailing arguments for `p` and a fleet of `n` rows: the row gains w, kk, kc
+    (`row_gains`), then sc, ic, a_c, b_c, g_c, const (`kernel_args`; ic flags ages with `has_age`)."""
+    sc, ic, a_c, b_c, g_c, const = kernel_args(p)
+    if has_age:
+        ic = ic.copy()
+        ic[I_HAS_AGE] = 1
+    return (*row_gains(p, n, gains), sc, ic, a_c, b_c, g_c, const)
+
+
+def _static_args(swarm: I64, goal: F64, fixed_wing: Bool) -> tuple[Any, ...]:
+    """A fleet's swarm codes, goals [m] and fixed-wing flags as the kernels take them."""
+    return _writable(swarm, np.int64), _writable(goal, np.float64), _writable(fixed_wing, np.bool_)
+
+
 def compiled_decide(
     fleet: Fleet, focal: I64, pair_i: I64, pair_j: I64, latched: Bool, p: Params, gains: Gains | None = None
 ) -> Decision:
     """`zenswarm.model.decide` by the compiled kernel (every pair's focal must be in `focal`)."""
     k = _kernels()
     n = len(fleet.pos)
-    sc, ic, a_c, b_c, g_c, const = kernel_args(p)
-    if fleet.age is not None and len(fleet.age):
-        ic = ic.copy()
-        ic[I_HAS_AGE] = 1
-        age = np.ascontiguousarray(fleet.age, dtype=np.float64)
-    else:
-        age = np.zeros(n)
-    w, kk, kc = row_gains(p, n, gains)
+    has_age = fleet.age is not None and len(fleet.age) > 0
+    age = np.ascontiguousarray(fleet.age, dtype=np.float64) if has_age else np.zeros(n)
+    # (a UAV's swarm codes are read-only: `_writable` keeps one signature, one cached kernel)
+    swarm, goal, fixed_wing = _static_args(fleet.swarm, fleet.goal, fleet.fixed_wing)
     vel, lat, thr = k.decide_pairs(
         np.ascontiguousarray(fleet.pos, dtype=np.float64),
         np.ascontiguousarray(fleet.vel, dtype=np.float64),
-        _writable(fleet.swarm, np.int64),  # (a UAV's are read-only: one signature, one cached kernel)
-        np.ascontiguousarray(fleet.goal, dtype=np.float64),
-        _writable(fleet.fixed_wing, np.bool_),
+        swarm,
+        goal,
+        fixed_wing,
         age,
         np.ascontiguousarray(focal, dtype=np.int64),
         _writable(pair_i, np.int64),
         _writable(pair_j, np.int64),
         np.ascontiguousarray(latched, dtype=np.bool_),
-        w,
-        kk,
-        kc,
-        sc,
-        ic,
-        a_c,
-        b_c,
-        g_c,
-        const,
+        *_model_args(p, n, gains, has_age=has_age),
     )
     return Decision(vel=vel, latched=lat, threats=thr)
 
@@ -353,28 +356,14 @@ def run_steps(
     candidate pairs are dense (`dense`) or from a cell list of side `reach`; `latch_keys` are the
     sorted keys i·n + j of the latched pairs; returns them after the last step."""
     k = _kernels()
-    n = len(pos)
-    sc, ic, a_c, b_c, g_c, const = kernel_args(p)
-    w, kk, kc = row_gains(p, n, None)
-    swarm, goal, fixed_wing = static
     out: I64 = k.run_steps(
         pos,
         vel,
-        _writable(swarm, np.int64),
-        _writable(goal, np.float64),
-        _writable(fixed_wing, np.bool_),
+        *_static_args(*static),
         _writable(latch_keys, np.int64),
         dense,
         reach,
-        w,
-        kk,
-        kc,
-        sc,
-        ic,
-        a_c,
-        b_c,
-        g_c,
-        const,
+        *_model_args(p, len(pos), None),
         out_pos,
         out_vel,
     )
@@ -398,27 +387,14 @@ def run_stack_steps(
     each pair's latch before the first step; `gains` the per-row gains (`row_gains`). Returns the
     latches after the last step."""
     k = _kernels()
-    sc, ic, a_c, b_c, g_c, const = kernel_args(p)
-    w, kk, kc = row_gains(p, len(pos), gains)
-    swarm, goal, fixed_wing = static
     out: Bool = k.run_stack_steps(
         pos,
         vel,
-        _writable(swarm, np.int64),
-        _writable(goal, np.float64),
-        _writable(fixed_wing, np.bool_),
+        *_static_args(*static),
         _writable(pairs[0], np.int64),
         _writable(pairs[1], np.int64),
         _writable(latched, np.bool_),
-        w,
-        kk,
-        kc,
-        sc,
-        ic,
-        a_c,
-        b_c,
-        g_c,
-        const,
+        *_model_args(p, len(pos), gains),
         out_pos,
         out_vel,
     )
