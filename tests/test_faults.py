@@ -124,7 +124,8 @@ def test_a_signal_while_spawning_stops_the_children_started_so_far(
     assert proc.returncode == 128 + sig, err
     assert f"interrupted ({sig.name}) while starting" in err, err
     pids = pids_of(out)
-    assert 1 <= sum(name.startswith("uav-") for name in pids) < n  # it stopped spawning
+    spawned = sum(name.startswith("uav-") for name in pids)
+    assert 1 <= spawned < n  # it stopped spawning
     assert_nothing_left(pids)
 
 
