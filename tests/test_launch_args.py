@@ -74,7 +74,7 @@ def test_the_lease_of_a_launch(
     monkeypatch.setenv(broker_config.LEASE_ENV, env or "")  # (restored after the test, set or not)
     if env is None:
         monkeypatch.delenv(broker_config.LEASE_ENV)
-    assert launch._lease_problem(flag, n_uavs) is None
+    assert launch._apply_lease(flag, n_uavs) is None
     assert launch.os.environ.get(broker_config.LEASE_ENV) == want
 
 

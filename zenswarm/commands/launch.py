@@ -167,9 +167,9 @@ def free_loopback_endpoint(tls: bool = False) -> str:
         return f"{'tls' if tls else 'tcp'}/127.0.0.1:{s.getsockname()[1]}"
 
 
-def _lease_problem(lease_s: float | None, n_uavs: int) -> str | None:
-    """Check --lease and the environment's lease, then set `ZENSWARM_LEASE` for this process and
-    those it starts (the flag; else the environment's; else `LARGE_RUN_LEASE_S` for a large run)."""
+def _apply_lease(lease_s: float | None, n_uavs: int) -> str | None:
+    """Set `ZENSWARM_LEASE` for this process and those it starts (the flag; else the environment's;
+    else `LARGE_RUN_LEASE_S` for a large run), or return why the flag or the environment is bad."""
     from zenswarm import broker_config
     from zenswarm.commands.common import number_problem
 
@@ -357,7 +357,7 @@ def run(args: argparse.Namespace) -> int:
     problem = _scale_problem(args, scenario)
     if problem is not None:
         return bad_input(problem)
-    problem = _lease_problem(args.lease, len(scenario.uavs))
+    problem = _apply_lease(args.lease, len(scenario.uavs))
     if problem is not None:
         return bad_input(problem)
     if args.cpu_binding == "round-robin" and not usable_cpus():
