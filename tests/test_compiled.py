@@ -247,6 +247,7 @@ def test_uav_logic_step_by_process_count_equals_the_engine(
     from zenswarm.agents.memory import fly_in_memory
 
     monkeypatch.delenv(compiled.ENV, raising=False)
+    monkeypatch.setattr(compiled, "COMPILED_AGENT_MIN_STEPS", 1)  # (a short run stands for a long one)
     sc = grid_scene(12, swarm_size=6, quadrotor_every=2, seed=2)
     sc = sc.with_params(sc.params.with_overrides({"t_max": 8.0}, source="test"))
     few = processes <= compiled.COMPILED_AGENT_PROCESSES
@@ -255,6 +256,22 @@ def test_uav_logic_step_by_process_count_equals_the_engine(
     logic.warm()
     assert logic.decisions == 0
     assert np.array_equal(fly_in_memory(sc, processes=processes), simulate(sc).position, equal_nan=True)
+
+
+@pytest.mark.parametrize("t_max", [100.0, 600.0])
+def test_uav_processes_fly_the_compiled_step_only_in_runs_long_enough_to_pay_for_it(
+    t_max: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # loading numba costs a UAV process ≈ 1.1 CPU s: a paper-sized run (1549 steps) flies NumPy
+    monkeypatch.delenv(compiled.ENV, raising=False)
+    p = grid_scene(12, swarm_size=6, seed=2).params.with_overrides({"t_max": t_max}, source="test")
+    long = p.max_steps >= compiled.COMPILED_AGENT_MIN_STEPS
+    assert long == (t_max == 600.0)
+    want = compiled.default_path() if long else "numpy"
+    assert compiled.agent_path(p, processes=9) == want
+    assert compiled.agent_path(p.with_overrides({"tau_c": 1.0}, source="test"), processes=9) == (
+        compiled.default_path()
+    )  # a command lag flies the compiled step whatever the length, as the engine does
 
 
 def test_a_short_run_flies_numpy_without_loading_numba() -> None:

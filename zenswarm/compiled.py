@@ -128,6 +128,11 @@ COMPILED_AGENT_PROCESSES = 32
 """A run of at most this many UAV processes flies the compiled step in each of them (numba adds
 ≈ 50 MB of private memory per process, and LLVM's ≈ 110 MB library, which processes share)."""
 
+COMPILED_AGENT_MIN_STEPS = 5000
+"""...and only a run of at least this many steps to t_max: loading the cached kernel costs a UAV
+process ≈ 1.1 CPU s, and the compiled step saves ≈ 0.25 ms a tick, so a shorter run (paper-4 is
+1549 steps) would spend more CPU on numba's start-up than it saves."""
+
 
 SHORT_RUN_AGENT_STEPS = 30_000
 """A run of at most this many agent-steps (UAVs × steps to t_max) flies the NumPy step when numba is
@@ -158,14 +163,16 @@ def agent_path(p: Params, processes: int | None = None) -> str:
     The two paths are bit-equal except for the command-lag turn (`tau_c` > 0). A UAV process flies
     the compiled step when the engine's default is compiled and the run has at most
     `COMPILED_AGENT_PROCESSES` UAV processes (the compiled single-UAV step costs ≈ 25 µs against
-    ≈ 200 µs of NumPy call overhead; numba's memory, counted per process, stays bounded), or `p` has
-    a command lag, or `ZENSWARM_ENGINE=compiled` asks for it; otherwise the NumPy reference.
+    ≈ 200 µs of NumPy call overhead; numba's memory, counted per process, stays bounded) and at
+    least `COMPILED_AGENT_MIN_STEPS` steps (numba's start-up pays), or `p` has a command lag, or
+    `ZENSWARM_ENGINE=compiled` asks for it; otherwise the NumPy reference.
     """
     wanted = os.environ.get(ENV, "").strip().lower()
     if wanted == "numpy" or not supports(p):
         return "numpy"
     few = processes is not None and processes <= COMPILED_AGENT_PROCESSES
-    if wanted == "compiled" or p.tau_c > 0 or few:
+    long = p.max_steps >= COMPILED_AGENT_MIN_STEPS
+    if wanted == "compiled" or p.tau_c > 0 or (few and long):
         return default_path()
     return "numpy"
 
