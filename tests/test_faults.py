@@ -125,7 +125,7 @@ def test_a_signal_while_spawning_stops_the_children_started_so_far(
     assert f"interrupted ({sig.name}) while starting" in err, err
     pids = pids_of(out)
     spawned = sum(name.startswith("uav-") for name in pids)
-    assert 1 <= spawned < n  # it stopped spawning
+    assert 0 < spawned < n  # it stopped spawning
     assert_nothing_left(pids)
 
 
