@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import msgspec
 import pytest
 
 from zenswarm import keys
@@ -260,6 +261,37 @@ def test_speed_bounded_and_no_jump_beyond_what_a_uav_can_fly() -> None:
     drops(fresh, skey("uav2"), state("uav2", 0, pos=(2.0, 0.0, 0.0)), "jump")
 
 
+def test_the_jump_reference_is_the_newest_earlier_state_in_any_arrival_order() -> None:
+    """Realtime states arrive out of order (jitter) and the window is pruned as ticks pass: a state
+    is judged against the sender's newest accepted state of an earlier tick (or its start), as a
+    plain reference model of the rule says, over a long shuffled stream with forged jumps."""
+    import random
+
+    rng = random.Random(7)
+    inbox = Inbox(RUN, ROSTER)
+    start = msgspec.structs.replace(START, mode="realtime")
+    assert inbox.accept(CLOCK_CONTROL, encode(start)) is not None
+    accepted = {0: (0.0, 0.0, 0.0)}  # the reference: tick -> position of every accepted state
+    verdicts = set()
+    for k in range(1, 400):
+        if k % 3 == 0:
+            assert inbox.accept(keys.tick(RUN), encode(tick(k, mode="realtime"))) is not None
+        for t in sorted({max(0, k - rng.randrange(6)) for _ in range(2)}, key=lambda _: rng.random()):
+            if t in accepted:
+                continue
+            ref = max(x for x in accepted if x < t) if any(x < t for x in accepted) else 0
+            reach = ROSTER.v_bound * DT * (t - ref) + 1.0
+            x = accepted.get(ref, (0.0, 0.0, 0.0))[0] + rng.choice((0.5, 0.9, 1.02, 3.0)) * reach
+            got = inbox.accept(skey(), encode(state("uav1", t, pos=(x, 0.0, 0.0))))
+            expect_jump = x - accepted.get(ref, (0.0, 0.0, 0.0))[0] > reach
+            assert (got is None) == expect_jump, (k, t, ref, dict(inbox.rejected))
+            verdicts.add(expect_jump)
+            if got is not None:
+                accepted[t] = (x, 0.0, 0.0)
+    assert verdicts == {True, False} and inbox.rejected["jump"] > 50
+    assert set(inbox.rejected) == {"jump"}  # (every state in the window: the test judges jumps only)
+
+
 def test_a_uav_keeps_what_it_trusts_after_drops() -> None:
     inbox = started(3)
     for bad in (state("uav1", 4, pos=(math.nan, 0, 0)), state("uav1", 4, vel=(99.0, 0, 0))):
@@ -287,7 +319,8 @@ def test_memory_is_bounded_whatever_arrives() -> None:
     for k in range(1, 2000):
         assert inbox.accept(keys.tick(RUN), encode(tick(k))) is not None
         assert inbox.accept(skey(), encode(state("uav1", k))) is not None
-    assert len(inbox._seen["uav1"]) <= PAST_TICKS["lockstep"] + FUTURE_TICKS + 1
+    # (pruned in batches: at most twice the window)
+    assert len(inbox._seen["uav1"]) <= 2 * (PAST_TICKS["lockstep"] + FUTURE_TICKS + 1)
 
 
 def test_long_forged_keys_are_judged_but_never_cached() -> None:

@@ -289,12 +289,13 @@ class Inbox:
         self._last_tick = 0  # of the newest accepted Tick
         self._seen: dict[str, dict[int, Vec3]] = {}  # member -> accepted tick -> position (window)
         self._anchor: dict[str, tuple[int, Vec3]] = {}  # member -> newest (tick, pos) pruned from it
+        self._newest: dict[str, tuple[int, Vec3]] = {}  # member -> newest (tick, pos) accepted, or start
         self._left: set[str] = set()
         self._resync = False  # resumed: the next Tick may jump over missed ones
         if roster:
             for uav_id, m in roster.members.items():
                 self._seen[uav_id] = {}
-                self._anchor[uav_id] = (0, m.start)
+                self._anchor[uav_id] = self._newest[uav_id] = (0, m.start)
 
     @property
     def n_rejected(self) -> int:
@@ -384,42 +385,64 @@ class Inbox:
         return msg
 
     def _state_reason(self, s: UavState) -> str | None:
-        """Why state `s` is dropped, or None (then it is remembered as accepted)."""
-        if not _finite(*s.pos, *s.vel, *s.goal):
+        """Why state `s` is dropped, or None (then it is remembered as accepted).
+
+        The hot path of every receiver (a UAV of N hears N - 1 states a tick): plain arithmetic on
+        the unpacked components, the jump reference read from the sender's newest accepted state
+        when `s` is newer (almost always), and the window pruned in batches."""
+        (px, py, pz), (vx, vy, vz), goal = s.pos, s.vel, s.goal
+        # x - x is 0.0 for a finite x and NaN for an infinite or NaN one, and NaN spreads to the sum
+        if (
+            (px - px)
+            + (py - py)
+            + (pz - pz)
+            + (vx - vx)
+            + (vy - vy)
+            + (vz - vz)
+            + (goal[0] - goal[0])
+            + (goal[1] - goal[1])
+            + (goal[2] - goal[2])
+        ) != 0.0:
             return "nonfinite"
         r = self.roster
         if r is None:
             return None
-        if s.sender not in self.members:
+        sender, tick = s.sender, s.tick
+        if sender not in self.members:
             return "unknown_sender"
-        m = r.members[s.sender]
-        if s.swarm != m.swarm or s.uav_type != m.uav_type or s.goal != m.goal:
+        m = r.members[sender]
+        if s.swarm != m.swarm or s.uav_type != m.uav_type or goal != m.goal:
             return "wrong_member"
         past = PAST_TICKS[self.mode or "realtime"]
-        if s.tick < self.now - past or s.tick < 0:
+        if tick < self.now - past or tick < 0:
             return "tick_past"
-        if r.max_tick is not None and s.tick > r.max_tick:
+        if r.max_tick is not None and tick > r.max_tick:
             return "tick_future"
-        if s.tick > self.now + FUTURE_TICKS:
+        if tick > self.now + FUTURE_TICKS:
             return "resync" if self._resync else "tick_future"
-        seen = self._seen[s.sender]
-        if s.tick in seen:
+        seen = self._seen[sender]
+        if tick in seen:
             return "duplicate"
-        vx, vy, vz = s.vel
         if vx * vx + vy * vy + vz * vz > r.v_bound * r.v_bound:
             return "too_fast"
-        before = [t for t in seen if t < s.tick]
-        ref_tick, ref_pos = (t := max(before), seen[t]) if before else self._anchor[s.sender]
-        if ref_tick <= s.tick:  # (always: pruned ticks are older than the window)
-            reach = r.v_bound * r.dt * (s.tick - ref_tick) + JUMP_SLACK_M
-            d2 = sum((a - b) * (a - b) for a, b in zip(s.pos, ref_pos, strict=True))
-            if d2 > reach * reach:
-                return "jump"
-        seen[s.tick] = s.pos
-        if len(seen) > past + FUTURE_TICKS + 1:  # forget what the window left behind
+        # the reference is the newest accepted state before `tick` (or the start, or the newest
+        # pruned one): every pruned tick is older than every tick still in the window
+        newest = self._newest[sender]
+        if newest[0] < tick:
+            ref_tick, (rx, ry, rz) = newest
+        else:
+            before = [t for t in seen if t < tick]
+            ref_tick, (rx, ry, rz) = (t := max(before), seen[t]) if before else self._anchor[sender]
+        reach = r.v_bound * r.dt * (tick - ref_tick) + JUMP_SLACK_M
+        if (px - rx) * (px - rx) + (py - ry) * (py - ry) + (pz - rz) * (pz - rz) > reach * reach:
+            return "jump"
+        seen[tick] = s.pos
+        if tick > newest[0]:
+            self._newest[sender] = (tick, s.pos)
+        if len(seen) > 2 * (past + FUTURE_TICKS + 1):  # forget what the window left behind
             old = sorted(t for t in seen if t < self.now - past)
             if old:
-                self._anchor[s.sender] = (old[-1], seen[old[-1]])
+                self._anchor[sender] = (old[-1], seen[old[-1]])
                 for t in old:
                     del seen[t]
         return None
