@@ -226,7 +226,7 @@ class UavLogic:
     ) -> None:
         self.me = me
         self.interest = interest
-        self.path = agent_path(params, processes)
+        self.path = agent_path(params, processes, None if ids is None else len(ids))
         """The step `decide` runs (`zenswarm.compiled.agent_path` for a run of `processes` UAV processes)."""
         """Spatial interest (`zenswarm.cells`): lockstep readiness counts only the needed cells."""
         self._needed: tuple[int, frozenset[str]] = (-1, frozenset())  # (of tick, cells)

@@ -1,6 +1,7 @@
 """Lockstep throughput of the distributed runtime versus a raw floor, for N = 9, 30, 50, 100.
 
-full:  `zenswarm launch` (router, recorder, clock, N UAV processes running the model);
+full:  `zenswarm launch` (router, recorder, clock, N UAV agents running the model: one per process
+       up to 32 UAVs, `--per-process ceil(N / 10)` beyond, as docs/deploy.md advises);
 floor: the same router and clock with N processes that answer every tick with a same-size
        `UavState` (no model, no recorder), on the same asyncio `Bus` as the UAVs;
 raw:   the same router, but a synchronous clock and N synchronous agents on plain zenoh FIFO
@@ -10,7 +11,14 @@ raw:   the same router, but a synchronous clock and N synchronous agents on plai
 Both rates come from the clock (ticks / wall time from Start to Stop). RSS per UAV process is read
 from /proc mid-run. Prints a table and writes benchmarks/results/lockstep.json. Not a test.
 
+The UAV processes of `full` fly the step a long run flies (`--engine long-run`, the default): the
+compiled one where a run has at most `COMPILED_AGENT_PROCESSES` UAV processes. The benchmark's
+runs are shorter than `COMPILED_AGENT_MIN_STEPS`, so a launch of the same length would fly NumPy
+to save numba's start-up (≈ 1.1 CPU s a process, before Start: not in the rate either way);
+`--engine as-launched` measures that.
+
     python benchmarks/lockstep.py [--sizes 9 30 50 100] [--ticks-budget 6000] [--repeat 3]
+        [--per-process auto|K] [--engine long-run|as-launched]
 """
 
 from __future__ import annotations
@@ -113,23 +121,47 @@ def binder(binding: Binding, n_uavs: int) -> Callable[[subprocess.Popen[bytes]],
     return bound
 
 
-def run_full(scn: Path, out: Path, n: int, binding: Binding) -> dict[str, float]:
+def per_process(n: int, wanted: str) -> int:
+    """UAV agents per process of `full`: `wanted`, or for "auto" 1 up to 32 UAVs, else ceil(n / 10)."""
+    from zenswarm.compiled import COMPILED_AGENT_PROCESSES
+
+    if wanted != "auto":
+        return int(wanted)
+    return 1 if n <= COMPILED_AGENT_PROCESSES else -(-n // 10)
+
+
+def full_env(n: int, k: int, engine: str) -> dict[str, str]:
+    """The environment of `full`: for "long-run", the compiled step wherever a long run flies it."""
+    from zenswarm.compiled import COMPILED_AGENT_PROCESSES, ENV
+
+    e = env()
+    if engine == "long-run" and ENV not in os.environ and -(-n // k) <= COMPILED_AGENT_PROCESSES:
+        e[ENV] = "compiled"
+    return e
+
+
+def run_full(
+    scn: Path, out: Path, n: int, binding: Binding, k: int = 1, engine: str = "long-run"
+) -> dict[str, float]:
     cmd = [sys.executable, "-m", "zenswarm.cli", "launch", str(scn), "--out", str(out), "--no-plots"]
-    cmd += ["--cpu-binding", binding]
-    proc = subprocess.Popen(cmd, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cmd += ["--cpu-binding", binding, "--per-process", str(k)]
+    proc = subprocess.Popen(
+        cmd, env=full_env(n, k, engine), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     pids_file = out / "pids.json"
+    n_processes = -(-n // k)
     while proc.poll() is None and not (
-        pids_file.exists() and len(json.loads(pids_file.read_text())) >= n + 4
+        pids_file.exists() and len(json.loads(pids_file.read_text())) >= n_processes + 4
     ):
         time.sleep(0.2)
     pids = json.loads(pids_file.read_text())
-    uav_pids = [v for k, v in pids.items() if k.startswith("uav-")]
+    uav_pids = [v for name, v in pids.items() if name.startswith(("uav-", "uavs-"))]
     time.sleep(3.0)  # let the processes import and join before sampling memory
     rss = sample_rss(uav_pids, proc, out / "logs" / "clock.log")
     proc.wait(600)
     return {
         "ticks_per_s": clock_rate(out / "logs" / "clock.log"),
-        "rss_mb_per_uav": sum(rss) / max(1, len(rss)),
+        "rss_mb_per_uav": sum(rss) / n if rss else float("nan"),  # (K UAVs share a process's)
     }
 
 
@@ -382,6 +414,17 @@ def main() -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[9, 30, 50, 100])
     parser.add_argument("--ticks-budget", type=int, default=6000, help="ticks per run = max(60, budget / N)")
     parser.add_argument(
+        "--per-process",
+        default="auto",
+        help="UAV agents per process of `full` (auto: 1 up to 32 UAVs, else N/10)",
+    )
+    parser.add_argument(
+        "--engine",
+        choices=["long-run", "as-launched"],
+        default="long-run",
+        help="the UAVs' step in `full`: a long run's (compiled where it would be), or this run length's",
+    )
+    parser.add_argument(
         "--repeat", type=int, default=3, help="full/floor pairs per N, interleaved; medians are reported"
     )
     from zenswarm.launch.supervisor import Binding
@@ -403,8 +446,9 @@ def main() -> int:
             scn.write_text(scenario_toml(n, ticks))
             ids = load_scenario(scn).ids
             fulls, floors, raws = [], [], []
+            k = per_process(n, args.per_process)
             for r in range(args.repeat):  # interleaved, so a slow spell of the machine hits all
-                fulls.append(run_full(scn, Path(tmp) / f"full-{n}-{r}", n, args.cpu_binding))
+                fulls.append(run_full(scn, Path(tmp) / f"full-{n}-{r}", n, args.cpu_binding, k, args.engine))
                 floors.append(run_floor(scn, Path(tmp) / f"floor-{n}-{r}", ids, args.cpu_binding))
                 raws.append(run_raw(scn, Path(tmp) / f"raw-{n}-{r}", ids, args.cpu_binding))
             full, floor, raw = median_run(fulls), median_run(floors), median_run(raws)
@@ -413,6 +457,8 @@ def main() -> int:
             row = {
                 "n": n,
                 "ticks": ticks,
+                "per_process": k,
+                "full_engine": full_env(n, k, args.engine).get("ZENSWARM_ENGINE", "as launched"),
                 "full": full,
                 "floor": floor,
                 "raw": raw,
@@ -426,7 +472,7 @@ def main() -> int:
                 for a, b, c in zip(fulls, floors, raws, strict=True)
             )
             print(
-                f"N={n:4d} ticks={ticks:4d}  full {full['ticks_per_s']:7.1f} ticks/s "
+                f"N={n:4d} ticks={ticks:4d}  full (K={k}) {full['ticks_per_s']:7.1f} ticks/s "
                 f"({full['rss_mb_per_uav']:.0f} MB/UAV)  floor {floor['ticks_per_s']:7.1f} ticks/s "
                 f"({floor['rss_mb_per_uav']:.0f} MB/UAV)  ratio {ratio:.2f} "
                 f"(pairs {min(pair_ratios):.2f}-{max(pair_ratios):.2f})  "
@@ -436,7 +482,11 @@ def main() -> int:
     results = ROOT / "benchmarks" / "results"
     results.mkdir(parents=True, exist_ok=True)
     (results / "lockstep.json").write_text(
-        json.dumps({"cpus": os.cpu_count(), "cpu_binding": args.cpu_binding, "rows": rows}, indent=1) + "\n"
+        json.dumps(
+            {"cpus": os.cpu_count(), "cpu_binding": args.cpu_binding, "engine": args.engine, "rows": rows},
+            indent=1,
+        )
+        + "\n"
     )
     print(f"wrote {results / 'lockstep.json'}")
     return 0

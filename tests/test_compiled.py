@@ -274,6 +274,17 @@ def test_uav_processes_fly_the_compiled_step_only_in_runs_long_enough_to_pay_for
     )  # a command lag flies the compiled step whatever the length, as the engine does
 
 
+def test_agents_sharing_a_process_share_its_numba_start_up(monkeypatch: pytest.MonkeyPatch) -> None:
+    # 100 UAVs of a 1000-step run: alone in their processes too short to pay for numba (and too
+    # many processes), ten to a process (`launch --per-process 10`) long enough
+    monkeypatch.delenv(compiled.ENV, raising=False)
+    p = grid_scene(12, swarm_size=6, seed=2).params.with_overrides({"t_max": 100.0}, source="test")
+    assert p.max_steps < compiled.COMPILED_AGENT_MIN_STEPS <= 10 * p.max_steps
+    assert compiled.agent_path(p, processes=10, uavs=100) == compiled.default_path()
+    assert compiled.agent_path(p, processes=30, uavs=30) == "numpy"
+    assert compiled.agent_path(p, processes=100, uavs=100) == "numpy"
+
+
 def test_a_short_run_flies_numpy_without_loading_numba() -> None:
     code = (
         "import sys; from zenswarm.engine import Engine; from zenswarm.scenario import load_scenario;"

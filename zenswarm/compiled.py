@@ -129,9 +129,10 @@ COMPILED_AGENT_PROCESSES = 32
 ≈ 50 MB of private memory per process, and LLVM's ≈ 110 MB library, which processes share)."""
 
 COMPILED_AGENT_MIN_STEPS = 5000
-"""...and only a run of at least this many steps to t_max: loading the cached kernel costs a UAV
-process ≈ 1.1 CPU s, and the compiled step saves ≈ 0.25 ms a tick, so a shorter run (paper-4 is
-1549 steps) would spend more CPU on numba's start-up than it saves."""
+"""...and only where a process flies at least this many agent-steps (its UAVs × the run's steps to
+t_max): loading the cached kernel costs a process ≈ 1.1 CPU s, and the compiled step saves ≈ 0.25 ms
+per UAV and tick, so one UAV of a shorter run (paper-4 is 1549 steps) would spend more CPU on
+numba's start-up than it saves; ten UAVs of one process (`launch --per-process 10`) pay it once."""
 
 
 SHORT_RUN_AGENT_STEPS = 30_000
@@ -156,22 +157,23 @@ def engine_path(n: int, steps: int, p: Params) -> str:
     return default_path()
 
 
-def agent_path(p: Params, processes: int | None = None) -> str:
-    """The step of a UAV process of a run of `processes` UAV processes (None: unknown), bit-equal to
-    the engine's default path.
+def agent_path(p: Params, processes: int | None = None, uavs: int | None = None) -> str:
+    """The step of a UAV process of a run of `uavs` UAVs in `processes` UAV processes (None:
+    unknown; one UAV per process), bit-equal to the engine's default path.
 
     The two paths are bit-equal except for the command-lag turn (`tau_c` > 0). A UAV process flies
     the compiled step when the engine's default is compiled and the run has at most
     `COMPILED_AGENT_PROCESSES` UAV processes (the compiled single-UAV step costs ≈ 25 µs against
-    ≈ 200 µs of NumPy call overhead; numba's memory, counted per process, stays bounded) and at
-    least `COMPILED_AGENT_MIN_STEPS` steps (numba's start-up pays), or `p` has a command lag, or
-    `ZENSWARM_ENGINE=compiled` asks for it; otherwise the NumPy reference.
+    ≈ 200 µs of NumPy call overhead; numba's memory, counted per process, stays bounded) and each
+    flies at least `COMPILED_AGENT_MIN_STEPS` agent-steps (numba's start-up pays), or `p` has a
+    command lag, or `ZENSWARM_ENGINE=compiled` asks for it; otherwise the NumPy reference.
     """
     wanted = os.environ.get(ENV, "").strip().lower()
     if wanted == "numpy" or not supports(p):
         return "numpy"
     few = processes is not None and processes <= COMPILED_AGENT_PROCESSES
-    long = p.max_steps >= COMPILED_AGENT_MIN_STEPS
+    per_process = 1 if processes is None or uavs is None else -(-uavs // processes)
+    long = p.max_steps * per_process >= COMPILED_AGENT_MIN_STEPS
     if wanted == "compiled" or p.tau_c > 0 or (few and long):
         return default_path()
     return "numpy"

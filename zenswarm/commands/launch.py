@@ -436,7 +436,7 @@ async def _launch(
     n_uav_processes = -(-len(scenario.uavs) // args.per_process)
     from zenswarm import compiled
 
-    if compiled.agent_path(scenario.params, n_uav_processes) == "compiled":
+    if compiled.agent_path(scenario.params, n_uav_processes, len(scenario.uavs)) == "compiled":
         # (once here, so that the UAV processes find the kernel in numba's cache, not compile it
         # each at the same time: on a loaded machine that can outlast the clock's join timeout)
         compiled.warm(scenario.params)
