@@ -318,9 +318,33 @@ def _model_args(p: Params, n: int, gains: Gains | None, *, has_age: bool = False
     return (*row_gains(p, n, gains), sc, ic, a_c, b_c, g_c, const)
 
 
+@lru_cache(maxsize=256)
+def _own_model_args(p: Params, n: int, has_age: bool) -> tuple[Any, ...]:
+    """`_model_args` of `p`'s own gains, cached: a UAV process decides with the same ones every tick
+    (the kernels only read them)."""
+    return _model_args(p, n, None, has_age=has_age)
+
+
+_WRITABLE_COPIES: dict[int, tuple[Any, Any]] = {}
+"""id(read-only array) -> (that array, its writable copy): a UAV's membership arrays are cached
+read-only (`agents.logic._membership`), and copying them anew each tick is needless."""
+
+
 def _static_args(swarm: I64, goal: F64, fixed_wing: Bool) -> tuple[Any, ...]:
     """A fleet's swarm codes, goals [m] and fixed-wing flags as the kernels take them."""
-    return _writable(swarm, np.int64), _writable(goal, np.float64), _writable(fixed_wing, np.bool_)
+    return _writable_once(swarm, np.int64), _writable(goal, np.float64), _writable_once(fixed_wing, np.bool_)
+
+
+def _writable_once(x: Any, dtype: Any) -> Any:
+    """`_writable(x, dtype)`, with the copy of a read-only `x` kept for its next call."""
+    if x.flags.writeable or x.dtype != dtype:
+        return _writable(x, dtype)
+    held = _WRITABLE_COPIES.get(id(x))
+    if held is None or held[0] is not x:
+        if len(_WRITABLE_COPIES) >= 256:
+            _WRITABLE_COPIES.clear()
+        held = _WRITABLE_COPIES[id(x)] = (x, _writable(x, dtype))
+    return held[1]
 
 
 def compiled_decide(
@@ -344,7 +368,7 @@ def compiled_decide(
         _writable(pair_i, np.int64),
         _writable(pair_j, np.int64),
         np.ascontiguousarray(latched, dtype=np.bool_),
-        *_model_args(p, n, gains, has_age=has_age),
+        *(_own_model_args(p, n, has_age) if gains is None else _model_args(p, n, gains, has_age=has_age)),
     )
     return Decision(vel=vel, latched=lat, threats=thr)
 
