@@ -700,57 +700,53 @@ def _cpa_direction(rel0, rel1, rel2, i0, i1, i2, j0, j1, j2, m0, m1, m2, si, sj,
     return t * r0, t * r1, t * r2
 
 
-@jit
-def _paper(a, b, vel, swarm, pair_i, pair_j, other, diff, vv, r, latched, out_latched, net, kc, sc, ic):  # type: ignore[no-untyped-def]
-    """zenswarm.avoidance.paper.PaperRule.decide for one focal UAV (pairs a..b): (f_cpa, threats)."""
-    f0 = 0.0
-    f1 = 0.0
-    f2 = 0.0
-    count = 0
-    d0 = sc[S_D0]
-    for k in range(a, b):
-        if not other[k]:
-            continue
-        v_0, v_1, v_2 = diff[k, 0], diff[k, 1], diff[k, 2]
-        p0, p1, p2 = diff[k, 3], diff[k, 4], diff[k, 5]
-        moving = vv[k] >= 1e-12
-        if moving:
-            tau = -_dot(p0, p1, p2, v_0, v_1, v_2) / vv[k]
-            t = tau
-        else:
-            tau = np.inf
-            t = 0.0
-        m0, m1, m2 = p0 + v_0 * t, p1 + v_1 * t, p2 + v_2 * t
-        thr = d0 + (sc[S_OFF] if latched[k] else sc[S_ON])
-        threat = moving and tau > 0.0 and tau <= sc[S_TAU_H] and _norm(m0, m1, m2) < thr
-        if not threat:
-            if r[k] < d0:
-                net[k] = True
-            continue
-        out_latched[k] = True
-        i = pair_i[k]
-        j = pair_j[k]
-        i0, i1, i2 = vel[i, 0], vel[i, 1], vel[i, 2]
-        j0, j1, j2 = vel[j, 0], vel[j, 1], vel[j, 2]
-        e0, e1, e2 = _cpa_direction(
-            p0, p1, p2, i0, i1, i2, j0, j1, j2, m0, m1, m2, swarm[i], swarm[j], sc, ic
-        )
-        mag = kc[i] * _psi(r[k], sc[S_D_SAFE2], sc[S_INV_SQRT_DSAFE2], sc[S_R_MIN])
-        if ic[I_EQ32]:
-            h0, h1, h2 = _cross(i0, i1, i2, j0, j1, j2)
-            hn = _norm(h0, h1, h2)
-            sin_a = hn / _max(_norm(i0, i1, i2) * _norm(j0, j1, j2), EPS)
-            d_line = abs(_dot(h0, h1, h2, p0, p1, p2)) / _max(hn, EPS)
-            mag = mag * sin_a * d_line / _max(r[k], sc[S_R_MIN])
-        f0 += mag * e0
-        f1 += mag * e1
-        f2 += mag * e2
-        count += 1
-    dc = float(max(count, 1))
-    return f0 / dc, f1 / dc, f2 / dc, count
+@inline
+def _paper_pair(p0, p1, p2, v_0, v_1, v_2, vv, latched, sc):  # type: ignore[no-untyped-def]
+    """zenswarm.avoidance.paper.PaperRule.decide's threat test of one pair (rel p, relative velocity
+    v, vv = v·v): (threat, miss vector m)."""
+    moving = vv >= 1e-12
+    if moving:
+        tau = -_dot(p0, p1, p2, v_0, v_1, v_2) / vv
+        t = tau
+    else:
+        tau = np.inf
+        t = 0.0
+    m0, m1, m2 = p0 + v_0 * t, p1 + v_1 * t, p2 + v_2 * t
+    thr = sc[S_D0] + (sc[S_OFF] if latched else sc[S_ON])
+    threat = moving and tau > 0.0 and tau <= sc[S_TAU_H] and _norm(m0, m1, m2) < thr
+    return threat, m0, m1, m2
+
+
+@inline
+def _paper_term(p0, p1, p2, i0, i1, i2, j0, j1, j2, m0, m1, m2, si, sj, rk, kci, sc, ic):  # type: ignore[no-untyped-def]
+    """zenswarm.avoidance.paper.PaperRule.decide's f_cpa term of one threat pair."""
+    e0, e1, e2 = _cpa_direction(p0, p1, p2, i0, i1, i2, j0, j1, j2, m0, m1, m2, si, sj, sc, ic)
+    mag = kci * _psi(rk, sc[S_D_SAFE2], sc[S_INV_SQRT_DSAFE2], sc[S_R_MIN])
+    if ic[I_EQ32]:
+        h0, h1, h2 = _cross(i0, i1, i2, j0, j1, j2)
+        hn = _norm(h0, h1, h2)
+        sin_a = hn / _max(_norm(i0, i1, i2) * _norm(j0, j1, j2), EPS)
+        d_line = abs(_dot(h0, h1, h2, p0, p1, p2)) / _max(hn, EPS)
+        mag = mag * sin_a * d_line / _max(rk, sc[S_R_MIN])
+    return mag * e0, mag * e1, mag * e2
 
 
 # -- decide (zenswarm.model) -------------------------------------------------------------------
+
+
+@jit
+def decide_buffers(start, focal, sc, a_c):  # type: ignore[no-untyped-def]
+    """The reused buffers of `decide_into` for the focal UAVs' pairs (pair rows `start`): the vo
+    rule's work (`_vo`) and one focal's pairs (rel and relative velocity (·, 6), r, the other-swarm
+    flags)."""
+    most = 0  # the most pairs of one focal UAV: the size of the per-pair buffers
+    for s in range(len(focal)):
+        i = focal[s]
+        most = max(most, start[i + 1] - start[i])
+    rows = most * (most + 1) if sc[S_HULL] > 0.0 else most  # with a hull: (1 + mates) rows per pair
+    n_c = N_EXTRA + len(a_c)
+    work = (np.empty((9, n_c)), np.empty((rows, 16)), np.empty(n_c, dtype=np.int64))
+    return work, np.empty((most, 6)), np.empty(most), np.zeros(most, dtype=np.bool_)
 
 
 @jit
@@ -777,74 +773,186 @@ def decide_pairs(  # type: ignore[no-untyped-def]
 ):
     """zenswarm.model.decide: new velocities (M, 3), latches (P,), threats (M,)."""
     m = len(focal)
-    n_pairs = len(pair_i)
+    start = _row_starts(pair_i, len(pos))
     out_vel = np.empty((m, 3))
-    out_latched = np.zeros(n_pairs, dtype=np.bool_)
+    out_latched = np.zeros(len(pair_i), dtype=np.bool_)
     threats = np.zeros(m, dtype=np.int64)
-    diff = np.empty((n_pairs, 6))
-    vv = np.empty(n_pairs)
-    r = np.empty(n_pairs)
-    other = np.zeros(n_pairs, dtype=np.bool_)
-    net = np.zeros(n_pairs, dtype=np.bool_)
+    buffers = decide_buffers(start, focal, sc, a_c)
+    decide_into(
+        pos,
+        vel,
+        swarm,
+        goal,
+        fixed_wing,
+        age,
+        focal,
+        start,
+        pair_j,
+        latched,
+        w,
+        kk,
+        kc,
+        sc,
+        ic,
+        a_c,
+        b_c,
+        g_c,
+        const,
+        buffers,
+        out_vel,
+        out_latched,
+        threats,
+    )
+    return out_vel, out_latched, threats
+
+
+@jit
+def decide_into(  # type: ignore[no-untyped-def]
+    pos,
+    vel,
+    swarm,
+    goal,
+    fixed_wing,
+    age,
+    focal,
+    start,
+    pair_j,
+    latched,
+    w,
+    kk,
+    kc,
+    sc,
+    ic,
+    a_c,
+    b_c,
+    g_c,
+    const,
+    buffers,
+    out_vel,
+    out_latched,
+    threats,
+):
+    """`decide_pairs` into given arrays: new velocities out_vel (M, 3), the latches of the focal
+    UAVs' pairs into out_latched (P,) (others untouched), threats (M,); UAV i's pairs are
+    start[i]..start[i + 1] (`_row_starts`), `buffers` from `decide_buffers`.
+
+    One pass over a focal UAV's pairs computes each pair's terms and adds them to every sum it
+    enters (flocking, the paper rule's f_cpa, repulsion): each sum still adds its terms in pair
+    order, so the result is the same double as the reference's pass per sum. The vo rule, which
+    needs all the focal's pairs at once, gets them in the per-focal buffers."""
+    m = len(focal)
     d_safe1 = sc[S_D_SAFE1]
     d_safe2 = sc[S_D_SAFE2]
-    for k in range(n_pairs):
-        i = pair_i[k]
-        j = pair_j[k]
-        for c in range(3):
-            diff[k, c] = vel[j, c] - vel[i, c]
-            diff[k, 3 + c] = pos[j, c] - pos[i, c]
-        vv[k] = diff[k, 0] * diff[k, 0] + diff[k, 1] * diff[k, 1] + diff[k, 2] * diff[k, 2]
-        r[k] = math.sqrt(diff[k, 3] * diff[k, 3] + diff[k, 4] * diff[k, 4] + diff[k, 5] * diff[k, 5])
-        other[k] = swarm[j] != swarm[i] and r[k] < d_safe2
+    d_sep = sc[S_D_SEP]
+    d0 = sc[S_D0]
+    r_min = sc[S_R_MIN]
+    inv_sqrt_dsep = sc[S_INV_SQRT_DSEP]
+    friction = ic[I_FRICTION] != 0
+    v_tor, r0_tor, k_tor, c_tor = sc[S_V_TOR], sc[S_R0_TOR], sc[S_K_TOR], sc[S_C_TOR]
+    knee, offset, two_a = sc[S_BRAKE_KNEE], sc[S_BRAKE_OFFSET], sc[S_BRAKE_2A]
+    use_net = ic[I_NET] != 0
     is_vo = ic[I_RULE] == 1
+    work, ldiff, lr, lother = buffers
     g = np.empty(3)
-    start = _row_starts(pair_i, len(pos))
-    most = 0  # the most pairs of one focal UAV: the size of the vo rule's per-pair buffer
-    for s in range(m):
-        i = focal[s]
-        most = max(most, start[i + 1] - start[i])
-    rows = most * (most + 1) if sc[S_HULL] > 0.0 else most  # with a hull: (1 + mates) rows per pair
-    n_c = N_EXTRA + len(a_c)
-    work = (np.empty((9, n_c)), np.empty((rows, 16)), np.empty(n_c, dtype=np.int64))
     for s in range(m):
         i = focal[s]
         a = start[i]
         b = start[i + 1]
+        si = swarm[i]
         o0, o1, o2 = vel[i, 0], vel[i, 1], vel[i, 2]
-        t0, t1, t2 = goal[i, 0] - pos[i, 0], goal[i, 1] - pos[i, 1], goal[i, 2] - pos[i, 2]
+        q0, q1, q2 = pos[i, 0], pos[i, 1], pos[i, 2]
+        t0, t1, t2 = goal[i, 0] - q0, goal[i, 1] - q1, goal[i, 2] - q2
         tn = _norm(t0, t1, t2)
         gd0, gd1, gd2 = _unit(t0, t1, t2, tn)
-        # flocking sums over S_i (one pass): alignment a_ij, cohesion p_ij; counts
+        kki = kk[i]
+        kci = kc[i]
+        # the sums over S_i (alignment a_ij, cohesion p_ij), of the paper rule (f_cpa), of the
+        # repulsion over R_i and the safety net; their counts
         fa0 = fa1 = fa2 = fc0 = fc1 = fc2 = 0.0
+        cp0 = cp1 = cp2 = 0.0
+        fs0 = fs1 = fs2 = 0.0
         n_s = 0
+        n_thr = 0
+        n_r = 0
         for k in range(a, b):
             j = pair_j[k]
-            if swarm[j] != swarm[i] or not r[k] < d_safe1:
-                continue
-            x0, x1, x2 = diff[k, 0], diff[k, 1], diff[k, 2]
-            if ic[I_FRICTION]:
-                speed_rel = math.sqrt(vv[k])
-                v_allowed = _max(
-                    sc[S_V_TOR],
-                    _braking_curve(
-                        r[k] - sc[S_R0_TOR], sc[S_K_TOR], sc[S_BRAKE_KNEE], sc[S_BRAKE_OFFSET], sc[S_BRAKE_2A]
-                    ),
-                )
-                excess = speed_rel - v_allowed
-                gain = sc[S_C_TOR] * excess / (speed_rel if speed_rel > 0 else 1.0) if excess > 0.0 else 0.0
-                x0, x1, x2 = x0 * gain, x1 * gain, x2 * gain
-            fa0 += x0
-            fa1 += x1
-            fa2 += x2
-            fc0 += diff[k, 3]
-            fc1 += diff[k, 4]
-            fc2 += diff[k, 5]
-            n_s += 1
+            x0, x1, x2 = vel[j, 0] - o0, vel[j, 1] - o1, vel[j, 2] - o2
+            p0, p1, p2 = pos[j, 0] - q0, pos[j, 1] - q1, pos[j, 2] - q2
+            vvk = x0 * x0 + x1 * x1 + x2 * x2
+            rk = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+            out_latched[k] = False
+            same = swarm[j] == si
+            if is_vo:  # _vo reads all the focal's pairs (the hull: its mates too)
+                t = k - a
+                ldiff[t, 0], ldiff[t, 1], ldiff[t, 2] = x0, x1, x2
+                ldiff[t, 3], ldiff[t, 4], ldiff[t, 5] = p0, p1, p2
+                lr[t] = rk
+                lother[t] = not same and rk < d_safe2
+            rep = False
+            if same:
+                if not rk < d_safe1:
+                    continue
+                if friction:
+                    speed_rel = math.sqrt(vvk)
+                    v_allowed = _max(v_tor, _braking_curve(rk - r0_tor, k_tor, knee, offset, two_a))
+                    excess = speed_rel - v_allowed
+                    gain = c_tor * excess / (speed_rel if speed_rel > 0 else 1.0) if excess > 0.0 else 0.0
+                    fa0 += x0 * gain
+                    fa1 += x1 * gain
+                    fa2 += x2 * gain
+                else:
+                    fa0 += x0
+                    fa1 += x1
+                    fa2 += x2
+                fc0 += p0
+                fc1 += p1
+                fc2 += p2
+                n_s += 1
+                rep = rk < d_sep
+            else:
+                oth = rk < d_safe2
+                if is_vo:
+                    rep = use_net and oth and rk < d0
+                elif oth:
+                    threat, m0, m1, m2 = _paper_pair(p0, p1, p2, x0, x1, x2, vvk, latched[k], sc)
+                    if threat:
+                        out_latched[k] = True
+                        e0, e1, e2 = _paper_term(
+                            p0,
+                            p1,
+                            p2,
+                            o0,
+                            o1,
+                            o2,
+                            vel[j, 0],
+                            vel[j, 1],
+                            vel[j, 2],
+                            m0,
+                            m1,
+                            m2,
+                            si,
+                            swarm[j],
+                            rk,
+                            kci,
+                            sc,
+                            ic,
+                        )
+                        cp0 += e0
+                        cp1 += e1
+                        cp2 += e2
+                        n_thr += 1
+                    else:
+                        rep = use_net and rk < d0
+            if rep:
+                dd = _max(rk, r_min)
+                mag = kki * _psi(rk, d_sep, inv_sqrt_dsep, r_min)
+                fs0 += mag * (-p0 / dd)
+                fs1 += mag * (-p1 / dd)
+                fs2 += mag * (-p2 / dd)
+                n_r += 1
         ds = float(max(n_s, 1))
         fa0, fa1, fa2, fc0, fc1, fc2 = fa0 / ds, fa1 / ds, fa2 / ds, fc0 / ds, fc1 / ds, fc2 / ds
         # the avoidance rule
-        cp0 = cp1 = cp2 = 0.0
         if is_vo:
             if ic[I_AIM_SWARM]:  # aim_direction: the mean offset of S_i is the cohesion sum
                 kf = float(n_s)
@@ -854,17 +962,17 @@ def decide_pairs(  # type: ignore[no-untyped-def]
             else:
                 g[0], g[1], g[2] = gd0, gd1, gd2
             d0_, d1_, d2_, n_thr = _vo(
-                a,
-                b,
+                0,
+                b - a,
                 i,
                 vel,
                 fixed_wing,
                 age,
-                pair_j,
-                other,
-                diff,
-                latched,
-                out_latched,
+                pair_j[a:b],
+                lother,
+                ldiff,
+                latched[a:b],
+                out_latched[a:b],
                 g,
                 sc,
                 ic,
@@ -874,40 +982,20 @@ def decide_pairs(  # type: ignore[no-untyped-def]
                 const,
                 work,
                 swarm,
-                r,
+                lr,
             )
-            for k in range(a, b):
-                if other[k] and r[k] < sc[S_D0]:
-                    net[k] = True
             if ic[I_UNIT_TARGET]:
                 ft0, ft1, ft2 = d0_, d1_, d2_
             else:
                 ft0, ft1, ft2 = d0_ * tn, d1_ * tn, d2_ * tn
         else:
-            cp0, cp1, cp2, n_thr = _paper(
-                a, b, vel, swarm, pair_i, pair_j, other, diff, vv, r, latched, out_latched, net, kc, sc, ic
-            )
+            dc = float(max(n_thr, 1))
+            cp0, cp1, cp2 = cp0 / dc, cp1 / dc, cp2 / dc
             if ic[I_UNIT_TARGET]:
                 ft0, ft1, ft2 = gd0, gd1, gd2
             else:
                 ft0, ft1, ft2 = t0, t1, t2
         threats[s] = n_thr
-        # repulsion over R_i (and the safety net)
-        fs0 = fs1 = fs2 = 0.0
-        n_r = 0
-        use_net = ic[I_NET] != 0
-        for k in range(a, b):
-            j = pair_j[k]
-            rep = swarm[j] == swarm[i] and r[k] < d_safe1 and r[k] < sc[S_D_SEP]
-            if not rep and not (use_net and net[k]):
-                continue
-            rk = r[k]
-            dd = _max(rk, sc[S_R_MIN])
-            mag = kk[i] * _psi(rk, sc[S_D_SEP], sc[S_INV_SQRT_DSEP], sc[S_R_MIN])
-            fs0 += mag * (-diff[k, 3] / dd)
-            fs1 += mag * (-diff[k, 4] / dd)
-            fs2 += mag * (-diff[k, 5] / dd)
-            n_r += 1
         dr = float(max(n_r, 1))
         fs0, fs1, fs2 = fs0 / dr, fs1 / dr, fs2 / dr
         # _combine
@@ -922,7 +1010,6 @@ def decide_pairs(  # type: ignore[no-untyped-def]
             else:
                 v0_, v1_, v2_ = w1 * r0 + w4 * ft0, w1 * r1 + w4 * ft1, w1 * r2 + w4 * ft2
         out_vel[s, 0], out_vel[s, 1], out_vel[s, 2] = _constrain(fixed_wing[i], o0, o1, o2, v0_, v1_, v2_, sc)
-    return out_vel, out_latched, threats
 
 
 # -- candidate pairs and the engine's steps (zenswarm.engine) ------------------------------------
@@ -1161,13 +1248,21 @@ def run_stack_steps(  # type: ignore[no-untyped-def]
     fixed candidate pair list (pair_i, pair_j: sorted by (i, j)) with per-row gains w (4, n), kk and
     kc (n,): `decide`, p += v·dt, as `run_steps`. pos, vel (n, 3) [m, m/s] are updated in place and
     each step's state written to out_pos/out_vel (K, n, 3); `latched` (P,) holds each pair's latch
-    before the first step; returns the latches after the last step."""
+    before the first step; returns the latches after the last step. The pairs' row starts and every
+    buffer of `decide_into` are made once for all the steps (every UAV is focal, so each step writes
+    every latch: two latch arrays swap)."""
     n = len(pos)
     dt = sc[S_DT]
     age = np.zeros(n)
     focal = np.arange(n)
+    start = _row_starts(pair_i, n)
+    buffers = decide_buffers(start, focal, sc, a_c)
+    new_vel = np.empty((n, 3))
+    threats = np.zeros(n, dtype=np.int64)
+    cur = latched.copy()
+    nxt = np.empty_like(cur)
     for step in range(len(out_pos)):
-        new_vel, latched, _ = decide_pairs(
+        decide_into(
             pos,
             vel,
             swarm,
@@ -1175,9 +1270,9 @@ def run_stack_steps(  # type: ignore[no-untyped-def]
             fixed_wing,
             age,
             focal,
-            pair_i,
+            start,
             pair_j,
-            latched,
+            cur,
             w,
             kk,
             kc,
@@ -1187,9 +1282,14 @@ def run_stack_steps(  # type: ignore[no-untyped-def]
             b_c,
             g_c,
             const,
+            buffers,
+            new_vel,
+            nxt,
+            threats,
         )
+        cur, nxt = nxt, cur
         _fly(pos, vel, new_vel, dt, out_pos, out_vel, step)
-    return latched
+    return cur
 
 
 # -- the optimiser's batched scoring (zenswarm.optimize.batched_scoring) -------------------------
