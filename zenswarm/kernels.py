@@ -1189,14 +1189,23 @@ def run_steps(  # type: ignore[no-untyped-def]
     dt = sc[S_DT]
     age = np.zeros(n)
     focal = np.arange(n)
-    if dense:
+    new_vel = np.empty((n, 3))
+    threats = np.zeros(n, dtype=np.int64)
+    if dense:  # the pairs, their keys, row starts and buffers once for all the steps
         pi, pj = dense_pairs(n)
+        keys = pi * n + pj
+        start = _row_starts(pi, n)
+        buffers = decide_buffers(start, focal, sc, a_c)
+        out_latched = np.empty(len(pi), dtype=np.bool_)
     for step in range(len(out_pos)):
         if not dense:
             pi, pj = cell_pairs(pos, reach)
-        keys = pi * n + pj
+            keys = pi * n + pj
+            start = _row_starts(pi, n)
+            buffers = decide_buffers(start, focal, sc, a_c)
+            out_latched = np.empty(len(pi), dtype=np.bool_)
         latched = latched_of(keys, latch_keys)
-        new_vel, out_latched, _ = decide_pairs(
+        decide_into(
             pos,
             vel,
             swarm,
@@ -1204,7 +1213,7 @@ def run_steps(  # type: ignore[no-untyped-def]
             fixed_wing,
             age,
             focal,
-            pi,
+            start,
             pj,
             latched,
             w,
@@ -1216,6 +1225,10 @@ def run_steps(  # type: ignore[no-untyped-def]
             b_c,
             g_c,
             const,
+            buffers,
+            new_vel,
+            out_latched,
+            threats,
         )
         latch_keys = keys[out_latched]
         _fly(pos, vel, new_vel, dt, out_pos, out_vel, step)
