@@ -323,20 +323,26 @@ BAND = 0.3
 
 @inline
 def _band_misses(  # type: ignore[no-untyped-def]
-    scratch, used, idx, n_b, a_c, b_c, g_c, turn, cands, h0, h1, h2, q0, q1, q2, v0, uu, horizon, has_age
+    scratch, used, idx, n_b, a_c, b_c, g_c, turning, cands, h0, h1, h2, q0, q1, q2, v0, uu, horizon, has_age
 ):
     """The joint miss μ (min over the `used` checked pairs; with ages, min of √μ² − e_j; without, μ²)
-    of the grid candidates idx[:n_b] into cands[8][:n_b]: their constants and turn times copied into
-    contiguous rows of `cands` first, so the loop over them has no data-dependent branch and few
-    arrays, and LLVM vectorises it (4 lanes of the same IEEE operations as the scalar code)."""
+    of the grid candidates idx[:n_b] into cands[8][:n_b]: their constants copied into contiguous
+    rows of `cands` first, then their turn times computed there (only a band's candidates need one;
+    `turning` = the focal's vi·h, vi·l, v_i,z, the cosine's denominator, moving, fixed wing, |v_i|²,
+    ω, a_max), so the loops over them have no data-dependent branch and few arrays, and LLVM
+    vectorises them (4 lanes of the same IEEE operations as the scalar code)."""
     ca, cb, cg, ct, cm = cands[4], cands[5], cands[6], cands[7], cands[8]
+    vi_h, vi_l, vi2, den, moving, fw, speed2, omega, a_max = turning
     for t in range(n_b):
         e = idx[t]
         ca[t] = a_c[e]
         cb[t] = b_c[e]
         cg[t] = g_c[e]
-        ct[t] = turn[N_EXTRA + e]
         cm[t] = np.inf
+    for t in range(n_b):
+        vu = v0 * (vi_h * ca[t] + vi_l * cb[t] + vi2 * cg[t])
+        c_t = vu / den if moving else 1.0
+        ct[t] = _turn_time_of(c_t, vu, fw, speed2, v0, omega, a_max, horizon)
     for s in range(used):
         row = scratch[s]
         pp, pw, pb, ww, wb, bb = row[0], row[1], row[2], row[3], row[4], row[5]
@@ -520,13 +526,9 @@ def _vo(  # type: ignore[no-untyped-def]
         turn[c] = _turn_time_of(ct, vu, fw, speed2, v0, omega, a_max, horizon)
         dev = 1.0 - gu / v0
         cost[c] = w_dev * dev + w_smooth * (1.0 - ct) + const[c]
-    # the grid, in two loops without data-dependent branches, each with few enough arrays for
-    # LLVM's alias checks, so that it vectorises them (vu is recomputed, the same operations)
+    # the grid's base costs, in a loop without data-dependent branches and with few enough arrays
+    # for LLVM's alias checks, so that it vectorises it (the turn times: by band, `_band_misses`)
     n_g = len(a_c)
-    for e in range(n_g):
-        vu = v0 * (vi_h * a_c[e] + vi_l * b_c[e] + vi2 * g_c[e])
-        ct = vu / den if moving else 1.0
-        turn[N_EXTRA + e] = _turn_time_of(ct, vu, fw, speed2, v0, omega, a_max, horizon)
     for e in range(n_g):
         vu = v0 * (vi_h * a_c[e] + vi_l * b_c[e] + vi2 * g_c[e])
         gu = v0 * (g_h * a_c[e] + g_l * b_c[e] + g2 * g_c[e])
@@ -609,7 +611,7 @@ def _vo(  # type: ignore[no-untyped-def]
             a_c,
             b_c,
             g_c,
-            turn,
+            (vi_h, vi_l, vi2, den, moving, fw, speed2, omega, a_max),
             cands,
             h0,
             h1,
