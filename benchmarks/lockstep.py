@@ -1,7 +1,8 @@
 """Lockstep throughput of the distributed runtime versus a raw floor, for N = 9, 30, 50, 100.
 
-full:  `zenswarm launch` (router, recorder, clock, N UAV agents running the model: one per process
-       up to 32 UAVs, `--per-process ceil(N / 10)` beyond, as docs/deploy.md advises);
+full:  `zenswarm launch` (router, recorder, clock, N UAV agents running the model, packed into about
+       ten processes, `--per-process ceil(N / 10)`, as docs/architecture.md advises on a small host;
+       `--per-process 1` measures one process per UAV);
 floor: the same router and clock with N processes that answer every tick with a same-size
        `UavState` (no model, no recorder), on the same asyncio `Bus` as the UAVs;
 raw:   the same router, but a synchronous clock and N synchronous agents on plain zenoh FIFO
@@ -122,12 +123,8 @@ def binder(binding: Binding, n_uavs: int) -> Callable[[subprocess.Popen[bytes]],
 
 
 def per_process(n: int, wanted: str) -> int:
-    """UAV agents per process of `full`: `wanted`, or for "auto" 1 up to 32 UAVs, else ceil(n / 10)."""
-    from zenswarm.compiled import COMPILED_AGENT_PROCESSES
-
-    if wanted != "auto":
-        return int(wanted)
-    return 1 if n <= COMPILED_AGENT_PROCESSES else -(-n // 10)
+    """UAV agents per process of `full`: `wanted`, or for "auto" ceil(n / 10) (about ten processes)."""
+    return -(-n // 10) if wanted == "auto" else int(wanted)
 
 
 def full_env(n: int, k: int, engine: str) -> dict[str, str]:
@@ -416,7 +413,7 @@ def main() -> int:
     parser.add_argument(
         "--per-process",
         default="auto",
-        help="UAV agents per process of `full` (auto: 1 up to 32 UAVs, else N/10)",
+        help="UAV agents per process of `full` (auto: ceil(N / 10))",
     )
     parser.add_argument(
         "--engine",
