@@ -325,26 +325,9 @@ def _own_model_args(p: Params, n: int, has_age: bool) -> tuple[Any, ...]:
     return _model_args(p, n, None, has_age=has_age)
 
 
-_WRITABLE_COPIES: dict[int, tuple[Any, Any]] = {}
-"""id(read-only array) -> (that array, its writable copy): a UAV's membership arrays are cached
-read-only (`agents.logic._membership`), and copying them anew each tick is needless."""
-
-
 def _static_args(swarm: I64, goal: F64, fixed_wing: Bool) -> tuple[Any, ...]:
     """A fleet's swarm codes, goals [m] and fixed-wing flags as the kernels take them."""
-    return _writable_once(swarm, np.int64), _writable(goal, np.float64), _writable_once(fixed_wing, np.bool_)
-
-
-def _writable_once(x: Any, dtype: Any) -> Any:
-    """`_writable(x, dtype)`, with the copy of a read-only `x` kept for its next call."""
-    if x.flags.writeable or x.dtype != dtype:
-        return _writable(x, dtype)
-    held = _WRITABLE_COPIES.get(id(x))
-    if held is None or held[0] is not x:
-        if len(_WRITABLE_COPIES) >= 256:
-            _WRITABLE_COPIES.clear()
-        held = _WRITABLE_COPIES[id(x)] = (x, _writable(x, dtype))
-    return held[1]
+    return _writable(swarm, np.int64), _writable(goal, np.float64), _writable(fixed_wing, np.bool_)
 
 
 def compiled_decide(
