@@ -4,8 +4,9 @@ The scenario file is read only for this UAV's own entry (id, swarm, type, target
 and the run parameters; everything about other UAVs comes from the bus. `--uav-id a,b,c` hosts
 several UAVs in one process: each is its own asyncio agent with its own Zenoh session, user and
 liveliness token, and learns of the others only from the bus (`--credentials F1,F2,…`: one file
-per id, in order). `--interest spatial` subscribes each UAV to the airspace cells within its
-communication range only (`zenswarm.cells`).
+per id, in order); with `--session per-process` they share one session instead, opened with the
+first id's credentials (`--credentials F`). `--interest spatial` subscribes each UAV to the
+airspace cells within its communication range only (`zenswarm.cells`).
 """
 
 from __future__ import annotations
@@ -53,6 +54,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--cell-margin", type=float, metavar="M", help="spatial: re-subscription margin (default: range / 10)"
     )
+    parser.add_argument(
+        "--session",
+        choices=["per-agent", "per-process"],
+        default="per-agent",
+        help="per-agent (default): each UAV its own zenoh session; per-process: the UAVs of this"
+        " process share one (the first id's user), each with its own subscriptions and publishers",
+    )
     add_auth_arguments(parser)
     parser.add_argument("--watch-parent", action="store_true", help="exit when the parent process dies")
     return parser
@@ -66,7 +74,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         loaded = load_run_scenario(args.scenario, args.params)
         scenario = loaded.with_comm(args.comm or loaded.comm, loaded.seed if args.seed is None else args.seed)
-        auths = [auth_from_args(a, u) for a, u in zip(_own_credentials(args, len(ids)), ids, strict=True)]
+        if args.session == "per-process":  # (one session, as the first UAV's user)
+            auths = [auth_from_args(args, ids[0])] * len(ids)
+        else:
+            auths = [auth_from_args(a, u) for a, u in zip(_own_credentials(args, len(ids)), ids, strict=True)]
         if args.interest == "spatial":
             roster = Roster.of(scenario)
             interest_args = (scenario.comm.range, roster.v_bound, roster.dt, args.cell_size, args.cell_margin)
@@ -111,6 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 auths=auths,
                 watch_parent=args.watch_parent,
                 interests=interests,
+                shared_session=args.session == "per-process",
             )
         )
     except KeyChunkError as exc:

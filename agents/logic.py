@@ -28,6 +28,7 @@ sits on the receive path of the deciding UAV only.
 from __future__ import annotations
 
 import functools
+import math
 from collections import Counter
 from dataclasses import dataclass
 from typing import cast
@@ -121,6 +122,12 @@ class CommReceiver:
         self.held: dict[str, UavState] = {}
         self.forgotten: set[str] = set()
         self.own_pos: dict[int, tuple[float, float, float]] = {}  # our true position by tick
+        self.exact = (
+            comm.delay == comm.delay_jitter == comm.loss == comm.loss_ratio == 0
+            and comm.noise == comm.velocity_noise == 0
+        )
+        """Only the range decides a message's fate (it arrives at once and unchanged): `transmit`'s
+        draws are skipped, with the same verdicts (`link_distance`'s arithmetic, in Python floats)."""
 
     def receive(self, state: UavState) -> None:
         """A peer's broadcast state came in (states of ticks that are not broadcast ticks are not sent)."""
@@ -134,7 +141,10 @@ class CommReceiver:
     def deliver_upto(self, k: int) -> None:
         """Draw the fate of every received state sent by tick k, then deliver what arrived by k."""
         todo = [s for s in self.received if s.tick <= k]
-        if todo:
+        if todo and self.exact:
+            self.received = [s for s in self.received if s.tick > k]
+            self._deliver_in_range(todo)
+        elif todo:
             self.received = [s for s in self.received if s.tick > k]
             latest = self.own_pos[max(self.own_pos)]
             sent = transmit(
@@ -163,6 +173,20 @@ class CommReceiver:
                     self.held[state.sender] = state
             self.in_flight = still
 
+    def _deliver_in_range(self, todo: list[UavState]) -> None:
+        """`deliver_upto` of an `exact` link: each state within the range arrives now, as sent."""
+        held, own_pos, limit = self.held, self.own_pos, self.comm.range
+        latest = own_pos[max(own_pos)]
+        for s in todo:
+            if limit is not None:
+                (sx, sy, sz), (rx, ry, rz) = s.pos, own_pos.get(s.tick, latest)
+                dx, dy, dz = sx - rx, sy - ry, sz - rz
+                if not math.sqrt(dx * dx + dy * dy + dz * dz) <= limit:
+                    continue
+            now = held.get(s.sender)
+            if now is None or s.tick > now.tick:
+                held[s.sender] = s
+
     def forget(self, uav_id: str) -> None:
         """We saw `uav_id`'s swarm arrive: leave it out of every later view (it may fly on a
         little in its own view; its true states still count for lockstep readiness)."""
@@ -175,18 +199,22 @@ class CommReceiver:
         held = [
             s for uav_id, s in self.held.items() if table.is_live(uav_id, k) and uav_id not in self.forgotten
         ]
-        if not held:
-            return []
-        age = np.array([k - s.tick for s in held], dtype=np.int64)
+        stale = [n for n, s in enumerate(held) if s.tick < k]
+        if not stale:  # (a state of age 0 is never timed out and is where it is)
+            return held
+        age = np.array([k - held[n].tick for n in stale], dtype=np.int64)
         keep = ~timed_out(self.comm, self.dt, age)
         pos = predicted_position(
             self.comm,
             self.dt,
             age,
-            np.array([s.pos for s in held], dtype=np.float64).reshape(-1, 3),
-            np.array([s.vel for s in held], dtype=np.float64).reshape(-1, 3),
+            np.array([held[n].pos for n in stale], dtype=np.float64).reshape(-1, 3),
+            np.array([held[n].vel for n in stale], dtype=np.float64).reshape(-1, 3),
         )
-        return [msgspec.structs.replace(s, pos=vec3(pos[n])) for n, s in enumerate(held) if keep[n]]
+        out: list[UavState | None] = list(held)
+        for m, n in enumerate(stale):
+            out[n] = msgspec.structs.replace(held[n], pos=vec3(pos[m])) if keep[m] else None
+        return [s for s in out if s is not None]
 
     def prune(self, before: int) -> None:
         """Forget our own positions older than tick `before` (keeping the newest)."""

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import sys
 import time
 from collections.abc import Callable
@@ -30,7 +31,8 @@ from dataclasses import dataclass
 from zenswarm import keys
 from zenswarm.access import Auth
 from zenswarm.agents.logic import UavLogic
-from zenswarm.bus import Bus, Presence, Sample, Subscription
+from zenswarm.agents.shared import Feed, SharedSession
+from zenswarm.bus import Bus, BusError, Presence, Sample, Subscription
 from zenswarm.cells import Interest, cell_of
 from zenswarm.keys import CLOCK_ID
 from zenswarm.lifecycle import ServiceError, run_service
@@ -41,6 +43,7 @@ from zenswarm.messages import (
     Joined,
     Left,
     Lost,
+    Message,
     Roster,
     Start,
     Stop,
@@ -111,30 +114,45 @@ class UavProcess:
         self._started = False
         self._clock_gone_at: float | None = None  # loop time the clock's token vanished
         self._router_gone_at: float | None = None  # loop time the session was first seen without a router
+        self._host: SharedSession | None = None  # the process's shared session, if any
 
-    async def run(self, on_joined: Callable[[], None] | None = None) -> Outcome:
-        """Fly until the end; `on_joined()` is called once this UAV has joined."""
-        async with Bus(self.connect, auth=self.auth) as bus:
+    async def run(
+        self, on_joined: Callable[[], None] | None = None, host: SharedSession | None = None
+    ) -> Outcome:
+        """Fly until the end; `on_joined()` is called once this UAV has joined. With `host` (this
+        process's `SharedSession`, `launch --session per-process`) the agent puts its messages and
+        declares its token on that session, and receives from a `Feed` of it instead of a
+        subscription of its own."""
+        self._host = host
+        async with Bus(self.connect, auth=self.auth) if host is None else host.bus.share() as bus:
             await bus.refuse_live_run(self.run_id, ("uav", self.me.id))
             self.logic.warm()  # (before joining: the clock starts once all have joined)
             # lazy: peer states only queue; the clock's tick (which follows them on the router's
             # link to us) or a control message wakes us, unless we are waiting for late states
             root = keys.run_root(self.run_id)
             wake = keys.wake_prefixes(self.run_id)
-            if self.interest is None:
+            sub: Subscription[Sample] | Feed
+            if host is not None:  # (the run's control and ticks, and every state or `_move`'s cells)
+                sub = host.feed(self.me.id)
+            elif self.interest is None:
                 sub = bus.subscribe(f"{root}/**", remote_only=True, wake_on=wake)
             else:  # the run's control and ticks, and the states of the cells near us (`_move`)
                 sub = bus.subscribe(f"{root}/control/**", remote_only=True, wake_on=wake)
                 sub.add_key(f"{root}/clock/**")
+            if self.interest is not None:
                 self._move(bus, sub, self.me.position)
             clock = bus.watch_liveliness(keys.alive(self.run_id, "clock", CLOCK_ID))
             bus.declare_token(keys.alive(self.run_id, "uav", self.me.id))
             self._control(bus, Joined, tick=0, t=0.0, swarm=self.me.swarm)
             if on_joined is not None:
                 on_joined()
-            return await self._loop(bus, sub, clock)
+            try:
+                return await self._loop(bus, sub, clock)
+            finally:
+                if isinstance(sub, Feed):
+                    sub.close()
 
-    def _move(self, bus: Bus, sub: Subscription[Sample], pos: tuple[float, float, float]) -> None:
+    def _move(self, bus: Bus, sub: Subscription[Sample] | Feed, pos: tuple[float, float, float]) -> None:
         """Spatial interest, at the position just computed and before its state is published:
         subscribe to the cells the next decision may need (`zenswarm.cells`), and publish under
         this position's cell."""
@@ -213,7 +231,9 @@ class UavProcess:
                 f" at tick {tick}); stopping"
             )
 
-    async def _loop(self, bus: Bus, sub: Subscription[Sample], clock: Subscription[Presence]) -> Outcome:
+    async def _loop(
+        self, bus: Bus, sub: Subscription[Sample] | Feed, clock: Subscription[Presence]
+    ) -> Outcome:
         loop = asyncio.get_running_loop()
         waiting_since: float | None = None
         heard_at = checked_at = loop.time()
@@ -287,8 +307,9 @@ class UavProcess:
                     self._stats_at = out.tick // STATS_EVERY
                     self._stats(bus, final=False)
 
-    def _handle(self, bus: Bus, sample: Sample) -> Outcome | None:
-        msg = self.inbox.accept(sample.key, sample.payload)
+    def _handle(self, bus: Bus, item: Sample | Message) -> Outcome | None:
+        """Act on a sample (or, from a `Feed`, a message the shared session accepted already)."""
+        msg = self.inbox.accept(item.key, item.payload) if isinstance(item, Sample) else item
         match msg:
             case UavState():
                 self.states_heard += 1
@@ -349,15 +370,20 @@ async def run_uavs(
     auths: list[Auth | None],
     watch_parent: bool = False,
     interests: list[Interest | None],
+    shared_session: bool = False,
 ) -> int:
     """Fly several UAVs in this process (`launch --per-process K`): each is its own `UavProcess`
     (own session, user, token and neighbour table) on this event loop; they join one after the
-    other; one that fails does not stop the others. Returns the worst exit code."""
+    other; one that fails does not stop the others. Returns the worst exit code.
+
+    `shared_session` (`launch --session per-process`): one session for them all, opened as the
+    first one's user (the run's ACL lets it put on every key of the UAVs it hosts); each agent
+    still declares its own publishers, subscriptions and token on it."""
     started = time.monotonic()
 
     joining = asyncio.Semaphore(1)  # one join at a time: 1000 simultaneous handshakes time out
 
-    async def one(proc: UavProcess) -> int:
+    async def one(proc: UavProcess, host: SharedSession | None) -> int:
         name = f"uav {proc.me.id}"
         await joining.acquire()
         held = [True]
@@ -368,7 +394,7 @@ async def run_uavs(
                 joining.release()
 
         try:
-            outcome = await proc.run(joined)
+            outcome = await proc.run(joined, host)
         except ServiceError as exc:
             print(f"{name}: error: {exc}", file=sys.stderr)
             return exc.exit_code
@@ -389,7 +415,22 @@ async def run_uavs(
             UavProcess(scenario, me, run_id, connect, auth, interest, processes)
             for me, auth, interest in zip(mes, auths, interests, strict=True)
         ]
-        codes = await asyncio.gather(*(one(p) for p in procs))
-        return max(codes)
+        if not shared_session:
+            return max(await asyncio.gather(*(one(p, None) for p in procs)))
+        async with Bus(connect, auth=auths[0]) as bus:
+            host = SharedSession(bus, run_id, Roster.of(scenario), spatial=interests[0] is not None)
+            pump = asyncio.create_task(host.pump())
+            try:
+                codes = await asyncio.gather(*(one(p, host) for p in procs))
+            finally:
+                pump.cancel()
+                with contextlib.suppress(asyncio.CancelledError, BusError):
+                    await pump
+            print(
+                f"uavs {mes[0].id}..{mes[-1].id}: the shared session rejected {host.inbox.n_rejected}"
+                f" messages{host.inbox.by_reason()}",
+                file=sys.stderr,
+            )
+            return max(codes)
 
     return await run_service(f"uavs {mes[0].id}..{mes[-1].id}", body, watch_parent=watch_parent)

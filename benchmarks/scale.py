@@ -1,9 +1,10 @@
 """Lockstep at scale: ticks/s and total memory for N UAVs in a crossing airspace, spatial interest on.
 
 For each N of `--sizes` a `zenswarm airspace` of N/`--per-swarm` swarms (50 UAVs each by default,
-`--seed`) is flown by `zenswarm launch --interest spatial --per-process K` for its first `--ticks`
-ticks (the file's t_max cut to that); at the first size `--all-to-all-at` (default 100) it is also
-flown with `--interest all`, for the ratio. Per run it prints and records:
+`--seed`) is flown by `zenswarm launch --interest spatial --per-process K --session per-process`
+(K = ceil(N / 10) unless `--per-process` says; `--session per-agent` for a session per agent) for
+its first `--ticks` ticks (the file's t_max cut to that); at the first size `--all-to-all-at`
+(default 100) it is also flown with `--interest all`, for the ratio. Per run it prints and records:
 
 * `ticks_per_s`: the clock's rate, Start to Stop;
 * `rss_mb_total`: the largest sum, over the samples taken every 2 s, of the RSS of every process
@@ -18,7 +19,7 @@ flown with `--interest all`, for the ratio. Per run it prints and records:
 
 Writes benchmarks/results/scale.json. Not a test; heavy at 1000 UAVs (run it with `nice`).
 
-    python -m benchmarks.scale [--sizes 100 300 1000] [--ticks 200] [--per-process 50] [--seed 1]
+    python -m benchmarks.scale [--sizes 100 300 1000] [--ticks 200] [--per-process auto] [--seed 1]
     python -m benchmarks.scale --cells --sizes 300 --ticks 600    # cell size and margin, no launch
 """
 
@@ -70,9 +71,9 @@ def airspace(path: Path, n: int, per_swarm: int, seed: int, ticks: int) -> None:
     path.write_text(text)
 
 
-def run(scn: Path, out: Path, interest: str, per_process: int) -> dict[str, object]:
+def run(scn: Path, out: Path, interest: str, per_process: int, session: str) -> dict[str, object]:
     cmd = [sys.executable, "-m", "zenswarm.cli", "launch", str(scn), "--out", str(out), "--no-plots"]
-    cmd += ["--interest", interest, "--per-process", str(per_process)]
+    cmd += ["--interest", interest, "--per-process", str(per_process), "--session", session]
     before = load()
     started = time.monotonic()
     proc = subprocess.Popen(cmd, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -117,6 +118,7 @@ def run(scn: Path, out: Path, interest: str, per_process: int) -> dict[str, obje
         roles["uavs" if name.startswith("uav") else name] = roles.get(name, 0.0) + used
     return {
         "interest": interest,
+        "session": session,
         "n": n,
         "processes": -(-n // per_process),
         "ticks": metrics["steps"],
@@ -196,7 +198,18 @@ def main() -> int:
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 300, 1000])
     parser.add_argument("--ticks", type=int, default=200, help="ticks flown per run (default 200)")
     parser.add_argument("--per-swarm", type=int, default=50, help="UAVs per swarm (default 50)")
-    parser.add_argument("--per-process", type=int, default=50, help="UAV agents per process (default 50)")
+    parser.add_argument(
+        "--per-process",
+        default="auto",
+        help="UAV agents per process; auto (default): ceil(N / 10), about ten processes at every N",
+    )
+    parser.add_argument(
+        "--session",
+        choices=["per-process", "per-agent"],
+        default="per-process",
+        help="per-process (default): the agents of a process share its session and receive path"
+        " (`launch --session per-process`); per-agent: a session each",
+    )
     parser.add_argument("--seed", type=int, default=1, help="airspace seed (default 1)")
     parser.add_argument("--all-to-all-at", type=int, default=100, help="also fly this size all-to-all")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "scale.json")
@@ -233,11 +246,13 @@ def main() -> int:
             scn = Path(tmp) / f"airspace-{n}.toml"
             airspace(scn, n, args.per_swarm, args.seed, args.ticks)
             for interest in ["spatial", *(["all"] if n == args.all_to_all_at else [])]:
-                row = run(scn, Path(tmp) / f"run-{n}-{interest}", interest, args.per_process)
+                k = -(-n // 10) if args.per_process == "auto" else int(args.per_process)
+                row = run(scn, Path(tmp) / f"run-{n}-{interest}", interest, k, args.session)
                 rows.append(row)
                 cpu = row["cpu_s"]
                 print(
-                    f"N={n:5d} {interest:7s} {row['processes']:3d} proc  {row['ticks_per_s']:6.2f} ticks/s  "
+                    f"N={n:5d} {interest:7s} {args.session} {row['processes']:3d} proc  "
+                    f"{row['ticks_per_s']:6.2f} ticks/s  "
                     f"RSS {row['rss_mb_total']:8.0f} MB ({row['rss_mb_per_uav']:.1f}/UAV)  "
                     f"{row['msgs_per_uav_tick']:6.1f} msgs/UAV/tick  violations {row['violations']}  "
                     f"cpu s router/clock/recorder/uavs {cpu['router']}/{cpu['clock']}/{cpu['recorder']}/"  # type: ignore[index]

@@ -108,6 +108,19 @@ def test_each_principal_puts_only_on_its_own_keys() -> None:
             assert owners.setdefault(key, user) == user, (key, user, owners[key])
 
 
+def test_a_shared_session_puts_on_the_keys_of_its_own_uavs_only() -> None:
+    """`launch --session per-process`: the process's user (its first UAV) owns its UAVs' keys."""
+    acl = router_acl(RUN, UAVS, sessions=[["uav1", "uav2"]])
+    alone = router_acl(RUN, UAVS)
+    for key_sets in zip(puts_of(acl, "uav1"), puts_of(alone, "uav1"), puts_of(alone, "uav2"), strict=True):
+        assert key_sets[0] == key_sets[1] | key_sets[2]
+    assert puts_of(acl, "uav2") == (set(), set())  # no principal of its own: it cannot even read
+    assert "uav2" not in next(s for s in acl["subjects"] if s["id"] == "everyone")["usernames"]
+    assert puts_of(acl, "uav3") == puts_of(alone, "uav3")
+    with pytest.raises(AccessError, match="not all are UAVs of the run"):
+        router_acl(RUN, UAVS, sessions=[["uav1", "clock"]])
+
+
 def test_the_acl_follows_the_key_layout_of_the_services() -> None:
     """Every key a service publishes on is owned by that service (keys.sender_of agrees)."""
     for user, (puts, tokens) in owned_keys(RUN, UAVS).items():
@@ -601,6 +614,10 @@ def test_a_lockstep_launch_over_mutual_tls_equals_the_engine(tmp_path: Path) -> 
         (["--connect", "tcp/127.0.0.1:7447"], "--connect needs --secrets DIR"),
         (["--insecure", "--tls", "."], "--insecure turns authentication off"),
         (["--secrets", "."], "--secrets is for --connect"),
+        (
+            ["--connect", "tcp/127.0.0.1:7447", "--secrets", ".", "--session", "per-process"],
+            "--session per-process with --connect needs --insecure",
+        ),
         (["--tls", "."], "--listen: expected tls/HOST:PORT"),
     ],
 )

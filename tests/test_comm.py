@@ -247,6 +247,29 @@ def test_engine_and_every_uav_logic_are_bit_equal_under_every_condition(variant:
     assert not np.array_equal(engine.position[: len(plain)], plain[: len(engine.position)], equal_nan=True)
 
 
+@pytest.mark.parametrize(
+    "comm",
+    [
+        CommParams(range=80.0, prediction="constant_velocity", timeout=3.0),
+        CommParams(range=80.0, period=3, prediction="constant_velocity"),
+        CommParams(range=80.0),
+    ],
+)
+def test_links_limited_by_range_alone_take_the_exact_path_and_equal_the_engine(comm: CommParams) -> None:
+    """Without loss, delay or noise a UAV skips the draws (`CommReceiver.exact`): a state arrives
+    at once and unchanged if it is within range; held states of peers out of range age, are
+    predicted and time out as on the general path."""
+    from zenswarm.agents.logic import UavLogic
+
+    sc = shortened(packaged_scenario("paper-4"), 60.0).with_comm(comm, 5)
+    logic = UavLogic(sc.uavs[0], sc.params, "r", sc.comm, sc.comm_seed, sc.ids)
+    assert logic.receiver is not None and logic.receiver.exact
+    engine = simulate(sc)
+    assert np.array_equal(engine.position, fly_in_memory(sc), equal_nan=True)
+    plain = simulate(shortened(packaged_scenario("paper-4"), 60.0)).position
+    assert not np.array_equal(engine.position, plain, equal_nan=True)  # the range mattered
+
+
 def test_a_different_seed_gives_a_different_trajectory_and_the_same_seed_the_same() -> None:
     sc = packaged_scenario("paper-4")
     sc = shortened(sc, 60.0)

@@ -184,6 +184,28 @@ def test_per_process_hosts_several_agents_and_still_equals_the_engine(tmp_path: 
 
 
 @pytest.mark.zenoh
+@pytest.mark.slow
+def test_agents_sharing_their_process_session_equal_the_engine_under_link_conditions(tmp_path: Path) -> None:
+    """`--session per-process`: one session for the 4 agents of a process (auth and ACL on: the
+    process's user may put on its UAVs' keys), spatial interest, delay, loss and noise; the
+    siblings' states reach each other inside the session and still give the engine's flight."""
+    from zenswarm.analysis.outputs import read_trajectory
+
+    links = ["--range", "100", "--interest", "spatial", "--cell-size", "50", "--delay", "0.2"]
+    links += ["--loss", "0.1", "--noise", "0.5", "--seed", "3"]
+    result = _launch(tmp_path, "--per-process", "4", "--session", "per-process", *links)
+    assert result.returncode == 0, result.stderr
+    assert "9 UAVs in 3 processes" in result.stdout
+    comm = CommParams(range=100.0, delay=0.2, loss=0.1, noise=0.5)
+    engine = simulate(load_scenario(PAPER4).with_comm(comm, 3))
+    got = read_trajectory(tmp_path / "trajectory.npz")
+    assert np.array_equal(got.position, engine.position, equal_nan=True)
+    heard = _heard(tmp_path)
+    assert len(heard) == 9  # every agent ended, and heard its siblings (not itself)
+    assert max(heard.values()) < 8 * engine.position.shape[0]
+
+
+@pytest.mark.zenoh
 def test_a_killed_process_of_several_agents_is_named_with_all_its_uavs(tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "zenswarm.cli", "launch", str(PAPER4), "--out", str(tmp_path), "--no-plots"]
     proc = subprocess.Popen(

@@ -88,6 +88,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.agents.__main__",
             "zenswarm.agents.logic",
             "zenswarm.agents.memory",
+            "zenswarm.agents.shared",
             "zenswarm.agents.uav",
             "zenswarm.sim_clock",
             "zenswarm.sim_clock.__main__",

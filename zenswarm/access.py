@@ -87,10 +87,14 @@ def dictionary(credentials: Mapping[str, Credentials]) -> str:
     return "".join(f"{c.user}:{c.password}\n" for c in credentials.values())
 
 
-def owned_keys(run_id: str, uavs: Sequence[tuple[str, str]]) -> dict[str, tuple[list[str], list[str]]]:
+def owned_keys(
+    run_id: str, uavs: Sequence[tuple[str, str]], sessions: Sequence[Sequence[str]] = ()
+) -> dict[str, tuple[list[str], list[str]]]:
     """Per principal: (the keys it may put on, the liveliness token keys it may declare).
 
-    `uavs` are (swarm, id) pairs; the layout is `zenswarm.keys`'s."""
+    `uavs` are (swarm, id) pairs; the layout is `zenswarm.keys`'s. `sessions`: groups of UAV ids
+    that share one session (`launch --session per-process`); a group's first id is then the
+    principal of every key of the group, and the others are no principals."""
     owned: dict[str, tuple[list[str], list[str]]] = {
         u: (
             [keys.own_states(run_id, swarm, u), keys.stats(run_id, u), keys.control(run_id, "uav", u)],
@@ -98,6 +102,14 @@ def owned_keys(run_id: str, uavs: Sequence[tuple[str, str]]) -> dict[str, tuple[
         )
         for swarm, u in uavs
     }
+    for group in sessions:
+        if not group or any(u not in owned for u in group):
+            raise AccessError(f"a shared session of UAVs {', '.join(group)}: not all are UAVs of the run")
+        head = owned[group[0]]
+        for u in group[1:]:
+            puts, tokens = owned.pop(u)
+            head[0].extend(puts)
+            head[1].extend(tokens)
     principals(owned)  # (raises on a UAV id that is a service's name)
     owned["clock"] = (
         [keys.tick(run_id), keys.control(run_id, "clock", keys.CLOCK_ID)],
@@ -122,12 +134,14 @@ def _rule(rule_id: str, flow: str, messages: list[str], key_exprs: list[str]) ->
     }
 
 
-def router_acl(run_id: str, uavs: Sequence[tuple[str, str]]) -> dict[str, Any]:
+def router_acl(
+    run_id: str, uavs: Sequence[tuple[str, str]], sessions: Sequence[Sequence[str]] = ()
+) -> dict[str, Any]:
     """The router's `access_control` block for a run of `uavs` ((swarm, id) pairs): default deny;
     everyone reads under the run root and is delivered everything there; each principal puts only
-    on its own keys and declares only its own token."""
+    on its own keys and declares only its own token (`sessions`: see `owned_keys`)."""
     root = f"{keys.run_root(run_id)}/**"
-    owned = owned_keys(run_id, uavs)
+    owned = owned_keys(run_id, uavs, sessions)
     everyone = list(owned)
     rules = [_rule("read", "ingress", READ, [root]), _rule("deliver", "egress", DELIVER, [root])]
     subjects: list[dict[str, Any]] = [{"id": "everyone", "usernames": everyone}]
@@ -158,13 +172,15 @@ def router_overrides(
     dictionary_file: Path,
     tls: TlsFiles | None = None,
     mesh: Mesh | None = None,
+    sessions: Sequence[Sequence[str]] = (),
 ) -> dict[str, Any]:
-    """The router's config over `router.json5`: usrpwd against `dictionary_file`, the run's ACL,
+    """The router's config over `router.json5`: usrpwd against `dictionary_file`, the run's ACL
+    (`sessions`: see `owned_keys`),
     and with `tls` a TLS listener that requires client certificates signed by its CA (mTLS).
     With `mesh`, the same file serves every router of a mesh (`mesh_acl`): it opens its links to
     other routers as `mesh.router`."""
     usrpwd: dict[str, str] = {"dictionary_file": str(dictionary_file)}
-    acl = router_acl(run_id, uavs)
+    acl = router_acl(run_id, uavs, sessions)
     if mesh is not None:
         usrpwd |= {"user": mesh.router.user, "password": mesh.router.password}
         acl = mesh_acl(acl, run_id, mesh.hub_zid, certified=tls is not None)

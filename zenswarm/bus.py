@@ -378,6 +378,10 @@ class Subscription(Generic[T]):
     def eager(self, value: bool) -> None:
         self._bridge.eager = value or not isinstance(self._bridge, _ChannelBridge)
 
+    def wake(self) -> None:
+        """Make a waiting `batch` look again now (after `eager` was set)."""
+        self._bridge._event.set()
+
     def pending(self) -> list[T]:
         """Items already received, without waiting (for batch processing after a wake-up)."""
         return self._bridge.drain()
@@ -439,10 +443,22 @@ class Bus:
         self.auth = auth
         self._config_name = config
         self._session: zenoh.Session | None = None
+        self._owner = True  # False for a `share()`: closing leaves the session open
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._closables: list[Subscription[Any] | Token] = []
 
+    def share(self) -> Bus:
+        """A `Bus` on this open session with publishers, subscriptions and tokens of its own,
+        undeclared when it closes, which leaves the session open (the agents of one process
+        sharing its session, `launch --session per-process`). Its subscriptions also receive the
+        puts of the other shares of the session (`remote_only` excludes those too)."""
+        child = Bus(self.connect, auth=self.auth, config=self._config_name)
+        child._session, child._owner = self.session, False
+        return child
+
     async def __aenter__(self) -> Self:
+        if self._session is not None:  # (a share: the session is open already)
+            return self
         _init_log()
         conf = _config(self._config_name, _client_overrides(self.auth), connect=self.connect)
         try:
@@ -484,7 +500,8 @@ class Bus:
         for pub in self._publishers.values():
             pub.undeclare()
         self._publishers.clear()
-        session.close()
+        if self._owner:
+            session.close()
 
     @property
     def session(self) -> zenoh.Session:

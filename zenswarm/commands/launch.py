@@ -146,7 +146,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=1,
         metavar="K",
-        help="host K UAV agents per OS process, each with its own Zenoh session (default 1)",
+        help="host K UAV agents per OS process, each an asyncio agent of its own (default 1)",
+    )
+    parser.add_argument(
+        "--session",
+        choices=["per-agent", "per-process"],
+        default="per-agent",
+        help="per-agent (default): every UAV agent opens its own Zenoh session; per-process: the K"
+        " agents of a process share one (the router then sends a state once per process, not per"
+        " agent; each agent keeps its own subscriptions, publishers and token, and the ACL lets"
+        " the process put on its UAVs' keys only)",
     )
     from zenswarm.commands.common import add_comm_arguments
 
@@ -224,6 +233,11 @@ def _scale_problem(args: argparse.Namespace, scenario: Scenario) -> str | None:
     """What is wrong with --interest, --cell-size, --cell-margin and --per-process, or None."""
     if args.per_process < 1:
         return f"--per-process: must be at least 1, got {args.per_process}"
+    if args.session == "per-process" and args.connect and not args.insecure:
+        return (
+            "--session per-process with --connect needs --insecure: the ACL of a `zenswarm credentials`"
+            " folder lets each UAV's own user, not its process's, put on its keys"
+        )
     if args.interest == "all":
         if args.cell_size is not None or args.cell_margin is not None:
             return "--cell-size and --cell-margin apply to --interest spatial only"
@@ -297,7 +311,14 @@ def _security(args: argparse.Namespace, scenario: Scenario, run_id: str, out: Pa
         for path in creds.values():
             load_credentials(path)
         return Security(Secrets(folder, folder / ROUTER_CONFIG, creds), tls, False)
-    return Security(write_secrets(out / "secrets", run_id, scenario, tls_dir=tls), tls, True)
+    sessions = _groups(scenario, args.per_process) if args.session == "per-process" else []
+    secrets = write_secrets(out / "secrets", run_id, scenario, tls_dir=tls, sessions=sessions)
+    return Security(secrets, tls, True)
+
+
+def _groups(scenario: Scenario, k: int) -> list[list[str]]:
+    """The UAV ids of each UAV process, in scenario order, `k` to a process (`--per-process`)."""
+    return [[u.id for u in scenario.uavs[n : n + k]] for n in range(0, len(scenario.uavs), k)]
 
 
 class LaunchFailed(RuntimeError):
@@ -589,9 +610,13 @@ async def _supervise(
     interest += [] if args.cell_margin is None else ["--cell-margin", str(args.cell_margin)]
     uavs: dict[str, Child] = {}
     k = args.per_process
-    for group in [[u.id for u in scenario.uavs[n : n + k]] for n in range(0, len(scenario.uavs), k)]:
+    for group in _groups(scenario, k):
         await asyncio.sleep(0)  # a signal's handler runs here: stop spawning at once
-        uav_args = [*joined, *comm, *interest, "--uav-id", ",".join(group), *security.group_args(group)]
+        if args.session == "per-process":
+            auth = ["--session", "per-process", *security.child_args(group[0])]
+        else:
+            auth = security.group_args(group)
+        uav_args = [*joined, *comm, *interest, "--uav-id", ",".join(group), *auth]
         name = f"uav-{group[0]}" if len(group) == 1 else f"uavs-{group[0]}-{group[-1]}"
         child = sup.start("uav", name, "zenswarm.agents", uav_args)
         uavs.update(dict.fromkeys(group, child))

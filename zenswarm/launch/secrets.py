@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,19 +58,22 @@ def write_secrets(
     tls_dir: Path | None = None,
     router_sees: Path | None = None,
     mesh: bool = False,
+    sessions: Sequence[Sequence[str]] = (),
 ) -> Secrets:
     """Fresh credentials of every principal of `scenario`'s run `run_id` in `folder` (replaced if it
     exists). `router_sees`: the folder's path as the router will see it (a container mount), for the
     paths inside `router.json5`; default `folder` itself, resolved; `tls_dir` is a certificates
     folder as the router sees it. With `mesh`, `router.json5` serves every router of a star
     mesh (`zenswarm.access.mesh_acl`; the router principal's password is in it and in
-    users.txt). Raises `AccessError` (bad ids) or `OSError`."""
-    creds: dict[str, Credentials] = new_credentials(principals(scenario.ids))
+    users.txt). `sessions`: groups of UAV ids sharing a session, whose first id is their one
+    principal (`zenswarm.access.owned_keys`). Raises `AccessError` (bad ids) or `OSError`."""
+    hosted = {u for group in sessions for u in group[1:]}  # (no principals of their own)
+    creds: dict[str, Credentials] = new_credentials(principals(u for u in scenario.ids if u not in hosted))
     uavs = [(u.swarm, u.id) for u in scenario.uavs]
     seen = router_sees or folder.resolve()
     tls = None if tls_dir is None else tls_files(tls_dir, "router")
     star = new_mesh() if mesh else None
-    overrides = router_overrides(run_id, uavs, seen / DICTIONARY, tls, star)
+    overrides = router_overrides(run_id, uavs, seen / DICTIONARY, tls, star, sessions)
     if folder.is_dir() and not folder.is_symlink():
         shutil.rmtree(folder)
     os.mkdir(folder, 0o700)
