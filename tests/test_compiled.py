@@ -211,6 +211,29 @@ def test_stack_steps_carry_latches_across_calls(rule: str) -> None:
     assert done == 120 and carried > 0  # latches were set at call boundaries
 
 
+NUMPY_ONLY = {
+    "vo_mate_guard": {"avoidance": {"rule": "vo", "k_mate": 1.0}},
+    "vo_mate_free": {"avoidance": {"rule": "vo", "k_mate": 1.0, "mate_free": True}},
+    "vo_boost": {"avoidance": {"rule": "vo", "k_boost": 20.0}},
+}
+"""vo's options that only the NumPy reference implements: the compiled step refuses them."""
+
+
+@pytest.mark.parametrize("variant", sorted(NUMPY_ONLY))
+def test_numpy_only_options_fly_the_reference_on_every_path(variant: str) -> None:
+    p = Params().with_overrides(NUMPY_ONLY[variant], source="test")
+    assert not compiled.supports(p)
+    rng = np.random.default_rng([sorted(NUMPY_ONLY).index(variant), 23])
+    fleet = random_fleet(rng, "mixed")
+    n = len(fleet.pos)
+    focal = np.arange(n, dtype=np.int64)
+    pi, pj = dense_pairs(n, focal)
+    lat = (rng.random((n, n)) < 0.3)[pi, pj]
+    ref = decide(fleet, focal, pi, pj, lat, p)
+    got = compiled.decide(fleet, focal, pi, pj, lat, p, path="compiled")
+    assert np.array_equal(ref.vel, got.vel) and np.array_equal(ref.latched, got.latched)
+
+
 def test_the_switch_selects_the_path(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(compiled.ENV, "numpy")
     assert compiled.default_path() == "numpy"

@@ -195,8 +195,12 @@ def warm(p: Params) -> None:
 
 
 def supports(p: Params) -> bool:
-    """Whether the compiled step implements `p`'s model: the shipped rules, every model variant."""
-    return p.rule.name in ("paper", "vo") and type(p.avoidance).__module__.startswith("zenswarm.avoidance")
+    """Whether the compiled step implements `p`'s model: the shipped rules, every model variant, but
+    not vo's NumPy-only options (`k_mate`, `k_boost`; those fly the NumPy reference)."""
+    if not (p.rule.name in ("paper", "vo") and type(p.avoidance).__module__.startswith("zenswarm.avoidance")):
+        return False
+    q = p.avoidance
+    return not (p.rule.name == "vo" and (q.k_mate > 0.0 or q.k_boost > 0.0))
 
 
 def decide(

@@ -47,6 +47,20 @@ terms, the safety net and `constrain` are the model's, unchanged. Per focal UAV 
    as one body, instead of into each other. Every operation is one of the steps above on more
    pairs, so the runtimes stay bit-equal.
 
+8. Mate guard (`k_mate` > 0; off by default, NumPy reference only). The passing squeeze of step 7
+   again: a latched UAV's candidate that closes one of its mates m (same swarm, within
+   `mate_radius`) costs k_mate per metre by which the turn-aware miss of the pair (i, m) over
+   `mate_horizon`, m flying straight at v_m, falls below min(d0 + `mate_margin`, |p_m − p_i|):
+   J(u) += k_mate · max_m max(0, min(d0 + margin, r_im) − μ_im(u)). Below the other-swarm terms
+   (w_unsafe, k_unsafe), above the deviation terms: the UAV still keeps its other-swarm miss, but it
+   picks, among the safe candidates, one that does not swerve into its mates. With `mate_free`, a
+   UAV without an other-swarm threat whose preferred velocity closes a mate that way chooses a
+   candidate too (the same cost, over its other-swarm pairs in range as in step 5).
+
+9. Boost (`k_boost` > 0; off by default, NumPy reference only): while another swarm's UAV is within
+   `boost_trigger`, an extra intra-swarm repulsion k_boost·ψ(r; boost_reach)·(p_i − p_m)/r, averaged
+   over the mates within boost_reach in pair order, joins the model's repulsion (`Avoidance.force`).
+
 What it needs from the broadcasts: p_j, v_j and the swarm label of each peer (as the paper rule),
 and, from the receive path, how old each held state is.
 
@@ -58,7 +72,7 @@ the same value), and the argmin over candidates runs in the fixed candidate orde
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from functools import lru_cache
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Annotated, ClassVar, Final, Literal, cast
@@ -68,6 +82,7 @@ import numpy as np
 
 from zenswarm.avoidance import Avoidance, AvoidanceParams, Encounter, no_threats
 from zenswarm.bounds import Bound, NonNegative
+from zenswarm.laws import psi
 from zenswarm.vectors import EPS, F64, I64, Bool, dot, mean_per_focal, unit
 
 if TYPE_CHECKING:
@@ -119,6 +134,26 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
     k_noise: NonNegative = 2.0
     """Noise allowance k_noise·sigma [m] added to the protected distance of a peer state of age
     a > 0 (a state that came over a link); 0 turns it off."""
+    k_mate: NonNegative = 0.0
+    """Cost per metre by which a candidate closes a mate (same swarm, within `mate_radius`) below
+    min(d0 + mate_margin, its distance now) within `mate_horizon`, the mate flying straight
+    (module docstring, step 8) [1/m]; 0 turns it off."""
+    mate_radius: NonNegative = 40.0
+    """Radius of the mates the candidate choice protects (step 8) [m]."""
+    mate_horizon: Annotated[float, msgspec.Meta(gt=0)] = 5.0
+    """Horizon of the mate miss (step 8) [s]."""
+    mate_margin: NonNegative = 2.0
+    """Buffer over d0 of the mate miss (step 8) [m]."""
+    mate_free: bool = False
+    """Whether a UAV without an other-swarm threat also chooses a candidate when its preferred
+    velocity closes a mate below min(d0 + mate_margin, its distance now) (step 8)."""
+    k_boost: NonNegative = 0.0
+    """Gain of an extra intra-swarm repulsion, k_boost·ψ(r; boost_reach) averaged over the mates
+    within boost_reach, while another swarm's UAV is within boost_trigger (step 9); 0 turns it off."""
+    boost_reach: Annotated[float, msgspec.Meta(gt=0)] = 30.0
+    """Reach of the extra intra-swarm repulsion (step 9) [m]."""
+    boost_trigger: NonNegative = 60.0
+    """Distance of another swarm's UAV that switches the extra repulsion on (step 9) [m]."""
 
     docs: ClassVar[Mapping[str, tuple[str, str]]] = MappingProxyType(
         {
@@ -139,6 +174,14 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
             "k_age": ("-", "scale of the drift allowance of a stale peer state; 0: off"),
             "sigma": ("m", "assumed standard deviation of a received peer position, per component"),
             "k_noise": ("-", "noise allowance k_noise·sigma for a peer state that came over a link; 0: off"),
+            "k_mate": ("1/m", "cost per metre a candidate closes a mate below d0 + mate_margin; 0: off"),
+            "mate_radius": ("m", "radius of the mates the candidate choice protects"),
+            "mate_horizon": ("s", "horizon of the mate miss"),
+            "mate_margin": ("m", "buffer over d0 of the mate miss"),
+            "mate_free": ("-", "a UAV without threats also chooses a candidate when it closes a mate"),
+            "k_boost": ("-", "gain of an extra intra-swarm repulsion near another swarm; 0: off"),
+            "boost_reach": ("m", "reach of the extra intra-swarm repulsion"),
+            "boost_trigger": ("m", "distance of another swarm's UAV that switches it on"),
         }
     )
 
@@ -170,7 +213,7 @@ class VoRule:
 
     def decide(self, enc: Encounter, q: VoParams, p: Params) -> Avoidance:
         goal_dir = aim_direction(enc, q, p)
-        if not len(enc.other):
+        if not len(enc.other) and not (q.mate_free and q.k_mate > 0.0):
             in_o, threats = no_threats(enc)
             return Avoidance(latched=in_o, threats=threats, direction=goal_dir)
         direction, in_o, threats = select(
@@ -187,10 +230,11 @@ class VoRule:
             p,
             enc.age,
             hull_mates(enc, q),
+            guard_mates(enc, q),
         )
         # the safety net acts on every other-swarm pair inside d0
         net = enc.other[enc.r[enc.other] < p.d0]
-        return Avoidance(latched=in_o, threats=threats, direction=direction, net=net)
+        return Avoidance(latched=in_o, threats=threats, direction=direction, net=net, force=boost(enc, q, p))
 
 
 @lru_cache(maxsize=16)
@@ -279,6 +323,7 @@ def select(
     p: Params,
     age: F64 | None = None,
     mates: I64 | None = None,
+    guard: I64 | None = None,
 ) -> tuple[F64, Bool, I64]:
     """The rule for the `focal` UAVs: direction (3, M) unit, new latches (P,), threats (M,).
 
@@ -292,7 +337,8 @@ def select(
     in_o = np.zeros(len(latched), dtype=np.bool_)
     direction = goal_dir
     threats = np.zeros(m, dtype=np.int64)
-    if not len(other):
+    free = guard is not None and q.mate_free
+    if not len(other) and not free:
         return direction, in_o, threats
     v0 = p.v0
     omega = p.theta_max / p.dt
@@ -359,12 +405,17 @@ def select(
     bad = short < 0.0
     in_o[other[bad]] = True
     threats = np.bincount(q_slot[bad], minlength=m).astype(np.int64, copy=False)
-    conflicted = np.flatnonzero(threats > 0)
+    choosing = threats > 0
+    if free and guard is not None and len(guard):  # step 8: a UAV that closes a mate chooses too
+        choosing = choosing | mate_closing(
+            guard, slot, m, vel, vi, pair_i, pair_j, diff, u_pref, t_pref, q, p
+        )
+    conflicted = np.flatnonzero(choosing)
     if not len(conflicted):
         return direction, in_o, threats
 
     # 2) joint selection for the conflicted focal UAVs, against all their other-swarm pairs
-    use = np.flatnonzero(threats.take(v_slot) > 0)  # pairs are sorted by focal: blocks stay contiguous
+    use = np.flatnonzero(choosing.take(v_slot))  # pairs are sorted by focal: blocks stay contiguous
     qs = v_slot.take(use)
     a_c, b_c, g_c, delta, gamma = candidate_grid(
         q.yaw_step, q.yaw_count, q.pitch_step, q.pitch_count, p.pitch_min, p.pitch_max
@@ -421,10 +472,16 @@ def select(
         horizon,
     )
     starts = np.flatnonzero(np.r_[True, k_q[1:] != k_q[:-1]])
-    if allowance is None:
+    if not len(use):  # only UAVs that close a mate, none with an other-swarm pair (step 8)
+        mu = np.full(turn.shape, np.inf)
+    elif allowance is None:
         mu = np.sqrt(np.minimum.reduceat(mu2, starts, axis=0))  # (M', C) joint miss
     else:  # the joint miss less each pair's allowance (= the line above where it is 0: √ is monotone)
         mu = np.minimum.reduceat(np.sqrt(mu2) - allowance.take(use)[:, None], starts, axis=0)
+    if len(use) and len(starts) < len(conflicted):  # some choose for a mate only: no other-swarm pair
+        full = np.full(turn.shape, np.inf)
+        full[k_q.take(starts)] = mu
+        mu = full
 
     const = np.concatenate(
         (np.zeros(_N_EXTRA), q.w_port * np.maximum(delta, 0.0) + q.w_pitch * gamma * gamma)
@@ -432,6 +489,10 @@ def select(
     safe_d = p.d0 + q.b_on
     cost = q.w_dev * dev + q.w_smooth * (1.0 - cos_turn) + const
     cost = cost + np.where(mu < safe_d, q.w_unsafe + q.k_unsafe * (safe_d - mu), 0.0)
+    if guard is not None and len(guard):
+        cost = cost + q.k_mate * mate_shortfall(
+            guard, slot, conflicted, vel, vi, pair_i, pair_j, diff, turn, alldot, q, p
+        )
     best = np.argmin(cost, axis=1)
     # the chosen direction (3, M'): rebuild the candidate from its constants
     grid_k = np.maximum(best - _N_EXTRA, 0)
@@ -517,3 +578,125 @@ def hull_pairs(
     within = np.arange(len(src)) - first.take(src)
     out: F64 = rel.take(src, axis=1) - table.take(h_start.take(q_slot.take(src)) + within, axis=1)
     return out, src, first
+
+
+def guard_mates(enc: Encounter, q: VoParams) -> I64 | None:
+    """The same-swarm pairs within `q.mate_radius` (sorted), or None when the mate guard is off."""
+    if q.k_mate <= 0.0:
+        return None
+    out: I64 = np.flatnonzero((enc.swarm[enc.pair_i] == enc.swarm[enc.pair_j]) & (enc.r < q.mate_radius))
+    return out
+
+
+def mate_shortfall(
+    guard: I64,
+    slot: I64,
+    conflicted: I64,
+    vel: F64,
+    vi: F64,
+    pair_i: I64,
+    pair_j: I64,
+    diff: F64,
+    turn: F64,
+    alldot: Callable[[F64, I64], F64],
+    q: VoParams,
+    p: Params,
+) -> F64:
+    """(M', C) per conflicted focal and candidate: the largest shortfall [m] of a mate's miss within
+    `mate_horizon` below min(d0 + mate_margin, its distance now), the mate flying straight (step 8)."""
+    out = np.zeros(turn.shape)
+    g_slot = slot.take(pair_i.take(guard))
+    k_all = np.searchsorted(conflicted, g_slot)
+    inside = k_all < len(conflicted)
+    keep = inside & (conflicted.take(np.where(inside, k_all, 0)) == g_slot)
+    sel, k_g = guard[keep], k_all[keep]
+    if not len(sel):
+        return out
+    horizon = q.mate_horizon
+    rel = diff[3:].take(sel, axis=1)
+    vj = vel.take(pair_j.take(sel), axis=1)
+    w = vj - 0.5 * vi.take(conflicted.take(k_g), axis=1)
+    pp = dot(rel, rel)
+    mu2 = miss2(
+        pp[:, None],
+        dot(rel, w)[:, None],
+        dot(rel, vj)[:, None],
+        dot(w, w)[:, None],
+        dot(w, vj)[:, None],
+        dot(vj, vj)[:, None],
+        alldot(rel, k_g),
+        alldot(w, k_g),
+        alldot(vj, k_g),
+        p.v0 * p.v0,
+        np.minimum(turn.take(k_g, axis=0), horizon),
+        horizon,
+    )
+    want = np.minimum(p.d0 + q.mate_margin, np.sqrt(pp))
+    np.maximum.at(out, k_g, np.maximum(want[:, None] - np.sqrt(mu2), 0.0))
+    return out
+
+
+def mate_closing(
+    guard: I64,
+    slot: I64,
+    m: int,
+    vel: F64,
+    vi: F64,
+    pair_i: I64,
+    pair_j: I64,
+    diff: F64,
+    u_pref: F64,
+    t_pref: F64,
+    q: VoParams,
+    p: Params,
+) -> Bool:
+    """(M,) whether a focal UAV's preferred velocity closes a mate (same swarm, within
+    `mate_radius`) below min(d0 + mate_margin, its distance now) within `mate_horizon` (step 8)."""
+    g_slot = slot.take(pair_i.take(guard))
+    keep = g_slot >= 0
+    sel, k_g = guard[keep], g_slot[keep]
+    out = np.zeros(m, dtype=np.bool_)
+    if not len(sel):
+        return out
+    horizon = q.mate_horizon
+    rel = diff[3:].take(sel, axis=1)
+    vj = vel.take(pair_j.take(sel), axis=1)
+    w = vj - 0.5 * vi.take(k_g, axis=1)
+    up = u_pref.take(k_g, axis=1)
+    pp = dot(rel, rel)
+    mu2 = miss2(
+        pp,
+        dot(rel, w),
+        dot(rel, vj),
+        dot(w, w),
+        dot(w, vj),
+        dot(vj, vj),
+        dot(rel, up),
+        dot(w, up),
+        dot(vj, up),
+        p.v0 * p.v0,
+        np.minimum(t_pref.take(k_g), horizon),
+        horizon,
+    )
+    want = np.minimum(p.d0 + q.mate_margin, np.sqrt(pp))
+    out[k_g[np.sqrt(mu2) < want]] = True
+    return out
+
+
+def boost(enc: Encounter, q: VoParams, p: Params) -> F64 | None:
+    """(3, M) the extra intra-swarm repulsion of step 9, or None when it is off."""
+    if q.k_boost <= 0.0:
+        return None
+    n = enc.n
+    near = np.zeros(n, dtype=np.bool_)
+    near[enc.pair_i[enc.other[enc.r[enc.other] < q.boost_trigger]]] = True
+    sel = np.flatnonzero(
+        (enc.swarm[enc.pair_i] == enc.swarm[enc.pair_j]) & (enc.r < q.boost_reach) & near[enc.pair_i]
+    )
+    if not len(sel):
+        return np.zeros((3, len(enc.focal)))
+    r = enc.r.take(sel)
+    away = -enc.diff[3:].take(sel, axis=1) / np.maximum(r, p.r_min)
+    f, _ = mean_per_focal(enc.pair_i.take(sel), (q.k_boost * psi(r, q.boost_reach, p.r_min)) * away, n)
+    out: F64 = f.take(enc.focal, axis=1)
+    return out
