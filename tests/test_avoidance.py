@@ -323,6 +323,23 @@ def test_a_hull_keeps_a2_where_a_passing_swarm_squeezed_two_members(index: int) 
     assert all(t is not None for t in new.arrival_time.values()), new.arrival_time
 
 
+# the two worst squeezes of the battery with the default rule (min intra-swarm distance in m, t ≥ 20 s),
+# and the mate guard that removes them (docs/avoidance-study/intra-swarm.md §5; NumPy only)
+GUARD_SQUEEZE = {163: 8.98, 176: 9.82}
+MATE_GUARD: Rule = (("rule", "vo"), ("k_mate", 1.5), ("mate_free", True))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("index", sorted(GUARD_SQUEEZE))
+def test_a_mate_guard_keeps_a2_where_a_passing_swarm_squeezed_two_members(index: int) -> None:
+    old = simulate(with_rule(encounter(index), "vo"))
+    assert min_intra_swarm(old, after_s=20.0) == pytest.approx(GUARD_SQUEEZE[index], abs=0.01)
+    new = simulate(with_rule(encounter(index), MATE_GUARD))
+    assert min_intra_swarm(new, after_s=20.0) >= 15.0  # A2
+    assert min_inter_swarm(new) >= 15.0  # A1
+    assert all(t is not None for t in new.arrival_time.values()), new.arrival_time
+
+
 # --- stale states ------------------------------------------------------------------------------
 
 # sha256 (first 16 hex digits) of the position array of each paper scene flown with `vo` before

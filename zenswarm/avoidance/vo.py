@@ -55,7 +55,9 @@ terms, the safety net and `constrain` are the model's, unchanged. Per focal UAV 
    (w_unsafe, k_unsafe), above the deviation terms: the UAV still keeps its other-swarm miss, but it
    picks, among the safe candidates, one that does not swerve into its mates. With `mate_free`, a
    UAV without an other-swarm threat whose preferred velocity closes a mate that way chooses a
-   candidate too (the same cost, over its other-swarm pairs in range as in step 5).
+   candidate too (the same cost, over its other-swarm pairs in range as in step 5). k_mate = 1.5
+   with mate_free holds A2 on the 250-scene battery, perfect and imperfect links
+   (docs/avoidance-study/intra-swarm.md §5).
 
 9. Boost (`k_boost` > 0; off by default, NumPy reference only): while another swarm's UAV is within
    `boost_trigger`, an extra intra-swarm repulsion k_boost·ψ(r; boost_reach)·(p_i − p_m)/r, averaged
