@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["per-agent", "per-process"],
         default="per-agent",
         help="per-agent (default): each UAV its own zenoh session; per-process: the UAVs of this"
-        " process share one (the first id's user), each with its own subscriptions and publishers",
+        " process share one (the first id's user) and its receive path, each with its own publishers",
     )
     add_auth_arguments(parser)
     parser.add_argument("--watch-parent", action="store_true", help="exit when the parent process dies")

@@ -114,7 +114,6 @@ class UavProcess:
         self._started = False
         self._clock_gone_at: float | None = None  # loop time the clock's token vanished
         self._router_gone_at: float | None = None  # loop time the session was first seen without a router
-        self._host: SharedSession | None = None  # the process's shared session, if any
 
     async def run(
         self, on_joined: Callable[[], None] | None = None, host: SharedSession | None = None
@@ -123,7 +122,6 @@ class UavProcess:
         process's `SharedSession`, `launch --session per-process`) the agent puts its messages and
         declares its token on that session, and receives from a `Feed` of it instead of a
         subscription of its own."""
-        self._host = host
         async with Bus(self.connect, auth=self.auth) if host is None else host.bus.share() as bus:
             await bus.refuse_live_run(self.run_id, ("uav", self.me.id))
             self.logic.warm()  # (before joining: the clock starts once all have joined)
@@ -377,8 +375,9 @@ async def run_uavs(
     other; one that fails does not stop the others. Returns the worst exit code.
 
     `shared_session` (`launch --session per-process`): one session for them all, opened as the
-    first one's user (the run's ACL lets it put on every key of the UAVs it hosts); each agent
-    still declares its own publishers, subscriptions and token on it."""
+    first one's user (the run's ACL lets it put on every key of the UAVs it hosts), and one
+    receive path (`SharedSession`) that hands each agent what its cells hold; each agent still
+    declares its own publishers and token."""
     started = time.monotonic()
 
     joining = asyncio.Semaphore(1)  # one join at a time: 1000 simultaneous handshakes time out

@@ -154,7 +154,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="per-agent",
         help="per-agent (default): every UAV agent opens its own Zenoh session; per-process: the K"
         " agents of a process share one (the router then sends a state once per process, not per"
-        " agent; each agent keeps its own subscriptions, publishers and token, and the ACL lets"
+        " agent; each agent keeps its own cells, publishers and token, and the ACL lets"
         " the process put on its UAVs' keys only)",
     )
     from zenswarm.commands.common import add_comm_arguments
