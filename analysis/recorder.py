@@ -49,6 +49,7 @@ from zenswarm import keys
 from zenswarm.access import Auth
 from zenswarm.analysis.running_metrics import RunningMetrics
 from zenswarm.bus import Bus, Sample
+from zenswarm.keys import RECORDER_ID
 from zenswarm.lifecycle import ServiceError, run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
@@ -80,7 +81,6 @@ MAX_RECORD: Final = 1 << 24
 """Bytes; a longer length field is corrupt (a header of 10 000 UAVs is about 1 MB)."""
 LOG_FILE: Final = "states.log"
 _FRAME: Final = struct.Struct("<II")
-RECORDER_ID: Final = "recorder"
 METRICS_PERIOD_S = 0.25
 """Minimum wall time between two published `Metrics` (the snapshot costs O(N²))."""
 BATCH_PERIOD_S = 0.02
@@ -553,6 +553,8 @@ class Recording:
     _by_tick: dict[int, list[UavState]] = field(default_factory=lambda: defaultdict(list))
     _newest: dict[str, int] = field(default_factory=dict)  # UAV -> tick of its newest state
     _ended: set[str] = field(default_factory=set)  # UAVs that left, were lost or sent final stats
+    _ids: frozenset[str] = field(init=False)  # the scenario's UAVs
+    _open: collections.Counter[int] = field(init=False)  # newest tick -> UAVs not ended (-1: none yet)
     stop_at: float | None = None  # wall time [s] the clock's Stop was taken
     behind: int = 0  # states that came after their tick was fed to the metrics (0 if links are FIFO)
     n_live: int = 0  # UAV states in the last completed tick
@@ -561,6 +563,8 @@ class Recording:
 
     def __post_init__(self) -> None:
         sc = self.scenario
+        self._ids = frozenset(sc.ids)
+        self._open = collections.Counter({-1: len(self._ids)})
         self.metrics = RunningMetrics(
             sc.params,
             scenario=sc.name,
@@ -600,15 +604,19 @@ class Recording:
                     self.behind += 1  # kept in the log; warned about at the end
                 else:
                     self._by_tick[msg.tick].append(msg)
-                self._newest[msg.sender] = max(msg.tick, self._newest.get(msg.sender, -1))
+                old = self._newest.get(msg.sender, -1)
+                if msg.tick > old:
+                    self._newest[msg.sender] = msg.tick
+                    if msg.sender not in self._ended and msg.sender in self._ids:
+                        self._move(old, msg.tick)
             case Left():
                 if msg.reason == "arrived":
                     self.metrics.record_arrival(msg.swarm, (msg.tick - 1) * self.scenario.params.dt)
-                self._ended.add(msg.sender)
+                self._end(msg.sender)
             case Lost():
-                self._ended.add(msg.uav_id)
+                self._end(msg.uav_id)
             case UavStats() if msg.final:
-                self._ended.add(msg.sender)
+                self._end(msg.sender)
             case Stop():
                 self.stop = msg
                 self.stop_at = time.monotonic()
@@ -622,7 +630,7 @@ class Recording:
     @property
     def all_ended(self) -> bool:
         """Every UAV of the scenario left, was lost or sent its final stats: nothing more comes."""
-        return self._ended >= set(self.scenario.ids)
+        return self._ended >= self._ids
 
     def finished(self, now: float) -> bool:
         """The clock stopped and every UAV ended, or `END_GRACE_S` passed since the Stop."""
@@ -633,11 +641,29 @@ class Recording:
         the last one with a state, as `trajectory_from_log` does."""
         return self._complete(upto=max(self._by_tick, default=self.completed))
 
+    def _move(self, old: int, new: int) -> None:
+        """A UAV not ended has a newer newest tick (`_open` counts them by newest tick)."""
+        self._open[new] += 1
+        self._drop(old)
+
+    def _drop(self, tick: int) -> None:
+        n = self._open[tick] - 1
+        if n:
+            self._open[tick] = n
+        else:
+            del self._open[tick]
+
+    def _end(self, uav_id: str) -> None:
+        if uav_id not in self._ended:
+            self._ended.add(uav_id)
+            if uav_id in self._ids:
+                self._drop(self._newest.get(uav_id, -1))
+
     def _watermark(self) -> int:
-        """The newest tick no state can still come for."""
-        waiting = [self._newest.get(u, -1) for u in self.scenario.ids if u not in self._ended]
-        if waiting:
-            return min(waiting)
+        """The newest tick no state can still come for: the oldest newest tick of the UAVs not
+        ended (O(distinct ticks in flight) per message, not O(N))."""
+        if self._open:
+            return min(self._open)
         return max(self._by_tick, default=self.completed)
 
     def _complete(self, upto: int | None = None) -> list[int]:

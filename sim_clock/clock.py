@@ -3,7 +3,9 @@
 `Lockstep`: tick 0 is the Start; tick k+1 is issued only when every live UAV has published its
 tick-k state or left. A UAV that announces `Left` at tick k is removed from the wait set of tick
 k; a lost UAV (liveliness gone) is removed at once. The run finishes after tick `total` or when
-no UAV is left.
+no UAV is left. With a recorder to keep up with (`recorder_lag`), the run also waits while it is
+more than that many ticks ahead of the recorder's last complete tick: a recorder short of CPU slows
+the run instead of falling behind until the router drops its link (and what it had not recorded).
 
 `Realtime`: the shell calls `advance()` every dt/rate wall seconds; the machine reports which
 live UAVs had not yet published the previous tick (they decide late or from stale states). A
@@ -83,21 +85,45 @@ class _Membership:
         return self.finished
 
 
-class Lockstep(_Membership):
-    """Issue tick k+1 only once every live UAV published tick k (or left / was lost)."""
+RECORDER_LAG_STATES = 4096
+"""Lockstep: how many UAV states the run may be ahead of the recorder (`recorder_lag_ticks`)."""
+RECORDER_LAG_MIN_TICKS = 8
 
-    def __init__(self, uav_ids: list[str], total: int) -> None:
+
+def recorder_lag_ticks(n_uavs: int) -> int:
+    """Ticks a lockstep run of `n_uavs` may be ahead of its recorder: `RECORDER_LAG_STATES` states,
+    at least `RECORDER_LAG_MIN_TICKS` ticks (several of the recorder's progress reports, which come
+    every 0.25 s, at any tick rate this machine reaches)."""
+    return max(RECORDER_LAG_MIN_TICKS, RECORDER_LAG_STATES // max(1, n_uavs))
+
+
+class Lockstep(_Membership):
+    """Issue tick k+1 only once every live UAV published tick k (or left / was lost), and, with a
+    `recorder_lag`, once the recorder completed tick k − `recorder_lag` (`on_recorded`)."""
+
+    def __init__(self, uav_ids: list[str], total: int, recorder_lag: int | None = None) -> None:
         super().__init__(live=set(uav_ids), total=total)
+        self.recorder_lag = recorder_lag  # None: no recorder to keep up with
+        self.recorded = -1  # the recorder's last complete tick, as it reported
 
     @property
     def waiting_for(self) -> set[str]:
         return self.live - self.reported
 
+    @property
+    def held_by_recorder(self) -> bool:
+        """The current tick is more than `recorder_lag` ticks ahead of the recorder."""
+        return self.recorder_lag is not None and self.tick - self.recorded > self.recorder_lag
+
+    def on_recorded(self, tick: int) -> None:
+        """The recorder reported tick `tick` complete."""
+        self.recorded = max(self.recorded, tick)
+
     def poll(self) -> Advance | Finish | None:
-        """The next action, if the current tick is complete."""
+        """The next action, if the current tick is complete (and the recorder close enough)."""
         if self.finished is not None:
             return None
-        if self.waiting_for:
+        if self.waiting_for or self.held_by_recorder:
             return None
         over = self._finish_if_over()
         if over is not None:

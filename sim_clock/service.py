@@ -10,6 +10,9 @@ the ticks:
 
 A UAV whose token vanishes while it is live is reported with `Lost` and removed. At the end it
 publishes `Stop` (reason 't_max', 'all_left' or 'aborted').
+
+In lockstep, a run that waits for the recorder also keeps within `recorder_lag_ticks` of the
+last tick the recorder reported complete (its `Metrics`), while the recorder's token is there.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from dataclasses import dataclass, field
 from zenswarm import keys
 from zenswarm.access import Auth
 from zenswarm.bus import Bus, Presence, Sample, Subscription
-from zenswarm.keys import CLOCK_ID
+from zenswarm.keys import CLOCK_ID, RECORDER_ID
 from zenswarm.lifecycle import ServiceError, join_timeout_s, run_service
 from zenswarm.messages import (
     SCHEMA_VERSION,
@@ -30,6 +33,7 @@ from zenswarm.messages import (
     Lagging,
     Left,
     Lost,
+    Metrics,
     Mode,
     Roster,
     Start,
@@ -39,7 +43,7 @@ from zenswarm.messages import (
     encode,
 )
 from zenswarm.params import steps_of
-from zenswarm.sim_clock.clock import Advance, Finish, Lockstep, Realtime
+from zenswarm.sim_clock.clock import Advance, Finish, Lockstep, Realtime, recorder_lag_ticks
 
 LEFT_GRACE_S = 0.5
 """How long a vanished token waits for the UAV's `Left` before the UAV counts as lost."""
@@ -63,6 +67,8 @@ class ClockConfig:
     wait_for: list[str] = field(default_factory=list)  # other roles/ids, e.g. ["recorder/recorder"]
     roster: Roster | None = None  # the scenario's UAVs (`messages.Roster.of`): binds states to the run
     auth: Auth | None = None  # this service's credentials (`zenswarm.access`)
+    recorder_lag: int | None = None  # lockstep, waiting for the recorder: ticks ahead of it it may run
+    # (None: `recorder_lag_ticks` of the run's size)
 
     @property
     def total(self) -> int:
@@ -93,8 +99,15 @@ class ClockService:
         self.control_key = keys.control(cfg.run_id, "clock", CLOCK_ID)
         self._tick_seq = 0
         self._control_seq = 0
+        self.recorder_lag = (
+            (cfg.recorder_lag or recorder_lag_ticks(len(cfg.uav_ids)))
+            if f"recorder/{RECORDER_ID}" in cfg.wait_for
+            else None
+        )
         self.machine: Lockstep | Realtime = (
-            Lockstep(cfg.uav_ids, cfg.total) if cfg.mode == "lockstep" else Realtime(cfg.uav_ids, cfg.total)
+            Lockstep(cfg.uav_ids, cfg.total, self.recorder_lag)
+            if cfg.mode == "lockstep"
+            else Realtime(cfg.uav_ids, cfg.total)
         )
 
     def _head(self, tick: int, seq: int) -> dict[str, object]:
@@ -190,11 +203,24 @@ class ClockService:
                 self.machine.on_state(msg.sender, msg.tick, keys.last_chunks(sample.key, 3)[0])
             case Left():
                 self.machine.on_left(msg.sender, msg.tick)
+            case Metrics() if msg.sender == RECORDER_ID and isinstance(self.machine, Lockstep):
+                self.machine.on_recorded(msg.tick)
             case _:
                 pass
 
     async def _on_presence(self, bus: Bus, ev: Presence) -> None:
         parts = ev.key.rsplit("/", 2)
+        m = self.machine
+        if parts[-2:] == ["recorder", RECORDER_ID] and isinstance(m, Lockstep) and self.recorder_lag:
+            if not ev.alive and m.recorder_lag is not None:  # a run is not held by a recorder that is gone
+                print(
+                    f"clock: the recorder's token vanished at tick {m.tick}; not waiting for it",
+                    file=sys.stderr,
+                )
+            m.recorder_lag = self.recorder_lag if ev.alive else None
+            if ev.alive:  # (a restarted recorder cannot hear what was sent before: it starts now)
+                m.on_recorded(m.tick - 1)
+            return
         if ev.alive or parts[-2] != "uav" or parts[-1] not in self.machine.live:
             return  # (a token of no live UAV costs no grace wait: the watcher handles them in turn)
         uav_id = parts[-1]
@@ -223,10 +249,11 @@ class ClockService:
                 if m.tick != progress_tick:
                     progress_at, progress_tick = loop.time(), m.tick
                 elif loop.time() - progress_at > STALL_TIMEOUT_S:
-                    who = ", ".join(sorted(m.waiting_for))
-                    raise ClockError(
-                        f"stalled at tick {m.tick}: no state from {who} for {STALL_TIMEOUT_S:.0f} s"
-                    )
+                    if m.waiting_for:
+                        why = f"no state from {', '.join(sorted(m.waiting_for))}"
+                    else:
+                        why = f"the recorder has reported tick {m.recorded} complete, no later one,"
+                    raise ClockError(f"stalled at tick {m.tick}: {why} for {STALL_TIMEOUT_S:.0f} s")
                 try:
                     first = await sub.next(0.5)
                 except TimeoutError:

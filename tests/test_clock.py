@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from zenswarm.sim_clock.clock import Advance, Finish, Lockstep, Realtime
+from zenswarm.sim_clock.clock import Advance, Finish, Lockstep, Realtime, recorder_lag_ticks
 
 
 def test_lockstep_waits_for_every_live_uav() -> None:
@@ -65,6 +65,44 @@ def test_lockstep_finishes_at_t_max_after_the_last_tick_is_complete() -> None:
         c.on_state("a", k)
         action = c.poll()
         assert action == (Advance(k + 1, 1) if k < 2 else Finish(2, "t_max"))
+
+
+def test_lockstep_keeps_within_its_lag_of_the_recorder_and_finishes_only_once_it_caught_up() -> None:
+    c = Lockstep(["a"], total=5, recorder_lag=2)
+    ticks = []
+    for k in range(6):
+        c.on_state("a", k)
+        action = c.poll()
+        if action is None:
+            break
+        ticks.append(action)
+    assert ticks == [Advance(1, 1), Advance(2, 1)] and c.held_by_recorder  # nothing recorded yet
+    c.on_recorded(0)
+    assert c.poll() == Advance(3, 1)
+    c.on_recorded(-5)  # an older report changes nothing
+    c.on_state("a", 3)
+    assert c.poll() is None
+    c.on_recorded(2)
+    assert c.poll() == Advance(4, 1)
+    c.on_state("a", 4)
+    assert c.poll() == Advance(5, 1)
+    c.on_state("a", 5)
+    assert c.poll() is None  # t_max reached, but the recorder is 3 ticks behind
+    c.on_recorded(3)
+    assert c.poll() == Finish(5, "t_max")
+
+
+def test_lockstep_without_a_recorder_lag_never_waits_for_one() -> None:
+    c = Lockstep(["a"], total=100)
+    for k in range(50):
+        c.on_state("a", k)
+        assert c.poll() == Advance(k + 1, 1)
+    assert not c.held_by_recorder
+
+
+def test_the_recorder_lag_bounds_the_states_in_flight_and_is_never_below_a_few_reports() -> None:
+    assert recorder_lag_ticks(9) == 455 and recorder_lag_ticks(100) == 40
+    assert recorder_lag_ticks(1000) == recorder_lag_ticks(100_000) == 8
 
 
 def test_realtime_reports_laggards_and_counts_misses() -> None:

@@ -7,6 +7,8 @@
 * a clock that dies, or a router, makes standalone UAVs exit with a one-line error naming it after a
   timeout;
 * a UAV stopped for a few seconds: a lockstep run waits and still equals the engine bit for bit;
+* a lockstep clock keeps within its lag of the recorder's reports, and names a recorder that
+  stopped reporting;
   a realtime run goes on and the UAV's coasted and lagging ticks show in metrics.json.
 
 (kill -9 of the router, clock, recorder and a UAV in a launch: tests/test_distributed.py.)
@@ -14,6 +16,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import re
@@ -36,9 +39,14 @@ from tests.test_distributed import (
     recorded_ticks,
     wait_for,
 )
+from zenswarm import keys
 from zenswarm.analysis.outputs import read_trajectory
+from zenswarm.bus import Bus
 from zenswarm.engine import simulate
+from zenswarm.messages import SCHEMA_VERSION, Inbox, Metrics, Start, Tick, UavState, encode
 from zenswarm.scenario import load_scenario
+from zenswarm.sim_clock import service as clock_service
+from zenswarm.sim_clock.service import ClockConfig, ClockError, ClockService
 
 pytestmark = pytest.mark.zenoh
 
@@ -253,6 +261,93 @@ def test_a_uav_stopped_for_seconds_in_lockstep_delays_the_run_which_still_equals
     got = read_trajectory(tmp_path / "trajectory.npz")
     assert np.array_equal(got.position, engine.position, equal_nan=True)
     assert np.array_equal(got.velocity, engine.velocity, equal_nan=True)
+
+
+async def answer_every_tick(bus: Bus, run: str, ticks: list[int]) -> None:
+    """A one-UAV run's UAV `u1`: its state for the Start and for every tick (noted in `ticks`)."""
+    inbox = Inbox(run)
+    sub = bus.subscribe(f"{keys.run_root(run)}/**", wake_on=keys.wake_prefixes(run))
+    bus.declare_token(keys.alive(run, "uav", "u1"))
+    while True:
+        for sample in await sub.batch(None):
+            msg = inbox.accept(sample.key, sample.payload)
+            if isinstance(msg, Start | Tick):
+                ticks.append(msg.tick)
+                state = UavState(
+                    **{"v": SCHEMA_VERSION, "run_id": run, "sender": "u1", "seq": msg.tick},
+                    tick=msg.tick,
+                    t=msg.tick * 0.1,
+                    swarm="A",
+                    uav_type="fixed_wing",
+                    pos=(2.0 * msg.tick, 0.0, 0.0),
+                    vel=(20.0, 0.0, 0.0),
+                    goal=(1e4, 0.0, 0.0),
+                )
+                bus.publish(keys.state(run, "A", "u1"), encode(state))
+
+
+def report_recorded(bus: Bus, run: str, tick: int) -> None:
+    """The recorder's `Metrics`: tick `tick` is complete."""
+    head = {"v": SCHEMA_VERSION, "run_id": run, "sender": "recorder", "seq": tick + 1, "tick": tick}
+    msg = Metrics(
+        **head, t=0.1 * tick, n_live=1, min_inter_swarm_m=None, min_intra_swarm_m=None, gaps=0, rejected=0
+    )
+    bus.publish(keys.metrics(run), encode(msg))
+
+
+async def until_quiet(ticks: list[int]) -> int:
+    """The last tick once none came for 1 s (a condition, polled)."""
+    seen = -1
+    while seen != len(ticks):
+        seen = len(ticks)
+        await asyncio.sleep(1.0)
+    return ticks[-1]
+
+
+def test_a_lockstep_clock_keeps_within_its_lag_of_the_recorder_and_names_a_stalled_one(
+    router: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A real router and clock; a UAV that answers every tick and a recorder that reports only when
+    told (sessions of this test). The clock issues no tick more than `recorder_lag` ahead of the
+    recorder's last report; a recorder whose token vanishes holds nothing; one that never reports
+    stops the run, named. (Unheld, a CPU-starved recorder fell behind without bound: at 1000 UAVs
+    the router closed its link, and what it had not yet received was lost.)"""
+    monkeypatch.setattr(clock_service, "STALL_TIMEOUT_S", 2.0)
+    lag = 6
+
+    def config(run: str) -> ClockConfig:
+        return ClockConfig(run, router, ["u1"], 0.1, 3.0, wait_for=["recorder/recorder"], recorder_lag=lag)
+
+    async def held_then_released() -> None:
+        ticks: list[int] = []
+        async with Bus(router) as uav, Bus(router) as recorder:
+            token = recorder.declare_token(keys.alive("lag-1", "recorder", "recorder"))
+            flying = asyncio.create_task(answer_every_tick(uav, "lag-1", ticks))
+            clock = asyncio.create_task(ClockService(config("lag-1")).run())
+            try:
+                assert await until_quiet(ticks) == lag  # nothing recorded yet: ticks 1 .. lag
+                report_recorded(recorder, "lag-1", 4)
+                assert await until_quiet(ticks) == 4 + 1 + lag  # lag ticks past the first unrecorded one
+                token.close()  # the recorder is gone: nothing holds the run, which flies to t_max
+                done = await asyncio.wait_for(clock, 30.0)
+                assert done.finish.reason == "t_max" and ticks[-1] == 30, ticks
+            finally:
+                flying.cancel()
+                clock.cancel()
+
+    async def never_reported() -> None:
+        async with Bus(router) as uav, Bus(router) as recorder:
+            recorder.declare_token(keys.alive("lag-2", "recorder", "recorder"))
+            flying = asyncio.create_task(answer_every_tick(uav, "lag-2", []))
+            try:
+                await asyncio.wait_for(ClockService(config("lag-2")).run(), 30.0)
+            finally:
+                flying.cancel()
+
+    asyncio.run(held_then_released())
+    why = f"stalled at tick {lag}: the recorder has reported tick -1 complete, no later one, for 2 s"
+    with pytest.raises(ClockError, match=why):
+        asyncio.run(never_reported())
 
 
 @pytest.mark.slow

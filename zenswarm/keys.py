@@ -73,6 +73,8 @@ def own_states(run_id: str, swarm: str, uav_id: str) -> str:
 
 CLOCK_ID: Final = "clock"
 """The sender id of the clock (owner of `clock/tick`)."""
+RECORDER_ID: Final = "recorder"
+"""The sender id of the recorder (owner of `metrics/recorder`)."""
 
 
 def tick(run_id: str) -> str:
