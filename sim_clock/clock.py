@@ -123,7 +123,7 @@ class Lockstep(_Membership):
         """The next action, if the current tick is complete (and the recorder close enough)."""
         if self.finished is not None:
             return None
-        if self.waiting_for or self.held_by_recorder:
+        if len(self.reported) < len(self.live) or self.held_by_recorder:  # (reported ⊆ live: O(1))
             return None
         over = self._finish_if_over()
         if over is not None:

@@ -149,7 +149,7 @@ def generate_airspace(seed: int, cfg: AirspaceConfig | None = None, name: str | 
         f' within {cfg.aim_radius_m:g} m of the centre (seed {seed})"',
         f"dt = {_f(cfg.dt)}",
         f"t_max = {_f(t_max)}",
-        f"safe_distance = {_f(cfg.d0)}",
+        f"d0 = {_f(cfg.d0)}",
         f"seed = {seed}",
     ]
     if cfg.v0 != 5.0:

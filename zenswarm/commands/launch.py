@@ -520,7 +520,8 @@ async def _launch(
         and progress.stop_at is not None
         and progress.stop_at > progress.started_at
     ):
-        ticks_s = f", {progress.tick / (progress.stop_at - progress.started_at):.0f} ticks/s"
+        rate = progress.tick / (progress.stop_at - progress.started_at)
+        ticks_s = f", {rate:.{0 if rate >= 10 else 2}f} ticks/s"
     live = "" if progress.min_inter is None else f"; live min inter-swarm {progress.min_inter:.3f} m"
     print(summary_line(metrics))
     print(
