@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -25,6 +26,9 @@ from zenswarm.lifecycle import raise_open_files_limit
 from zenswarm.messages import Roster
 from zenswarm.params import ParamsError
 from zenswarm.scenario import ScenarioError, load_run_scenario
+
+GC_THRESHOLD = 20_000
+"""Allocations between young-generation collections in a UAV process (Python's default: 700)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -98,6 +102,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     from zenswarm.agents.uav import run_uav, run_uavs
 
+    # an agent allocates many short-lived containers and makes next to no cycles: collect rarely,
+    # and never again through what start-up built (modules, compiled kernels)
+    gc.freeze()
+    gc.set_threshold(GC_THRESHOLD, 20, 100)
     try:
         if len(ids) == 1:
             interest = None if args.interest == "all" else interest_for(*interest_args)

@@ -169,9 +169,11 @@ class SharedSession:
             if isinstance(msg, UavState):
                 targets = self._by_cell.get(self._cell_key(sample.key), ()) if self._spatial else feeds
                 sender = msg.sender
-                for f in targets:
+                for f in targets:  # (`Feed.put(msg, False)`, inlined: this runs per state and agent)
                     if f.uav_id != sender:
-                        f.put(msg, False)
+                        f._items.append(msg)
+                        if f._eager:
+                            f._event.set()
             elif isinstance(msg, ACTED_ON):  # (what an agent ignores, it is not handed)
                 for f in feeds:
                     f.put(msg, True)

@@ -269,11 +269,18 @@ class UavProcess:
                     ) from None
             if batch:
                 heard_at = loop.time()
-            for sample in batch:
-                stop = self._handle(bus, sample)
+            peer_state, heard = self.logic.peer_state, 0
+            for item in batch:
+                if type(item) is UavState:  # (from a `Feed`: accepted already; most of a batch)
+                    peer_state(item)
+                    heard += 1
+                    continue
+                stop = self._handle(bus, item)
                 if stop is not None:
+                    self.states_heard += heard
                     self._stats(bus, final=True)
                     return stop
+            self.states_heard += heard
             # step through every tick whose snapshot is complete (realtime: or whose grace expired)
             while self._ticks:
                 tick = self._ticks[0]
