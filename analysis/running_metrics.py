@@ -23,6 +23,9 @@ from zenswarm.analysis.fitness import (
     active_mask,
     label_codes,
     per_sample_coded,
+    per_sample_pairs,
+    time_chunks,
+    upper_pair_distances,
 )
 from zenswarm.analysis.metrics import (
     REVERSAL_FRACTION,
@@ -39,6 +42,10 @@ from zenswarm.trajectory import Trajectory
 
 _Members = tuple[list[int], list[str], I64, I64]
 """Per distinct (ids, labels) of an update: canonical order, ordered ids, label codes, slots."""
+PAIR_PATH_MIN_UAVS = 100
+"""From this many UAVs a tick's pair distances are computed once for the separation and the order
+parameters (`per_sample_pairs`, the same bits as the dense path, whose (N, N) arrays cost twice
+as much at 1000 UAVs)."""
 MAX_MEMBERSHIPS = 256
 """Cached memberships; beyond this the cache starts over (a realtime run whose missing states
 vary tick by tick must not grow it with the ticks)."""
@@ -157,9 +164,20 @@ class RunningMetrics:
         pos, vel = pos[:, order], vel[:, order]
 
         # separation and order parameters (same code paths as run_metrics)
-        self._sep.add(ts, pos, codes, ids)
-        if len(ids):
-            xi = per_sample_coded(pos, vel, codes, self.params.d_col)
+        xi: tuple[F64, F64, F64] | None = None
+        if len(ids) >= PAIR_PATH_MIN_UAVS:  # the pair distances once, for both (`separation_and_order`)
+            xi = (np.full(len(ts), np.nan), np.full(len(ts), np.nan), np.full(len(ts), np.nan))
+            for sl in time_chunks(len(ts), len(ids)):
+                dist = upper_pair_distances(pos[sl])
+                self._sep.add_pairs(ts[sl], dist, codes, ids)
+                parts = per_sample_pairs(dist, pos[sl], vel[sl], codes, self.params.d_col)
+                for out, part in zip(xi, parts, strict=True):
+                    out[sl] = part
+        else:
+            self._sep.add(ts, pos, codes, ids)
+            if len(ids):
+                xi = per_sample_coded(pos, vel, codes, self.params.d_col)
+        if xi is not None:
             for n in range(len(ts)):
                 for q in range(3):
                     x = float(xi[q][n])

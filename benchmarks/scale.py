@@ -14,18 +14,22 @@ its first `--ticks` ticks (the file's t_max cut to that); at the first size `--a
 * `msgs_per_uav_tick`: the peer states a UAV took in per tick (its log's "peer states heard"),
   the mean over the UAVs, and `cell_changes` / `declare_ms`: re-subscriptions per UAV and the
   time they cost;
-* `violations`, `min_inter_swarm_m` from metrics.json (over the ticks flown);
+* `violations`, `min_inter_swarm_m` from metrics.json (over the ticks flown), and
+  `close_other_swarm_pairs`: pairs of UAVs of different swarms within `CLOSE_M` of each other at
+  the last tick (whether the swarms met: 0 while they are still apart);
 * `load`: `uptime`'s load averages before and after.
 
 Writes benchmarks/results/scale.json. Not a test; heavy at 1000 UAVs (run it with `nice`).
 
     python -m benchmarks.scale [--sizes 100 300 1000] [--ticks 200] [--per-process auto] [--seed 1]
+    python -m benchmarks.scale --sizes 1000 --ticks 1200 --start-distance 900 1400 --all-to-all-at 0
     python -m benchmarks.scale --cells --sizes 300 --ticks 600    # cell size and margin, no launch
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import re
@@ -46,6 +50,7 @@ if str(ROOT) not in sys.path:  # run as a script from a checkout
 from benchmarks.lockstep import clock_rate, env, rss_mb  # noqa: E402
 
 SAMPLE_S = 2.0
+CLOSE_M = 100.0
 TICK_S = os.sysconf("SC_CLK_TCK")
 
 
@@ -62,11 +67,16 @@ def cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / TICK_S
 
 
-def airspace(path: Path, n: int, per_swarm: int, seed: int, ticks: int) -> None:
+def airspace(
+    path: Path, n: int, per_swarm: int, seed: int, ticks: int, start: tuple[float, float] | None = None
+) -> None:
     from zenswarm.airspace import AirspaceConfig, generate_airspace
 
     swarms = max(1, n // per_swarm)
-    text = generate_airspace(seed, AirspaceConfig(swarms=swarms, per_swarm=n // swarms))
+    cfg = AirspaceConfig(swarms=swarms, per_swarm=n // swarms)
+    if start is not None:
+        cfg = dataclasses.replace(cfg, start_distance_m=start)
+    text = generate_airspace(seed, cfg)
     text = re.sub(r"(?m)^t_max = .*$", f"t_max = {ticks * 0.1:.1f}", text)
     path.write_text(text)
 
@@ -133,10 +143,28 @@ def run(scn: Path, out: Path, interest: str, per_process: int, session: str) -> 
         "declare_ms_per_uav": round(statistics.mean(declare), 2) if declare else None,
         "violations": metrics["violations"],
         "min_inter_swarm_m": metrics["min_inter_swarm_distance_m"],
+        "close_other_swarm_pairs": close_pairs(out / "trajectory.npz"),
         "load_before": before,
         "load_after": load(),
         "launch_line": stdout.strip().splitlines()[-2] if stdout.strip() else "",
     }
+
+
+def close_pairs(trajectory: Path) -> int:
+    """Pairs of UAVs of different swarms within `CLOSE_M` at the last tick with a state."""
+    from scipy.spatial import cKDTree
+
+    from zenswarm.analysis.outputs import read_trajectory
+
+    traj = read_trajectory(trajectory)
+    present = np.flatnonzero(np.isfinite(traj.position[:, :, 0]).any(axis=1))
+    if not len(present):
+        return 0
+    pos = traj.position[present[-1]]
+    idx = np.flatnonzero(np.isfinite(pos[:, 0]))
+    pairs = cKDTree(pos[idx]).query_pairs(CLOSE_M, output_type="ndarray")
+    swarm = np.asarray(traj.swarm)[idx]
+    return int(np.count_nonzero(swarm[pairs[:, 0]] != swarm[pairs[:, 1]])) if len(pairs) else 0
 
 
 def cells_table(
@@ -211,6 +239,14 @@ def main() -> int:
         " (`launch --session per-process`); per-agent: a session each",
     )
     parser.add_argument("--seed", type=int, default=1, help="airspace seed (default 1)")
+    parser.add_argument(
+        "--start-distance",
+        type=float,
+        nargs=2,
+        metavar=("MIN", "MAX"),
+        help="the swarms' start distance from the centre [m] (default: `zenswarm airspace`'s,"
+        " 1500 2200; 900 1400 makes them meet from tick ≈ 600, a crossing in 1200 ticks)",
+    )
     parser.add_argument("--all-to-all-at", type=int, default=100, help="also fly this size all-to-all")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "scale.json")
     parser.add_argument(
@@ -244,7 +280,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
             scn = Path(tmp) / f"airspace-{n}.toml"
-            airspace(scn, n, args.per_swarm, args.seed, args.ticks)
+            airspace(scn, n, args.per_swarm, args.seed, args.ticks, args.start_distance)
             for interest in ["spatial", *(["all"] if n == args.all_to_all_at else [])]:
                 k = -(-n // 10) if args.per_process == "auto" else int(args.per_process)
                 row = run(scn, Path(tmp) / f"run-{n}-{interest}", interest, k, args.session)
@@ -255,6 +291,7 @@ def main() -> int:
                     f"{row['ticks_per_s']:6.2f} ticks/s  "
                     f"RSS {row['rss_mb_total']:8.0f} MB ({row['rss_mb_per_uav']:.1f}/UAV)  "
                     f"{row['msgs_per_uav_tick']:6.1f} msgs/UAV/tick  violations {row['violations']}  "
+                    f"other-swarm pairs < {CLOSE_M:.0f} m at the end {row['close_other_swarm_pairs']}  "
                     f"cpu s router/clock/recorder/uavs {cpu['router']}/{cpu['clock']}/{cpu['recorder']}/"  # type: ignore[index]
                     f"{cpu['uavs']}  load {row['load_before']} -> {row['load_after']}",  # type: ignore[index]
                     flush=True,

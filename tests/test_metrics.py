@@ -10,6 +10,7 @@ import pytest
 
 from tests.helpers import PAPER, min_inter_swarm, min_intra_swarm
 from tests.helpers import pair_distances as oracle_distances
+from zenswarm.analysis import running_metrics
 from zenswarm.analysis.fitness import F1, order_parameters
 from zenswarm.analysis.metrics import METRIC_KEYS, pair_distances, pair_minima, run_metrics
 from zenswarm.analysis.running_metrics import RunningMetrics, running_metrics_of
@@ -279,6 +280,21 @@ def random_encounter(seed: int = 3) -> Trajectory:
         velocity=np.ones_like(pos),
         arrival_time={"A": None, "B": None, "C": None},
     )
+
+
+@pytest.mark.parametrize("batch", [1, 7])
+def test_running_metrics_of_many_uavs_share_the_pair_distances_and_change_no_bit(
+    paper1: Trajectory, batch: int, monkeypatch: pytest.MonkeyPatch
+):
+    """From `PAIR_PATH_MIN_UAVS` on (here: lowered to 2) the recorder computes a tick's pair
+    distances once for the separation and the order parameters: the same bits as the dense path,
+    on a flight and on random walks whose UAVs collide and vanish mid-run."""
+    walks = random_encounter()
+    dense = [running_metrics_of(tr, batch=batch).snapshot() for tr in (paper1, walks)]
+    monkeypatch.setattr(running_metrics, "PAIR_PATH_MIN_UAVS", 2)
+    shared = [running_metrics_of(tr, batch=batch).snapshot() for tr in (paper1, walks)]
+    assert shared == dense and shared[0] == run_metrics(paper1)
+    assert dense[1]["violations"] > 0 and dense[1]["xi_col"] > 0  # (close pairs are exercised)
 
 
 def test_separation_equals_an_independent_oracle_in_any_blocking():
