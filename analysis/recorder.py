@@ -89,7 +89,9 @@ per batch, not once per tick, is what keeps the recorder cheap at high tick rate
 MAX_PENDING_TICKS = 256
 """Complete ticks the recorder batches for the running metrics (it also feeds them at every publication)."""
 END_GRACE_S = 2.0
-"""After the clock's Stop: how long the recorder waits for the UAVs' last states and final stats."""
+"""After the clock's Stop: how long the recorder waits for the UAVs' last states and final stats
+(at least; `Recording.end_grace_s`)."""
+END_GRACE_PER_UAV_S = 0.01
 
 
 class LogHeader(msgspec.Struct, frozen=True, array_like=True, tag="log_header"):
@@ -633,8 +635,14 @@ class Recording:
         return self._ended >= self._ids
 
     def finished(self, now: float) -> bool:
-        """The clock stopped and every UAV ended, or `END_GRACE_S` passed since the Stop."""
-        return self.stop_at is not None and (self.all_ended or now - self.stop_at >= END_GRACE_S)
+        """The clock stopped and every UAV ended, or `end_grace_s` passed since the Stop."""
+        return self.stop_at is not None and (self.all_ended or now - self.stop_at >= self.end_grace_s)
+
+    @property
+    def end_grace_s(self) -> float:
+        """How long after the Stop the UAVs' last messages are waited for [s]: `END_GRACE_S`, and
+        `END_GRACE_PER_UAV_S` per UAV (a process of 100 agents ends them one after the other)."""
+        return max(END_GRACE_S, END_GRACE_PER_UAV_S * len(self._ids))
 
     def end(self) -> list[int]:
         """The run is over: complete every tick still open (what did not come never will), up to
@@ -776,7 +784,7 @@ async def record_run(cfg: RecorderConfig) -> int:
         raise ServiceError(f"{cfg.out_dir}: cannot write the outputs: {exc.strerror or exc}") from None
     d = summary.get("min_inter_swarm_distance_m")
     behind = f", {rec.behind} states after their tick was complete" if rec.behind else ""
-    ended = "" if rec.all_ended else f"; not every UAV ended within {END_GRACE_S:.0f} s of the Stop"
+    ended = "" if rec.all_ended else f"; not every UAV ended within {rec.end_grace_s:.0f} s of the Stop"
     print(
         f"recorder: {writer.records} records, {rec.gaps} sequence gaps, {inbox.n_rejected} rejected"
         f"{inbox.by_reason()}"
