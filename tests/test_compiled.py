@@ -11,11 +11,13 @@
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -46,6 +48,26 @@ def both(fleet: Fleet, focal: np.ndarray, latch: np.ndarray, p: Params) -> tuple
     return decide(fleet, focal, pi, pj, lat, p), compiled.compiled_decide(fleet, focal, pi, pj, lat, p)
 
 
+MATE_GUARDED = {v for v in VARIANTS if v.startswith("vo_mate")}
+"""Variants with vo's mate guard on (step 8 of zenswarm.avoidance.vo)."""
+
+
+def guard_off(p: Params) -> Params:
+    """`p` with vo's mate guard off (k_mate = 0), everything else the same."""
+    return msgspec.structs.replace(p, avoidance=msgspec.structs.replace(p.avoidance, k_mate=0.0))
+
+
+def guard_changed(fleet: Fleet, latch: np.ndarray, p: Params) -> int:
+    """How many UAVs of `fleet` the mate guard of `p` turns to another velocity (NumPy reference)."""
+    n = len(fleet.pos)
+    focal = np.arange(n, dtype=np.int64)
+    pi, pj = dense_pairs(n, focal)
+    on = decide(fleet, focal, pi, pj, latch[pi, pj], p)
+    off = decide(fleet, focal, pi, pj, latch[pi, pj], guard_off(p))
+    same = (on.vel == off.vel) | (np.isnan(on.vel) & np.isnan(off.vel))
+    return int((~same).any(axis=1).sum())
+
+
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 @pytest.mark.parametrize("types", TYPES)
 def test_compiled_decision_equals_numpy(variant: str, types: str) -> None:
@@ -53,10 +75,14 @@ def test_compiled_decision_equals_numpy(variant: str, types: str) -> None:
     assert compiled.supports(p)
     rng = np.random.default_rng([sorted(VARIANTS).index(variant), TYPES.index(types), 17])
     threats = 0
+    changed = 0  # decisions the mate guard changes: the guard's terms are exercised, not only its switch
     for _ in range(4):
         fleet = random_fleet(rng, types)
         n = len(fleet.pos)
-        ref, got = both(fleet, np.arange(n, dtype=np.int64), rng.random((n, n)) < 0.3, p)
+        latch = rng.random((n, n)) < 0.3
+        ref, got = both(fleet, np.arange(n, dtype=np.int64), latch, p)
+        if variant in MATE_GUARDED:
+            changed += guard_changed(fleet, latch, p)
         assert np.array_equal(ref.latched, got.latched)  # type: ignore[attr-defined]
         assert np.array_equal(ref.threats, got.threats)  # type: ignore[attr-defined]
         if variant in TRANSCENDENTAL:
@@ -65,6 +91,7 @@ def test_compiled_decision_equals_numpy(variant: str, types: str) -> None:
             assert np.array_equal(ref.vel, got.vel), np.abs(ref.vel - got.vel).max()  # type: ignore[attr-defined]
         threats += int(ref.threats.sum())  # type: ignore[attr-defined]
     assert threats > 0
+    assert changed > 0 or variant not in MATE_GUARDED
 
 
 @pytest.mark.parametrize("variant", sorted(set(VARIANTS) - TRANSCENDENTAL))
@@ -82,7 +109,7 @@ def test_compiled_decision_equals_numpy_on_exact_reversals(variant: str) -> None
     assert np.array_equal(ref.latched, got.latched)  # type: ignore[attr-defined]
 
 
-@pytest.mark.parametrize("variant", ["paper", "vo", "vo_exclusive", "tau_c"])
+@pytest.mark.parametrize("variant", ["paper", "vo", "vo_exclusive", "tau_c", "vo_mate_free", "vo_mate_hull"])
 def test_one_focal_equals_all_focal_on_the_compiled_path(variant: str) -> None:
     p = Params().with_overrides(VARIANTS[variant], source="test")
     rng = np.random.default_rng(5)
@@ -98,6 +125,43 @@ def test_one_focal_equals_all_focal_on_the_compiled_path(variant: str) -> None:
         assert np.array_equal(one.latched, every.latched[pi == i])
 
 
+def turned_back(fleet: Fleet) -> Fleet:
+    """`fleet` with every swarm's end point mirrored through the swarm's centroid: each UAV wants to
+    turn about 180°, longer than vo's mate horizon (5 s at ω_max = 0.5 rad/s)."""
+    goal = fleet.goal.copy()
+    for s in np.unique(fleet.swarm):
+        mine = fleet.swarm == s
+        goal[mine] = 2.0 * fleet.pos[mine].mean(axis=0) - fleet.goal[mine]
+    return Fleet(fleet.pos, fleet.vel, fleet.swarm, goal, fleet.fixed_wing)
+
+
+def apart(fleet: Fleet, first: int) -> Fleet:
+    """`fleet` with swarm s ≥ `first` moved (s − first + 1) km along x: those swarms fly alone."""
+    step = np.where(fleet.swarm >= first, fleet.swarm - first + 1, 0) * 1000.0
+    shift = step[:, None] * np.array([[1.0, 0.0, 0.0]])
+    return Fleet(fleet.pos + shift, fleet.vel, fleet.swarm, fleet.goal + shift, fleet.fixed_wing)
+
+
+@pytest.mark.parametrize("variant", sorted(MATE_GUARDED))
+def test_the_mate_guard_of_swarms_turning_back_equals_the_reference(variant: str) -> None:
+    # turns longer than the mate horizon (the mate miss caps the turn time at it), together and with
+    # every swarm alone (then only the mate test of mate_free makes a UAV choose)
+    p = Params().with_overrides(VARIANTS[variant], source="test")
+    rng = np.random.default_rng([sorted(MATE_GUARDED).index(variant), 31])
+    changed = 0
+    for _ in range(10):
+        for types in TYPES:
+            together = turned_back(random_fleet(rng, types))
+            for fleet in (together, apart(together, 0)):
+                n = len(fleet.pos)
+                latch = rng.random((n, n)) < 0.3
+                ref, got = both(fleet, np.arange(n, dtype=np.int64), latch, p)
+                assert np.array_equal(ref.vel, got.vel), np.abs(ref.vel - got.vel).max()  # type: ignore[attr-defined]
+                assert np.array_equal(ref.latched, got.latched)  # type: ignore[attr-defined]
+                changed += guard_changed(fleet, latch, p)
+    assert changed > 0
+
+
 def _same(a: Trajectory, b: Trajectory) -> bool:
     return (
         np.array_equal(a.position, b.position, equal_nan=True)
@@ -106,7 +170,13 @@ def _same(a: Trajectory, b: Trajectory) -> bool:
     )
 
 
-def _scene(rule: str, n: int = 80, comm: CommParams | None = None) -> Scenario:
+MATE_OFF = {"rule": "vo", "k_mate": 0.0}
+MATE_ON = {"rule": "vo", "k_mate": 1.5, "mate_free": True}
+RULES: dict[str, object] = {"paper": "paper", "vo_mate_off": MATE_OFF, "vo_mate_on": MATE_ON}
+"""Whole-run rules: the paper rule, vo without and with its mate guard."""
+
+
+def _scene(rule: object, n: int = 80, comm: CommParams | None = None) -> Scenario:
     sc = grid_scene(n, quadrotor_every=3, seed=2)
     sc = sc.with_params(sc.params.with_overrides({"t_max": 15.0, "avoidance": rule}, source="test"))
     if comm is not None:
@@ -114,17 +184,24 @@ def _scene(rule: str, n: int = 80, comm: CommParams | None = None) -> Scenario:
     return sc
 
 
-@pytest.mark.parametrize("rule", ["paper", "vo"])
+@pytest.mark.parametrize("rule", sorted(RULES))
 def test_engine_runs_are_bit_equal_on_both_paths(rule: str) -> None:
-    sc = _scene(rule)
+    sc = _scene(RULES[rule])
     ref = simulate(sc, path="numpy")
     assert _same(ref, simulate(sc, path="compiled"))
     assert _same(ref, simulate(sc, path="compiled", neighbours="dense"))
+    if rule == "vo_mate_on":  # the guard flies another run
+        assert not _same(ref, simulate(_scene(MATE_OFF), path="compiled"))
 
 
-def test_engine_runs_under_imperfect_links_are_bit_equal_on_both_paths() -> None:
-    sc = _scene("vo", 24, CommParams(delay=0.2, loss=0.1, noise=0.5))
-    assert _same(simulate(sc, path="numpy"), simulate(sc, path="compiled"))
+@pytest.mark.parametrize("rule", ["vo_mate_off", "vo_mate_on"])
+def test_engine_runs_under_imperfect_links_are_bit_equal_on_both_paths(rule: str) -> None:
+    comm = CommParams(delay=0.2, loss=0.1, noise=0.5)
+    sc = _scene(RULES[rule], 24, comm)
+    ref = simulate(sc, path="numpy")
+    assert _same(ref, simulate(sc, path="compiled"))
+    if rule == "vo_mate_on":
+        assert not _same(ref, simulate(_scene(MATE_OFF, 24, comm), path="compiled"))
 
 
 def test_batched_runs_equal_the_engine_on_the_compiled_path(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -175,10 +252,10 @@ def test_stacked_multi_step_runs_equal_the_numpy_path(monkeypatch: pytest.Monkey
         assert _same(a, b)
 
 
-@pytest.mark.parametrize("rule", ["paper", "vo"])
+@pytest.mark.parametrize("rule", sorted(RULES))
 def test_stack_steps_carry_latches_across_calls(rule: str) -> None:
     """`compiled.run_stack_steps` in calls of uneven length, per-row gains, equals NumPy `decide` per step."""
-    sc = _scene(rule, 40)
+    sc = _scene(RULES[rule], 40)
     p, f = sc.params, sc.fleet()
     n = len(f.pos)
     pi, pj = dense_pairs(n, np.arange(n, dtype=np.int64))
@@ -212,11 +289,11 @@ def test_stack_steps_carry_latches_across_calls(rule: str) -> None:
 
 
 NUMPY_ONLY = {
-    "vo_mate_guard": {"avoidance": {"rule": "vo", "k_mate": 1.0}},
-    "vo_mate_free": {"avoidance": {"rule": "vo", "k_mate": 1.0, "mate_free": True}},
-    "vo_boost": {"avoidance": {"rule": "vo", "k_boost": 20.0}},
+    "vo_boost": {"avoidance": {"rule": "vo", "k_boost": 20.0, "k_mate": 0.0}},
+    "vo_boost_mate_guard": {"avoidance": {"rule": "vo", "k_boost": 20.0, "k_mate": 1.5, "mate_free": True}},
 }
-"""vo's options that only the NumPy reference implements: the compiled step refuses them."""
+"""vo's option that only the NumPy reference implements (the boost, step 9): the compiled step
+refuses it, with or without the mate guard."""
 
 
 @pytest.mark.parametrize("variant", sorted(NUMPY_ONLY))
@@ -349,8 +426,9 @@ def test_the_vo_grid_by_bands_chooses_as_the_reference(edge: str, types: str) ->
     assert threats > 0
 
 
-def test_a_nan_velocity_decides_as_the_reference() -> None:
-    p = Params().with_overrides({"avoidance": "vo"}, source="test")
+@pytest.mark.parametrize("rule", sorted(set(RULES) - {"paper"}))
+def test_a_nan_velocity_decides_as_the_reference(rule: str) -> None:
+    p = Params().with_overrides({"avoidance": RULES[rule]}, source="test")
     fleet = random_fleet(np.random.default_rng(9), "mixed")
     fleet.vel[2] = np.nan
     n = len(fleet.pos)
@@ -360,11 +438,25 @@ def test_a_nan_velocity_decides_as_the_reference() -> None:
     assert np.array_equal(ref.latched, got.latched)  # type: ignore[attr-defined]
 
 
+def test_a_mates_nan_velocity_beyond_the_flocking_range_decides_as_the_reference() -> None:
+    # a mate within mate_radius but beyond D_safe1 (80 m) leaves the flocking terms finite; its NaN
+    # velocity makes every candidate's mate shortfall NaN, and the reference's argmin takes the first
+    p = Params().with_overrides({"avoidance": {**MATE_ON, "mate_radius": 150.0}}, source="test")
+    fleet = random_fleet(np.random.default_rng(9), "mixed")
+    fleet.vel[2] = np.nan
+    fleet.pos[2] += [0.0, 100.0, 0.0]  # 97-104 m from its mates but one
+    n = len(fleet.pos)
+    latch = np.ones((n, n), dtype=bool)
+    with np.errstate(invalid="ignore"):
+        ref, got = both(fleet, np.arange(n, dtype=np.int64), latch, p)
+        assert guard_changed(fleet, latch, p) > 0
+    assert np.array_equal(ref.vel, got.vel, equal_nan=True)  # type: ignore[attr-defined]
+    assert np.isfinite(ref.vel[0]).all()  # type: ignore[attr-defined]  (a mate of uav 2, choosing)
+
+
 def test_negative_penalty_weights_take_the_reference_scan() -> None:
     # outside the parameters' bounds (a penalty < 0 breaks the bands' bound): every candidate is
     # computed and scanned as the reference does
-    import msgspec
-
     p = Params().with_overrides({"avoidance": "vo"}, source="test")
     q = msgspec.structs.replace(p.avoidance, w_unsafe=-1.0, k_unsafe=-3.0)
     p = msgspec.structs.replace(p, avoidance=q)
@@ -377,3 +469,36 @@ def test_negative_penalty_weights_take_the_reference_scan() -> None:
         assert np.array_equal(ref.vel, got.vel)  # type: ignore[attr-defined]
         threats += int(ref.threats.sum())  # type: ignore[attr-defined]
     assert threats > 0
+
+
+def test_the_mate_guard_of_uavs_without_another_swarm_in_range_equals_the_reference() -> None:
+    """mate_free: UAVs that choose only for a mate, with no other-swarm UAV within D_safe2 (their
+    joint miss is +inf), beside UAVs with threats in the same call, and alone."""
+    p = Params().with_overrides({"avoidance": MATE_ON}, source="test")
+    rng = np.random.default_rng(29)
+    changed = 0
+    alone = 0
+    for _ in range(6):
+        fleet = apart(random_fleet(rng, "mixed"), 2)  # swarms 0 and 1 together, 2 and 3 alone
+        n = len(fleet.pos)
+        latch = rng.random((n, n)) < 0.3
+        for focal in (np.arange(n, dtype=np.int64), np.flatnonzero(fleet.swarm >= 2)):
+            pi, pj = dense_pairs(n, focal)
+            ref = decide(fleet, focal, pi, pj, latch[pi, pj], p)
+            got = compiled.compiled_decide(fleet, focal, pi, pj, latch[pi, pj], p)
+            assert np.array_equal(ref.vel, got.vel) and np.array_equal(ref.latched, got.latched)
+            assert np.array_equal(ref.threats, got.threats)
+        off = decide(fleet, focal, pi, pj, latch[pi, pj], guard_off(p))
+        alone += int((ref.vel != off.vel).any(axis=1).sum())  # the lone swarms' members, choosing for a mate
+        changed += guard_changed(fleet, latch, p)
+    assert alone > 0 and changed > alone
+
+
+def test_the_compiled_step_supports_the_mate_guard_but_not_the_boost() -> None:
+    def p(**q: object) -> Params:
+        return Params().with_overrides({"avoidance": {"rule": "vo", **q}}, source="test")
+
+    assert compiled.supports(p(k_mate=1.5, mate_free=True)) and compiled.supports(p(k_mate=0.0))
+    assert not compiled.supports(p(k_boost=20.0))
+    endless = msgspec.structs.replace(p().avoidance, k_mate=math.inf)  # (outside the bounds)
+    assert not compiled.supports(msgspec.structs.replace(p(), avoidance=endless))

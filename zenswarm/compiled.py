@@ -43,6 +43,7 @@ from zenswarm.kernel_layout import (
     I_H_ONLY,
     I_HAS_AGE,
     I_KEEPS_VELOCITY,
+    I_MATE_FREE,
     I_NET,
     I_RULE,
     I_UNIT_TARGET,
@@ -65,10 +66,14 @@ from zenswarm.kernel_layout import (
     S_INV_SQRT_DSAFE2,
     S_INV_SQRT_DSEP,
     S_K_AGE,
+    S_K_MATE,
     S_K_NOISE,
     S_K_TOR,
     S_K_UNSAFE,
     S_KAPPA,
+    S_MATE_HORIZON,
+    S_MATE_RADIUS,
+    S_MATE_WANT,
     S_OFF,
     S_OMEGA,
     S_ON,
@@ -195,12 +200,13 @@ def warm(p: Params) -> None:
 
 
 def supports(p: Params) -> bool:
-    """Whether the compiled step implements `p`'s model: the shipped rules, every model variant, but
-    not vo's NumPy-only options (`k_mate`, `k_boost`; those fly the NumPy reference)."""
+    """Whether the compiled step implements `p`'s model: the shipped rules, every model variant and
+    vo's mate guard (`k_mate` finite, `mate_free`), but not vo's NumPy-only boost (`k_boost` > 0:
+    that flies the NumPy reference)."""
     if not (p.rule.name in ("paper", "vo") and type(p.avoidance).__module__.startswith("zenswarm.avoidance")):
         return False
     q = p.avoidance
-    return not (p.rule.name == "vo" and (q.k_mate > 0.0 or q.k_boost > 0.0))
+    return not (p.rule.name == "vo" and (q.k_boost > 0.0 or not math.isfinite(q.k_mate)))
 
 
 def decide(
@@ -282,6 +288,9 @@ def kernel_args(p: Params) -> tuple[F64, I64, F64, F64, F64, F64]:
         sc[S_K_AGE], sc[S_K_NOISE], sc[S_SIGMA] = q.k_age, q.k_noise, q.sigma
         sc[S_SAFE_D] = p.d0 + q.b_on
         sc[S_HULL] = q.hull
+        sc[S_K_MATE], sc[S_MATE_RADIUS], sc[S_MATE_HORIZON] = q.k_mate, q.mate_radius, q.mate_horizon
+        sc[S_MATE_WANT] = p.d0 + q.mate_margin
+        ic[I_MATE_FREE] = q.mate_free
         a_c, b_c, g_c, delta, gamma = candidate_grid(
             q.yaw_step, q.yaw_count, q.pitch_step, q.pitch_count, p.pitch_min, p.pitch_max
         )

@@ -46,8 +46,12 @@ from __future__ import annotations
     S_V0V0,
     S_SAFE_D,
     S_HULL,
+    S_K_MATE,
+    S_MATE_RADIUS,
+    S_MATE_HORIZON,
+    S_MATE_WANT,
     S_COUNT,
-) = range(43)
+) = range(47)
 (
     I_RULE,  # 0 paper, 1 vo
     I_FRICTION,
@@ -59,5 +63,6 @@ from __future__ import annotations
     I_EQ32,
     I_AIM_SWARM,
     I_HAS_AGE,
+    I_MATE_FREE,
     I_COUNT,
-) = range(11)
+) = range(12)

@@ -21,6 +21,7 @@ from zenswarm.kernel_layout import (
     I_H_ONLY,
     I_HAS_AGE,
     I_KEEPS_VELOCITY,
+    I_MATE_FREE,
     I_NET,
     I_RULE,
     I_UNIT_TARGET,
@@ -41,10 +42,14 @@ from zenswarm.kernel_layout import (
     S_INV_SQRT_DSAFE2,
     S_INV_SQRT_DSEP,
     S_K_AGE,
+    S_K_MATE,
     S_K_NOISE,
     S_K_TOR,
     S_K_UNSAFE,
     S_KAPPA,
+    S_MATE_HORIZON,
+    S_MATE_RADIUS,
+    S_MATE_WANT,
     S_OFF,
     S_OMEGA,
     S_ON,
@@ -375,6 +380,35 @@ def _band_misses(  # type: ignore[no-untyped-def]
             cm[t] = math.sqrt(cm[t])
 
 
+@inline
+def _band_mates(mates, n_mates, n_b, cands, h0, h1, h2, q0, q1, q2, v0, uu, horizon):  # type: ignore[no-untyped-def]
+    """zenswarm.avoidance.vo.mate_shortfall for the band's grid candidates (their constants and turn
+    times in cands[4..7], from `_band_misses`) into cands[9][:n_b]: the largest shortfall [m] over the
+    `n_mates` mate rows of max(0, want − μ_im(u)), μ_im over `horizon` (the mate horizon), from 0.0."""
+    ca, cb, cg, ct, cs = cands[4], cands[5], cands[6], cands[7], cands[9]
+    for t in range(n_b):
+        cs[t] = 0.0
+    for s in range(n_mates):
+        row = mates[s]
+        pp, pw, pb, ww, wb, bb = row[0], row[1], row[2], row[3], row[4], row[5]
+        r0, r1, r2 = row[6], row[7], row[8]
+        w0, w1, w2 = row[9], row[10], row[11]
+        b0, b1, b2 = row[12], row[13], row[14]
+        want = row[15]
+        rh = _dot(r0, r1, r2, h0, h1, h2)
+        rl = _dot(r0, r1, r2, q0, q1, q2)
+        wh = _dot(w0, w1, w2, h0, h1, h2)
+        wl = _dot(w0, w1, w2, q0, q1, q2)
+        bh = _dot(b0, b1, b2, h0, h1, h2)
+        bl = _dot(b0, b1, b2, q0, q1, q2)
+        for t in range(n_b):
+            pu = v0 * (rh * ca[t] + rl * cb[t] + r2 * cg[t])
+            wu = v0 * (wh * ca[t] + wl * cb[t] + w2 * cg[t])
+            bu = v0 * (bh * ca[t] + bl * cb[t] + b2 * cg[t])
+            m2 = _miss2(pp, pw, pb, ww, wb, bb, pu, wu, bu, uu, _min(ct[t], horizon), horizon)
+            cs[t] = _max(cs[t], _max(want - math.sqrt(m2), 0.0))
+
+
 @vectorised
 def _vo(  # type: ignore[no-untyped-def]
     a,
@@ -402,9 +436,10 @@ def _vo(  # type: ignore[no-untyped-def]
     """zenswarm.avoidance.vo.select for focal UAV i (pairs a..b): (direction, threats).
 
     `g` is the focal's aim direction ĝ (3,); `other` flags its pairs of other swarms within D_safe2;
-    `work` holds reused buffers: (9, candidates) per candidate (turn, base cost, the totals of 0 and
-    1, and a band's constants and misses), (≥ checked pairs, 16) per checked pair, and a band's
-    candidate indices.
+    `work` holds reused buffers: (10, candidates) per candidate (turn, base cost, the totals of 0
+    and 1, and a band's constants, misses and mate shortfalls), (≥ checked pairs, 16) per checked
+    pair, a band's candidate indices, and (≥ mates, 16) per mate of the mate guard (step 8: p·p,
+    p·w, p·b, w·w, w·b, b·b, the vectors rel, w, v_m, and min(d0 + mate_margin, r)).
     """
     v0 = sc[S_V0]
     horizon = sc[S_TAU_H]
@@ -482,7 +517,56 @@ def _vo(  # type: ignore[no-untyped-def]
         if short < 0.0:
             out_latched[k] = True
             threats += 1
-    if threats == 0:
+    # the mate guard (step 8): the focal's mates (same swarm, within mate_radius) in pair order,
+    # as the reference's `guard_mates`; with mate_free, a UAV without threats chooses when its
+    # preferred velocity closes one (`mate_closing`)
+    k_mate = sc[S_K_MATE]
+    guarded = k_mate > 0.0
+    choosing = threats > 0
+    n_mates = 0
+    mates = work[3]
+    m_h = sc[S_MATE_HORIZON]
+    if guarded and (choosing or ic[I_MATE_FREE] != 0):
+        m_radius, m_want = sc[S_MATE_RADIUS], sc[S_MATE_WANT]
+        for k in range(a, b):
+            j = pair_j[k]
+            if swarm[j] != swarm[i] or not r[k] < m_radius:
+                continue
+            r0, r1, r2 = diff[k, 3], diff[k, 4], diff[k, 5]
+            b0, b1, b2 = vel[j, 0], vel[j, 1], vel[j, 2]
+            w0, w1, w2 = b0 - 0.5 * vi0, b1 - 0.5 * vi1, b2 - 0.5 * vi2
+            pp = _dot(r0, r1, r2, r0, r1, r2)
+            row = mates[n_mates]
+            row[0], row[1], row[2] = pp, _dot(r0, r1, r2, w0, w1, w2), _dot(r0, r1, r2, b0, b1, b2)
+            row[3], row[4] = _dot(w0, w1, w2, w0, w1, w2), _dot(w0, w1, w2, b0, b1, b2)
+            row[5] = _dot(b0, b1, b2, b0, b1, b2)
+            row[6], row[7], row[8] = r0, r1, r2
+            row[9], row[10], row[11] = w0, w1, w2
+            row[12], row[13], row[14] = b0, b1, b2
+            row[15] = _min(m_want, math.sqrt(pp))
+            n_mates += 1
+        if not choosing:
+            t_m = _min(t_pref, m_h)
+            for s in range(n_mates):
+                row = mates[s]
+                mu2 = _miss2(
+                    row[0],
+                    row[1],
+                    row[2],
+                    row[3],
+                    row[4],
+                    row[5],
+                    _dot(row[6], row[7], row[8], up0, up1, up2),
+                    _dot(row[9], row[10], row[11], up0, up1, up2),
+                    _dot(row[12], row[13], row[14], up0, up1, up2),
+                    v0 * v0,
+                    t_m,
+                    m_h,
+                )
+                if math.sqrt(mu2) < row[15]:
+                    choosing = True
+                    break
+    if not choosing:
         return g[0], g[1], g[2], 0
 
     # 2) joint selection against all the focal's other-swarm pairs
@@ -562,15 +646,35 @@ def _vo(  # type: ignore[no-untyped-def]
     for c in range(N_EXTRA):
         m = mu[c] if has_age else math.sqrt(mu[c])
         mu[c] = cost[c] + (w_unsafe + k_unsafe * (safe_d - m) if m < safe_d else 0.0)  # the total
+    if guarded:  # + k_mate · the largest mate shortfall (`mate_shortfall`), after the penalty
+        for c in range(N_EXTRA):
+            t_m = _min(turn[c], m_h)
+            worst = 0.0
+            for s in range(n_mates):
+                row = mates[s]
+                if c == 0:
+                    pu = _dot(row[6], row[7], row[8], up0, up1, up2)
+                    wu = _dot(row[9], row[10], row[11], up0, up1, up2)
+                    bu = _dot(row[12], row[13], row[14], up0, up1, up2)
+                else:
+                    pu = v0 * _dot(row[6], row[7], row[8], c0, c1, c2)
+                    wu = v0 * _dot(row[9], row[10], row[11], c0, c1, c2)
+                    bu = v0 * _dot(row[12], row[13], row[14], c0, c1, c2)
+                m2 = _miss2(row[0], row[1], row[2], row[3], row[4], row[5], pu, wu, bu, uu, t_m, m_h)
+                worst = _max(worst, _max(row[15] - math.sqrt(m2), 0.0))
+            mu[c] = mu[c] + k_mate * worst
 
     # the grid, by bands of its cost without the penalty (`cost`, the base): the chosen candidate is
-    # the first minimum of the totals base + penalty in candidate order (the reference's argmin),
-    # and where the penalty is ≥ 0 (w_unsafe, k_unsafe ≥ 0; safe_d − μ > 0 where it applies, and
-    # base + penalty rounds to ≥ base) and every base finite (so no total is NaN: the penalty of a
-    # finite or NaN μ is finite or 0), a candidate whose base exceeds the best total found cannot be
-    # chosen. So the grid's misses are computed band by band, cheapest bases first, until the best
-    # total is below every base left: usually a swerve a few steps from ĝ is safe, and the bands
-    # beyond are never computed. Otherwise (a NaN or infinite base, negative weights) all at once.
+    # the first minimum of the totals base + penalty (+ k_mate · mate shortfall) in candidate order
+    # (the reference's argmin), and where the penalty is ≥ 0 (w_unsafe, k_unsafe ≥ 0; safe_d − μ > 0
+    # where it applies, and base + penalty rounds to ≥ base), the mate term too (k_mate finite ≥ 0,
+    # the shortfall ≥ 0) and every base finite (so no total is NaN: the penalty of a finite or NaN μ
+    # is finite or 0; a mate shortfall is NaN only from a mate's NaN velocity, and then for every
+    # candidate, whose totals are all NaN: the bands keep candidate 0, the reference's first NaN), a
+    # candidate whose base exceeds the best total found cannot be chosen. So the grid's misses are
+    # computed band by band, cheapest bases first, until the best total is below every base left:
+    # usually a swerve a few steps from ĝ is safe, and the bands beyond are never computed.
+    # Otherwise (a NaN or infinite base, negative weights) all at once.
     n_g = len(a_c)
     idx = work[2]
     lazy = w_unsafe >= 0.0 and k_unsafe >= 0.0
@@ -624,11 +728,16 @@ def _vo(  # type: ignore[no-untyped-def]
             horizon,
             has_age,
         )
+        if guarded:
+            _band_mates(mates, n_mates, n_b, cands, h0, h1, h2, q0, q1, q2, v0, uu, m_h)
         band_mu = cands[8]
+        band_mate = cands[9]
         for t in range(n_b):
             e = idx[t]
             m = band_mu[t]
             x = cost[N_EXTRA + e] + (w_unsafe + k_unsafe * (safe_d - m) if m < safe_d else 0.0)
+            if guarded:
+                x = x + k_mate * band_mate[t]
             if lazy:
                 # the first minimum: bands are in candidate order, but a later band may hold a
                 # tie of lower index (its base is higher, its penalty lower)
@@ -747,7 +856,8 @@ def decide_buffers(start, focal, sc, a_c):  # type: ignore[no-untyped-def]
         most = max(most, start[i + 1] - start[i])
     rows = most * (most + 1) if sc[S_HULL] > 0.0 else most  # with a hull: (1 + mates) rows per pair
     n_c = N_EXTRA + len(a_c)
-    work = (np.empty((9, n_c)), np.empty((rows, 16)), np.empty(n_c, dtype=np.int64))
+    mates = most if sc[S_K_MATE] > 0.0 else 0  # the mate guard's rows (step 8)
+    work = (np.empty((10, n_c)), np.empty((rows, 16)), np.empty(n_c, dtype=np.int64), np.empty((mates, 16)))
     return work, np.empty((most, 6)), np.empty(most), np.zeros(most, dtype=np.bool_)
 
 

@@ -47,7 +47,7 @@ terms, the safety net and `constrain` are the model's, unchanged. Per focal UAV 
    as one body, instead of into each other. Every operation is one of the steps above on more
    pairs, so the runtimes stay bit-equal.
 
-8. Mate guard (`k_mate` > 0; off by default, NumPy reference only). The passing squeeze of step 7
+8. Mate guard (`k_mate` > 0; off by default; in the compiled step too). The passing squeeze of step 7
    again: a latched UAV's candidate that closes one of its mates m (same swarm, within
    `mate_radius`) costs k_mate per metre by which the turn-aware miss of the pair (i, m) over
    `mate_horizon`, m flying straight at v_m, falls below min(d0 + `mate_margin`, |p_m − p_i|):
