@@ -44,8 +44,11 @@ VO = {"avoidance": "vo"}
 Rule = str | tuple[tuple[str, object], ...]
 """A rule name, or a rule table as (key, value) pairs (hashable, for the caches)."""
 
-OWN_AIM: Rule = (("rule", "vo"), ("aim", "own"))
-"""vo with every member steering for the swarm's one end point (the rule before `aim`)."""
+MATE_OFF: Rule = (("rule", "vo"), ("k_mate", 0.0))
+"""vo without its mate guard (the default before the guard)."""
+OWN_AIM: Rule = (("rule", "vo"), ("aim", "own"), ("k_mate", 0.0))
+"""vo with every member steering for the swarm's one end point and no mate guard (the rule before
+`aim`)."""
 
 
 def with_rule(sc: Scenario, rule: Rule) -> Scenario:
@@ -306,16 +309,16 @@ def test_steering_with_the_swarm_offset_keeps_a2_where_the_one_end_point_did_not
 
 
 # scenes of the same battery in which another swarm's UAV passing a swarm at vo's planned miss
-# squeezed two of its members below d0 (perfect links; their min intra-swarm distance in m without
-# the hull), and what a hull of 40 m leaves of it
+# squeezed two of its members below d0 (perfect links, no mate guard; their min intra-swarm distance
+# in m without the hull), and what a hull of 40 m leaves of it
 SQUEEZE = {176: 9.82, 169: 13.13}
-HULL: Rule = (("rule", "vo"), ("hull", 40.0))
+HULL: Rule = (("rule", "vo"), ("hull", 40.0), ("k_mate", 0.0))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("index", sorted(SQUEEZE))
 def test_a_hull_keeps_a2_where_a_passing_swarm_squeezed_two_members(index: int) -> None:
-    old = simulate(with_rule(encounter(index), "vo"))
+    old = simulate(with_rule(encounter(index), MATE_OFF))
     assert min_intra_swarm(old, after_s=20.0) == pytest.approx(SQUEEZE[index], abs=0.01)
     new = simulate(with_rule(encounter(index), HULL))
     assert min_intra_swarm(new, after_s=20.0) >= 15.0  # A2
@@ -323,18 +326,18 @@ def test_a_hull_keeps_a2_where_a_passing_swarm_squeezed_two_members(index: int) 
     assert all(t is not None for t in new.arrival_time.values()), new.arrival_time
 
 
-# the two worst squeezes of the battery with the default rule (min intra-swarm distance in m, t ≥ 20 s),
-# and the mate guard that removes them (docs/avoidance-study/intra-swarm.md §5; NumPy only)
+# the two worst squeezes of the battery with vo without its mate guard (min intra-swarm distance in
+# m, t ≥ 20 s), and the guard (the default: k_mate = 1.5, mate_free) that removes them
+# (docs/avoidance-study/intra-swarm.md §5)
 GUARD_SQUEEZE = {163: 8.98, 176: 9.82}
-MATE_GUARD: Rule = (("rule", "vo"), ("k_mate", 1.5), ("mate_free", True))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("index", sorted(GUARD_SQUEEZE))
-def test_a_mate_guard_keeps_a2_where_a_passing_swarm_squeezed_two_members(index: int) -> None:
-    old = simulate(with_rule(encounter(index), "vo"))
+def test_the_mate_guard_keeps_a2_where_a_passing_swarm_squeezed_two_members(index: int) -> None:
+    old = simulate(with_rule(encounter(index), MATE_OFF))
     assert min_intra_swarm(old, after_s=20.0) == pytest.approx(GUARD_SQUEEZE[index], abs=0.01)
-    new = simulate(with_rule(encounter(index), MATE_GUARD))
+    new = simulate(with_rule(encounter(index), "vo"))
     assert min_intra_swarm(new, after_s=20.0) >= 15.0  # A2
     assert min_inter_swarm(new) >= 15.0  # A1
     assert all(t is not None for t in new.arrival_time.values()), new.arrival_time
@@ -400,8 +403,9 @@ def test_vo_keeps_d0_on_the_paper_scenes_under_the_stated_link_conditions(name: 
 def test_vo_keeps_d0_at_three_seconds_delay_where_the_rule_without_the_allowance_does_not() -> None:
     late = msgspec.structs.replace(STATED, delay=3.0)
     assert min_inter_swarm(stale_run("paper-4", late)) >= 15.0
-    # the allowance alone, on the aim it was made for: `aim = "swarm"` (the default) keeps paper-4
-    # apart at 3 s even without it (19.6 m), so it would hide what this test is about
-    own = {"aim": "own"}
+    # the allowance alone, on the rule it was made for: `aim = "swarm"` (the default) keeps paper-4
+    # apart at 3 s even without it (19.6 m), and so does the mate guard (the default; 16.8 m with
+    # aim = "own"), so either would hide what this test is about
+    own = {"aim": "own", "k_mate": 0.0}
     assert min_inter_swarm(stale_run("paper-4", late, own)) >= 15.0
     assert min_inter_swarm(stale_run("paper-4", late, {**own, "k_age": 0.0, "k_noise": 0.0})) < 15.0

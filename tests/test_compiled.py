@@ -48,8 +48,8 @@ def both(fleet: Fleet, focal: np.ndarray, latch: np.ndarray, p: Params) -> tuple
     return decide(fleet, focal, pi, pj, lat, p), compiled.compiled_decide(fleet, focal, pi, pj, lat, p)
 
 
-MATE_GUARDED = {v for v in VARIANTS if v.startswith("vo_mate")}
-"""Variants with vo's mate guard on (step 8 of zenswarm.avoidance.vo)."""
+MATE_GUARDED = {v for v in VARIANTS if v.startswith("vo_mate")} | {"vo"}
+"""Variants with vo's mate guard on (step 8 of zenswarm.avoidance.vo; "vo": its default)."""
 
 
 def guard_off(p: Params) -> Params:

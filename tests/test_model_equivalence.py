@@ -46,8 +46,10 @@ VARIANTS: dict[str, dict[str, object]] = {
     "vo_wide_buffer": {"avoidance": {"rule": "vo", "b_on": 40.0, "b_off": 60.0}},  # most pairs latched
     "vo_hull": {"avoidance": {"rule": "vo", "hull": 40.0}},  # mates checked as flying the candidate
     "vo_hull_wide": {"avoidance": {"rule": "vo", "hull": 80.0, "b_on": 40.0, "b_off": 60.0, "aim": "own"}},
-    # the mate guard (step 8): only in the choice of UAVs with a threat, also for UAVs that close a
-    # mate (mate_free), with a hull, and wide (far mates, a long horizon, a wide margin, a strong cost)
+    # the mate guard (step 8; "vo" has it: k_mate = 1.5, mate_free): off (the rule before), only in
+    # the choice of UAVs with a threat, also for UAVs that close a mate (mate_free), with a hull, and
+    # wide (far mates, a long horizon, a wide margin, a strong cost)
+    "vo_no_mate_guard": {"avoidance": {"rule": "vo", "k_mate": 0.0}},
     "vo_mate_guard": {"avoidance": {"rule": "vo", "k_mate": 1.5, "mate_free": False}},
     "vo_mate_free": {"avoidance": {"rule": "vo", "k_mate": 1.5, "mate_free": True}},
     "vo_mate_hull": {"avoidance": {"rule": "vo", "k_mate": 1.5, "mate_free": True, "hull": 40.0}},

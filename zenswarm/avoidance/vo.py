@@ -47,7 +47,7 @@ terms, the safety net and `constrain` are the model's, unchanged. Per focal UAV 
    as one body, instead of into each other. Every operation is one of the steps above on more
    pairs, so the runtimes stay bit-equal.
 
-8. Mate guard (`k_mate` > 0; off by default; in the compiled step too). The passing squeeze of step 7
+8. Mate guard (`k_mate` > 0; on by default, k_mate = 1.5 with mate_free). The passing squeeze of step 7
    again: a latched UAV's candidate that closes one of its mates m (same swarm, within
    `mate_radius`) costs k_mate per metre by which the turn-aware miss of the pair (i, m) over
    `mate_horizon`, m flying straight at v_m, falls below min(d0 + `mate_margin`, |p_m − p_i|):
@@ -57,7 +57,7 @@ terms, the safety net and `constrain` are the model's, unchanged. Per focal UAV 
    UAV without an other-swarm threat whose preferred velocity closes a mate that way chooses a
    candidate too (the same cost, over its other-swarm pairs in range as in step 5). k_mate = 1.5
    with mate_free holds A2 on the 250-scene battery, perfect and imperfect links
-   (docs/avoidance-study/intra-swarm.md §5).
+   (docs/avoidance-study/intra-swarm.md §5, §7); k_mate = 0 turns it off (the rule before).
 
 9. Boost (`k_boost` > 0; off by default, NumPy reference only): while another swarm's UAV is within
    `boost_trigger`, an extra intra-swarm repulsion k_boost·ψ(r; boost_reach)·(p_i − p_m)/r, averaged
@@ -136,7 +136,7 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
     k_noise: NonNegative = 2.0
     """Noise allowance k_noise·sigma [m] added to the protected distance of a peer state of age
     a > 0 (a state that came over a link); 0 turns it off."""
-    k_mate: NonNegative = 0.0
+    k_mate: NonNegative = 1.5
     """Cost per metre by which a candidate closes a mate (same swarm, within `mate_radius`) below
     min(d0 + mate_margin, its distance now) within `mate_horizon`, the mate flying straight
     (module docstring, step 8) [1/m]; 0 turns it off."""
@@ -146,7 +146,7 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
     """Horizon of the mate miss (step 8) [s]."""
     mate_margin: NonNegative = 2.0
     """Buffer over d0 of the mate miss (step 8) [m]."""
-    mate_free: bool = False
+    mate_free: bool = True
     """Whether a UAV without an other-swarm threat also chooses a candidate when its preferred
     velocity closes a mate below min(d0 + mate_margin, its distance now) (step 8)."""
     k_boost: NonNegative = 0.0
