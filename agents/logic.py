@@ -62,11 +62,20 @@ class NeighbourTable:
 
     def __init__(self) -> None:
         self._states: dict[str, dict[int, UavState]] = {}
+        self._by_tick: dict[int, dict[str, UavState]] = {}  # the same states, by tick (`at`)
         self.left_at: dict[str, int] = {}
 
     def add(self, state: UavState) -> None:
-        if state.tick < self.left_at.get(state.sender, state.tick + 1):
-            self._states.setdefault(state.sender, {})[state.tick] = state
+        sender, tick = state.sender, state.tick
+        if not self.left_at or tick < self.left_at.get(sender, tick + 1):
+            history = self._states.get(sender)
+            if history is None:
+                history = self._states[sender] = {}
+            history[tick] = state
+            of_tick = self._by_tick.get(tick)
+            if of_tick is None:
+                of_tick = self._by_tick[tick] = {}
+            of_tick[sender] = state
 
     def leave(self, uav_id: str, tick: int) -> None:
         """`uav_id` has no state from `tick` on."""
@@ -77,9 +86,13 @@ class NeighbourTable:
         return self.left_at.get(uav_id, tick + 1) > tick
 
     def prune(self, before: int) -> None:
-        """Forget states older than tick `before` (keeping each peer's newest), and gone peers."""
+        """Forget states older than tick `before` (keeping each peer's newest for `latest_upto`;
+        `at` answers for ticks from `before` on), and gone peers."""
         for uav_id in [u for u, left in self.left_at.items() if left < before and u in self._states]:
-            del self._states[uav_id]
+            for tick in self._states.pop(uav_id):
+                self._by_tick.get(tick, {}).pop(uav_id, None)
+        for tick in [t for t in self._by_tick if t < before]:
+            del self._by_tick[tick]
         for history in self._states.values():
             if len(history) > 1:
                 newest = max(history)
@@ -87,8 +100,9 @@ class NeighbourTable:
                     del history[tick]
 
     def at(self, tick: int) -> list[UavState]:
-        """Peer states of exactly `tick`."""
-        return [h[tick] for h in self._states.values() if tick in h]
+        """Peer states of exactly `tick` (not pruned), in arrival order."""
+        states = self._by_tick.get(tick)
+        return [] if states is None else list(states.values())
 
     def latest_upto(self, tick: int) -> list[UavState]:
         """Each live peer's newest state not after `tick` (realtime: may be older)."""
@@ -140,12 +154,15 @@ class CommReceiver:
 
     def deliver_upto(self, k: int) -> None:
         """Draw the fate of every received state sent by tick k, then deliver what arrived by k."""
-        todo = [s for s in self.received if s.tick <= k]
-        if todo and self.exact:
-            self.received = [s for s in self.received if s.tick > k]
-            self._deliver_in_range(todo)
+        received = self.received  # (kept as one list: `UavLogic` appends to it directly)
+        todo = [s for s in received if s.tick <= k]
+        if len(todo) == len(received):
+            received.clear()
         elif todo:
-            self.received = [s for s in self.received if s.tick > k]
+            received[:] = [s for s in received if s.tick > k]
+        if todo and self.exact:
+            self._deliver_in_range(todo, k)
+        elif todo:
             latest = self.own_pos[max(self.own_pos)]
             sent = transmit(
                 self.comm,
@@ -173,15 +190,20 @@ class CommReceiver:
                     self.held[state.sender] = state
             self.in_flight = still
 
-    def _deliver_in_range(self, todo: list[UavState]) -> None:
-        """`deliver_upto` of an `exact` link: each state within the range arrives now, as sent."""
-        held, own_pos, limit = self.held, self.own_pos, self.comm.range
+    def _deliver_in_range(self, todo: list[UavState], k: int) -> None:
+        """`deliver_upto(k)` of an `exact` link: each state within the range arrives now, as sent."""
+        held, own_pos, limit, sqrt = self.held, self.own_pos, self.comm.range, math.sqrt
         latest = own_pos[max(own_pos)]
+        rx, ry, rz = own_pos.get(k, latest)  # (where we were at tick k, which most states are of)
         for s in todo:
             if limit is not None:
-                (sx, sy, sz), (rx, ry, rz) = s.pos, own_pos.get(s.tick, latest)
-                dx, dy, dz = sx - rx, sy - ry, sz - rz
-                if not math.sqrt(dx * dx + dy * dy + dz * dz) <= limit:
+                sx, sy, sz = s.pos
+                if s.tick == k:
+                    dx, dy, dz = sx - rx, sy - ry, sz - rz
+                else:
+                    qx, qy, qz = own_pos.get(s.tick, latest)
+                    dx, dy, dz = sx - qx, sy - qy, sz - qz
+                if not sqrt(dx * dx + dy * dy + dz * dz) <= limit:
                     continue
             now = held.get(s.sender)
             if now is None or s.tick > now.tick:
@@ -196,9 +218,13 @@ class CommReceiver:
         """The peers' states the decision of tick k+1 uses: per peer live at tick k (`table`) and
         not forgotten, its freshest delivered state unless timed out, its position predicted to
         tick k (`tick` stays the sending tick)."""
-        held = [
-            s for uav_id, s in self.held.items() if table.is_live(uav_id, k) and uav_id not in self.forgotten
-        ]
+        if table.left_at or self.forgotten:
+            gone = self.forgotten
+            held = [s for uav_id, s in self.held.items() if table.is_live(uav_id, k) and uav_id not in gone]
+        else:
+            held = list(self.held.values())
+        if self.comm.timeout is None and self.comm.prediction == "none":
+            return held  # (nothing times out, and a stale state is used where it was)
         stale = [n for n, s in enumerate(held) if s.tick < k]
         if not stale:  # (a state of age 0 is never timed out and is where it is)
             return held
@@ -229,7 +255,7 @@ class Snapshot:
 
     states: list[UavState]
     row: int
-    senders: tuple[str, ...]  # of `states`, in arrival order (a key of the membership)
+    senders: tuple[str, ...]  # of `states`: in their order, or (without the run's ids) in arrival order
     age: tuple[int, ...] | None = None
     """Per state, how many ticks old it is at the decision (0: fresh, ours always); None: all 0."""
 
@@ -257,7 +283,8 @@ class UavLogic:
         self.path = agent_path(params, processes, None if ids is None else len(ids))
         """The step `decide` runs (`zenswarm.compiled.agent_path` for a run of `processes` UAV processes)."""
         """Spatial interest (`zenswarm.cells`): lockstep readiness counts only the needed cells."""
-        self._needed: tuple[int, frozenset[str]] = (-1, frozenset())  # (of tick, cells)
+        # (of tick, the cells, the same as index pairs)
+        self._needed: tuple[int, frozenset[str], frozenset[tuple[int, int]]] = (-1, frozenset(), frozenset())
         self.params = params
         self.run_id = run_id
         self.peers = NeighbourTable()
@@ -270,6 +297,8 @@ class UavLogic:
         self.stale_decisions = 0
         self._seq = 0
         self._order: dict[tuple[str, ...], tuple[list[int], int]] = {}  # senders -> (order, our row)
+        self._rank = None if ids is None else {ids[n]: r for r, n in enumerate(canonical_order(ids))}
+        """Each UAV id's place in the canonical order of the run's ids (None: sort the senders)."""
         self._pair_cache: dict[tuple[int, int], tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
         self._arrival_check: tuple[int, tuple[str, ...]] = (1, ())  # (next tick to test, of fleet)
         self.receiver: CommReceiver | None = None
@@ -277,6 +306,15 @@ class UavLogic:
             if ids is None:
                 raise ValueError("imperfect links need every UAV id of the scenario (`ids`)")
             self.receiver = CommReceiver(comm, seed, ids, me.id, params.dt)
+        # (bound once: `peer_state` runs for every state heard; a period of 1 broadcasts every tick)
+        self._add = self.peers.add
+        self._receive = (
+            None
+            if self.receiver is None
+            else self.receiver.received.append
+            if self.receiver.comm.period == 1
+            else self.receiver.receive
+        )
         self.state = self._make_state(0, me.position, me.velocity)
 
     def warm(self) -> None:
@@ -293,9 +331,9 @@ class UavLogic:
 
     def peer_state(self, msg: UavState) -> None:
         if msg.sender != self.me.id:
-            self.peers.add(msg)  # the true states: lockstep readiness counts them
-            if self.receiver is not None:
-                self.receiver.receive(msg)
+            self._add(msg)  # the true states: lockstep readiness counts them
+            if self._receive is not None:
+                self._receive(msg)
 
     def peer_gone(self, uav_id: str, tick: int) -> None:
         """`uav_id` left or was lost at `tick`: it has no state from `tick` on."""
@@ -322,11 +360,16 @@ class UavLogic:
         assert self.interest is not None
         k = tick.tick - 1
         if self._needed[0] != k:
-            self._needed = (k, self.interest.needed(self.state.pos[0], self.state.pos[1]))
+            x, y = self.state.pos[0], self.state.pos[1]
+            self._needed = (k, self.interest.needed(x, y), self.interest.needed_indices(x, y))
         need, size = self._needed[1], self.interest.size
         if tick.mode == "lockstep":
             want = sum(tick.cells.get(c, 0) for c in need)
-            return 1 + sum(cell_of(s.pos[0], s.pos[1], size) in need for s in have) >= want
+            at, floor, held = self._needed[2], math.floor, 1  # (ours is one of them)
+            for s in have:  # (`cell_of(x, y, size) in need`, on the cell indices)
+                x, y, _ = s.pos
+                held += (floor(x / size), floor(y / size)) in at
+            return held >= want
         near = {s.sender for s in self.peers.latest_upto(k) if cell_of(s.pos[0], s.pos[1], size) in need}
         return {s.sender for s in have} >= near
 
@@ -345,6 +388,17 @@ class UavLogic:
             ages = [k - s.tick for s in latest]
             others = [self._extrapolated(s, k) for s in latest]
         states = [*others, self.state]
+        if self._rank is not None:  # (every id's place in the run's canonical order is known)
+            rank = self._rank
+            try:
+                places = [rank[s.sender] for s in states]
+            except KeyError:  # (a sender outside the run's ids: sort the ids themselves, below)
+                places = None
+            if places is not None:
+                order = sorted(range(len(states)), key=places.__getitem__)
+                age = None if ages is None or not any(ages) else tuple(([*ages, 0])[n] for n in order)
+                ordered = [states[n] for n in order]
+                return Snapshot(ordered, order.index(len(states) - 1), tuple(s.sender for s in ordered), age)
         senders = tuple(s.sender for s in states)
         cached = self._order.get(senders)
         if cached is None:  # the membership rarely changes: sort once per distinct set
@@ -391,7 +445,7 @@ class UavLogic:
         snap = self.snapshot(tick)
         states, row, age = snap.states, snap.row, snap.age
         fleet = fleet_of(states, age, p.dt)
-        if self._arrival_possible(tick, snap.senders):
+        if self._arrival_possible(tick, snap.senders, age):
             # fleet_of codes the swarms present as 0..S-1, which is the inverse np.unique would give
             dist = swarm_goal_distance(fleet, fleet.swarm)
             arrived = dist < p.goal_radius  # as the engine's `_remove_arrived`
@@ -408,7 +462,7 @@ class UavLogic:
                 age = None if age is None else tuple(age[int(n)] for n in keep)
                 row = int(np.flatnonzero(keep == row)[0])
                 fleet = fleet_of(states, age, p.dt)
-            else:
+            elif age is None:  # (a bound from a held, older state would not hold for the true one)
                 self._no_arrival_until(tick, snap.senders, fleet, dist)
         focal = np.array([row], dtype=np.int64)
         pair_i, pair_j = self._pairs(len(states), row)
@@ -432,13 +486,15 @@ class UavLogic:
                 self.receiver.prune(tick.tick - 1)
         return self.state
 
-    def _arrival_possible(self, tick: Tick, senders: tuple[str, ...]) -> bool:
-        """Whether a swarm of the tick-1 fleet (of `senders`) may have arrived; if not, the test
-        is skipped (its answer is known: no)."""
+    def _arrival_possible(self, tick: Tick, senders: tuple[str, ...], age: tuple[int, ...] | None) -> bool:
+        """Whether a swarm of the tick-1 fleet (of `senders`, of ages `age`) may have arrived; if
+        not, the test is skipped (its answer is known: no)."""
         if tick.tick - 1 <= 0:
             return False
-        if tick.mode != "lockstep" or self.receiver is not None:
-            # dead-reckoned, delayed or noisy peers jump when a fresh state comes in
+        exact = self.receiver is None or (self.receiver.exact and age is None)
+        if tick.mode != "lockstep" or not exact:
+            # dead-reckoned, delayed, noisy or held (older) peer states jump when a fresh one comes
+            # in; a fleet of fresh states of a range-only link is the true one, as without links
             return True
         at, of = self._arrival_check
         return tick.tick - 1 >= at or senders != of

@@ -10,6 +10,7 @@ import pytest
 
 from zenswarm.agents.logic import NeighbourTable, UavLogic
 from zenswarm.agents.memory import fly_in_memory
+from zenswarm.comm import CommParams
 from zenswarm.engine import simulate
 from zenswarm.messages import SCHEMA_VERSION, Start, Tick, UavState
 from zenswarm.scenario import load_scenario
@@ -126,7 +127,37 @@ def test_skipping_arrival_tests_that_cannot_succeed_changes_nothing(monkeypatch:
     scenario = load_scenario("scenarios/paper-4.toml")
     lose = {"uav5": 1546}
     skipping = fly_in_memory(scenario, lose=lose)
-    monkeypatch.setattr(UavLogic, "_arrival_possible", lambda self, tick, senders: tick.tick > 1)
+    monkeypatch.setattr(UavLogic, "_arrival_possible", lambda self, tick, senders, age: tick.tick > 1)
     every_tick = fly_in_memory(scenario, lose=lose)
     assert skipping.shape == every_tick.shape
     assert np.array_equal(skipping, every_tick, equal_nan=True)
+
+
+@pytest.mark.slow
+def test_under_a_range_only_link_arrival_tests_are_skipped_only_on_fresh_fleets(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A range-only link delivers true states at once, so a fleet of fresh ones is the true fleet
+    and the speed bound holds for it; a fleet with a held (older) state of a peer gone out of
+    range is tested every tick, and gives no bound. Skipping changes nothing, and does skip."""
+    scenario = load_scenario("scenarios/paper-4.toml").with_comm(CommParams(range=60.0), 0)
+    calls: collections.Counter[str] = collections.Counter()
+    possible = UavLogic._arrival_possible
+
+    def counting(self: UavLogic, tick: Tick, senders: tuple[str, ...], age: tuple[int, ...] | None) -> bool:
+        out = possible(self, tick, senders, age)
+        calls["all"] += 1
+        calls["fresh"] += age is None
+        calls["fresh, tested"] += age is None and out
+        calls["held, skipped"] += age is not None and not out
+        return out
+
+    monkeypatch.setattr(UavLogic, "_arrival_possible", counting)
+    skipping = fly_in_memory(scenario)
+    assert 0 < calls["fresh"] < calls["all"]  # peers did go out of range
+    assert calls["held, skipped"] == 0
+    assert calls["fresh, tested"] < calls["fresh"] / 10  # on fresh fleets, nearly every test is skipped
+    monkeypatch.setattr(UavLogic, "_arrival_possible", lambda self, tick, senders, age: tick.tick > 1)
+    every_tick = fly_in_memory(scenario)
+    assert np.array_equal(skipping, every_tick, equal_nan=True)
+    assert np.array_equal(skipping, simulate(scenario).position, equal_nan=True)

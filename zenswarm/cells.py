@@ -36,6 +36,11 @@ def cell_of(x: float, y: float, size: float) -> str:
 
 def cells_within(x: float, y: float, radius: float, size: float) -> frozenset[str]:
     """Every cell with a point within `radius` of (x, y) in the plane (closed)."""
+    return frozenset(f"{ix}_{iy}" for ix, iy in cell_indices_within(x, y, radius, size))
+
+
+def cell_indices_within(x: float, y: float, radius: float, size: float) -> list[tuple[int, int]]:
+    """`cells_within` as (floor(x/size), floor(y/size)) index pairs."""
     out = []
     ix0, ix1 = math.floor((x - radius) / size), math.floor((x + radius) / size)
     iy0, iy1 = math.floor((y - radius) / size), math.floor((y + radius) / size)
@@ -45,8 +50,8 @@ def cells_within(x: float, y: float, radius: float, size: float) -> frozenset[st
         for iy in range(iy0, iy1 + 1):
             dy = max(iy * size - y, 0.0, y - (iy + 1) * size)
             if dx * dx + dy * dy <= r2:
-                out.append(f"{ix}_{iy}")
-    return frozenset(out)
+                out.append((ix, iy))
+    return out
 
 
 @dataclass
@@ -74,6 +79,10 @@ class Interest:
     def needed(self, x: float, y: float) -> frozenset[str]:
         """The cells whose states a UAV at (x, y) must hold before it decides."""
         return cells_within(x, y, self.range, self.size)
+
+    def needed_indices(self, x: float, y: float) -> frozenset[tuple[int, int]]:
+        """`needed` as cell index pairs (`cell_indices_within`)."""
+        return frozenset(cell_indices_within(x, y, self.range, self.size))
 
     def update(self, x: float, y: float) -> tuple[frozenset[str], frozenset[str]]:
         """At the position just computed: the cells (to declare, to undeclare); both empty while the
