@@ -28,6 +28,14 @@ def test_the_binding_rule(binding: supervisor.Binding, n_processes: int, cpus: t
     assert binding_cpus(binding, n_processes) == cpus
 
 
+@pytest.mark.usefixtures("two_cpus")
+def test_auto_leaves_processes_of_uneven_work_free_and_round_robin_binds_them() -> None:
+    """Under spatial interest a process's work follows where its UAVs fly: pinned, one core idles
+    while the other queues (1000 UAVs: 1.6-1.7 ticks/s bound, 2.1-2.2 free)."""
+    assert binding_cpus("auto", 13, uneven=True) == ()
+    assert binding_cpus("round-robin", 13, uneven=True) == (0, 1)
+
+
 def test_no_binding_where_the_platform_cannot_bind(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delattr(supervisor.os, "sched_setaffinity")
     assert supervisor.usable_cpus() == ()

@@ -115,7 +115,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="auto",
         help="round-robin: bind each process started (router, recorder, clock, UAVs) to one CPU, in turn, "
         "of those the launcher may use (like `mpirun --bind-to core`; Linux); auto (default): round-robin "
-        "when the processes outnumber those CPUs, else none",
+        "when the processes outnumber those CPUs and their work is even (not --interest spatial), else none",
     )
     parser.add_argument(
         "--interest",
@@ -463,7 +463,8 @@ async def _launch(
         compiled.warm(scenario.params)
     # UAV processes, clock, recorder (, router, view)
     n_processes = n_uav_processes + 2 + int(not args.connect) + int(args.view)
-    sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes))
+    uneven = args.interest == "spatial"
+    sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes, uneven=uneven))
     interrupted: list[signal.Signals] = []
     loop = asyncio.get_running_loop()
     main = asyncio.current_task()

@@ -91,15 +91,17 @@ def usable_cpus() -> tuple[int, ...]:
 Binding = Literal["auto", "round-robin", "none"]
 
 
-def binding_cpus(binding: Binding, n_processes: int) -> tuple[int, ...]:
+def binding_cpus(binding: Binding, n_processes: int, *, uneven: bool = False) -> tuple[int, ...]:
     """The CPUs to bind `n_processes` children to, round-robin; () for none.
 
     Bound, a process keeps its caches warm: with 12 processes on 2 cores (N = 9) lockstep ran
     15-30 % faster (benchmarks/README.md). "auto" binds only when the processes outnumber the
-    CPUs, so that several small launches on a big machine (a sweep) do not pile onto its first CPUs.
+    CPUs, so that several small launches on a big machine (a sweep) do not pile onto its first CPUs,
+    and not when their work is `uneven` (spatial interest: a process's work follows where its UAVs
+    fly, and only a free scheduler can even it out; 1000 UAVs flew 25-35 % faster unbound).
     """
     cpus = usable_cpus()
-    if binding == "none" or (binding == "auto" and n_processes <= len(cpus)):
+    if binding == "none" or (binding == "auto" and (n_processes <= len(cpus) or uneven)):
         return ()
     return cpus
 
