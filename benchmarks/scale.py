@@ -6,7 +6,8 @@ For each N of `--sizes` a `zenswarm airspace` of N/`--per-swarm` swarms (50 UAVs
 its first `--ticks` ticks (the file's t_max cut to that); at the first size `--all-to-all-at`
 (default 100) it is also flown with `--interest all`, for the ratio. Per run it prints and records:
 
-* `ticks_per_s`: the clock's rate, Start to Stop;
+* `ticks_per_s`: the clock's rate, Start to Stop; `window_ticks_per_s` over each 100 ticks (from the
+  launch's progress lines) and the slowest of them;
 * `rss_mb_total`: the largest sum, over the samples taken every 2 s, of the RSS of every process
   of the launch (pids.json: launcher, router, recorder, clock, UAV processes), and per UAV;
 * `cpu_s`: CPU seconds used by the router, the clock, the recorder, the UAV processes and the
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import os
 import re
@@ -133,6 +135,8 @@ def run(scn: Path, out: Path, interest: str, per_process: int, session: str) -> 
         "processes": -(-n // per_process),
         "ticks": metrics["steps"],
         "ticks_per_s": clock_rate(out / "logs" / "clock.log"),
+        "slowest_window_ticks_per_s": min(window_rates(stdout), default=None),
+        "window_ticks_per_s": window_rates(stdout),
         "wall_s": round(wall, 1),
         "rss_mb_total": round(rss_total, 1),
         "rss_mb_per_uav": round(rss_total / n, 2),
@@ -148,6 +152,35 @@ def run(scn: Path, out: Path, interest: str, per_process: int, session: str) -> 
         "load_after": load(),
         "launch_line": stdout.strip().splitlines()[-2] if stdout.strip() else "",
     }
+
+
+WINDOW_TICKS = 100
+"""`slowest_window_ticks_per_s`: the rate over each run of this many ticks."""
+
+
+def window_rates(progress: str, window: int = WINDOW_TICKS) -> list[float]:
+    """Ticks per second over each `window` ticks, from the launch's progress lines
+    ("launch: k/K ticks (p %), t s, ..."), interpolated between them; [] if too few."""
+    points = [
+        (int(m[1]), float(m[2]))
+        for m in re.finditer(r"launch: (\d+)/\d+ ticks \(\d+ %\), ([\d.]+) s", progress)
+    ]
+    if len(points) < 2:
+        return []
+
+    def wall_at(k: float) -> float:
+        for (k0, t0), (k1, t1) in itertools.pairwise(points):
+            if k0 <= k <= k1:
+                return t0 + (t1 - t0) * (k - k0) / max(1, k1 - k0)
+        raise ValueError(k)
+
+    first, last = points[0][0], points[-1][0]
+    edges = [first, *range((first // window + 1) * window, last, window), last]
+    return [
+        round((b - a) / (wall_at(b) - wall_at(a)), 2)
+        for a, b in itertools.pairwise(edges)
+        if b - a >= window / 2 and wall_at(b) > wall_at(a)
+    ]
 
 
 def close_pairs(trajectory: Path) -> int:
@@ -288,7 +321,8 @@ def main() -> int:
                 cpu = row["cpu_s"]
                 print(
                     f"N={n:5d} {interest:7s} {args.session} {row['processes']:3d} proc  "
-                    f"{row['ticks_per_s']:6.2f} ticks/s  "
+                    f"{row['ticks_per_s']:6.2f} ticks/s (slowest {WINDOW_TICKS} ticks: "
+                    f"{row['slowest_window_ticks_per_s']})  "
                     f"RSS {row['rss_mb_total']:8.0f} MB ({row['rss_mb_per_uav']:.1f}/UAV)  "
                     f"{row['msgs_per_uav_tick']:6.1f} msgs/UAV/tick  violations {row['violations']}  "
                     f"other-swarm pairs < {CLOSE_M:.0f} m at the end {row['close_other_swarm_pairs']}  "
