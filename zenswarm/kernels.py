@@ -76,11 +76,17 @@ N_EXTRA = 2
 
 jit = nb.njit(cache=True, fastmath=False, nogil=True)
 inline = nb.njit(cache=True, fastmath=False, nogil=True, inline="always")
-vectorised = nb.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+vectorised = nb.njit(  # type: ignore[call-overload]  # numba's `_nrt` option is not in its stubs
+    cache=True, fastmath=False, nogil=True, error_model="numpy", _nrt=False
+)
 """`jit` for a kernel whose loops over the vo grid LLVM should vectorise: a float division by zero
 gives inf or NaN, as in NumPy, instead of raising ZeroDivisionError, whose check in every iteration
 is an exit from the loop that keeps LLVM from vectorising it (the shipped parameters divide by
-nothing that can be 0 there)."""
+nothing that can be 0 there). Without numba's reference counting (`_nrt=False`): such a kernel
+allocates nothing and its caller holds every array it gets for the whole call, so the counts would
+only cost: each array argument and each view (a row of a buffer) is an atomic increment and
+decrement, which numba's pruning does not remove in a function this large; in `_vo` they were
+about 40 % of the vo step of a UAV without a threat (an allocation there fails to compile)."""
 
 
 @inline
