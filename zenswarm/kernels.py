@@ -441,7 +441,10 @@ def _vo(  # type: ignore[no-untyped-def]
 ):
     """zenswarm.avoidance.vo.select for focal UAV i (pairs a..b): (direction, threats).
 
-    `g` is the focal's aim direction ĝ (3,); `other` flags its pairs of other swarms within D_safe2;
+    pair_j, latched and out_latched are the fleet's (pair k at k); other, diff and r the focal's own
+    rows (pair k at k − a: `decide_into`'s buffers; passing the whole arrays, not slices a:b, makes
+    no view per call). `g` is the focal's aim direction ĝ (3,); `other` flags its pairs of other
+    swarms within D_safe2;
     `work` holds reused buffers: (10, candidates) per candidate (turn, base cost, the totals of 0
     and 1, and a band's constants, misses and mate shortfalls), (≥ checked pairs, 16) per checked
     pair, a band's candidate indices, and (≥ mates, 16) per mate of the mate guard (step 8: p·p,
@@ -467,7 +470,8 @@ def _vo(  # type: ignore[no-untyped-def]
     used = 0
     hull = sc[S_HULL]
     for k in range(a, b):
-        if not other[k]:
+        t = k - a
+        if not other[t]:
             continue
         j = pair_j[k]
         b0, b1, b2 = vel[j, 0], vel[j, 1], vel[j, 2]
@@ -489,11 +493,15 @@ def _vo(  # type: ignore[no-untyped-def]
             if km >= a:
                 if hull <= 0.0:
                     break
-                if swarm[pair_j[km]] != swarm[i] or not r[km] < hull:
+                if swarm[pair_j[km]] != swarm[i] or not r[km - a] < hull:
                     continue
-                r0, r1, r2 = diff[k, 3] - diff[km, 3], diff[k, 4] - diff[km, 4], diff[k, 5] - diff[km, 5]
+                r0, r1, r2 = (
+                    diff[t, 3] - diff[km - a, 3],
+                    diff[t, 4] - diff[km - a, 4],
+                    diff[t, 5] - diff[km - a, 5],
+                )
             else:
-                r0, r1, r2 = diff[k, 3], diff[k, 4], diff[k, 5]
+                r0, r1, r2 = diff[t, 3], diff[t, 4], diff[t, 5]
             pp = _dot(r0, r1, r2, r0, r1, r2)
             pw = _dot(r0, r1, r2, w0, w1, w2)
             pb = _dot(r0, r1, r2, b0, b1, b2)
@@ -536,9 +544,10 @@ def _vo(  # type: ignore[no-untyped-def]
         m_radius, m_want = sc[S_MATE_RADIUS], sc[S_MATE_WANT]
         for k in range(a, b):
             j = pair_j[k]
-            if swarm[j] != swarm[i] or not r[k] < m_radius:
+            t = k - a
+            if swarm[j] != swarm[i] or not r[t] < m_radius:
                 continue
-            r0, r1, r2 = diff[k, 3], diff[k, 4], diff[k, 5]
+            r0, r1, r2 = diff[t, 3], diff[t, 4], diff[t, 5]
             b0, b1, b2 = vel[j, 0], vel[j, 1], vel[j, 2]
             w0, w1, w2 = b0 - 0.5 * vi0, b1 - 0.5 * vi1, b2 - 0.5 * vi2
             pp = _dot(r0, r1, r2, r0, r1, r2)
@@ -1080,17 +1089,17 @@ def decide_into(  # type: ignore[no-untyped-def]
             else:
                 g[0], g[1], g[2] = gd0, gd1, gd2
             d0_, d1_, d2_, n_thr = _vo(
-                0,
-                b - a,
+                a,
+                b,
                 i,
                 vel,
                 fixed_wing,
                 age,
-                pair_j[a:b],
+                pair_j,
                 lother,
                 ldiff,
-                latched[a:b],
-                out_latched[a:b],
+                latched,
+                out_latched,
                 g,
                 sc,
                 ic,
