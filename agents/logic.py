@@ -48,9 +48,6 @@ from zenswarm.scenario import Uav
 
 PRUNE_EVERY = 16
 """Ticks between prunes of the neighbour table (amortises its cost; answers are unaffected)."""
-MAX_ORDERS = 256
-"""Cached canonical orders (one per distinct arrival order of a snapshot's senders); beyond this
-the cache starts over, so a realtime run whose late peers vary tick by tick does not grow it."""
 
 
 class NeighbourTable:
@@ -255,7 +252,7 @@ class Snapshot:
 
     states: list[UavState]
     row: int
-    senders: tuple[str, ...]  # of `states`: in their order, or (without the run's ids) in arrival order
+    senders: tuple[str, ...]  # of `states`, in their (canonical) order
     age: tuple[int, ...] | None = None
     """Per state, how many ticks old it is at the decision (0: fresh, ours always); None: all 0."""
 
@@ -296,7 +293,6 @@ class UavLogic:
         self.decisions = 0
         self.stale_decisions = 0
         self._seq = 0
-        self._order: dict[tuple[str, ...], tuple[list[int], int]] = {}  # senders -> (order, our row)
         self._rank = None if ids is None else {ids[n]: r for r, n in enumerate(canonical_order(ids))}
         """Each UAV id's place in the canonical order of the run's ids (None: sort the senders)."""
         self._pair_cache: dict[tuple[int, int], tuple[NDArray[np.int64], NDArray[np.int64]]] = {}
@@ -388,27 +384,22 @@ class UavLogic:
             ages = [k - s.tick for s in latest]
             others = [self._extrapolated(s, k) for s in latest]
         states = [*others, self.state]
-        if self._rank is not None:  # (every id's place in the run's canonical order is known)
-            rank = self._rank
-            try:
-                places = [rank[s.sender] for s in states]
-            except KeyError:  # (a sender outside the run's ids: sort the ids themselves, below)
-                places = None
-            if places is not None:
-                order = sorted(range(len(states)), key=places.__getitem__)
-                age = None if ages is None or not any(ages) else tuple(([*ages, 0])[n] for n in order)
-                ordered = [states[n] for n in order]
-                return Snapshot(ordered, order.index(len(states) - 1), tuple(s.sender for s in ordered), age)
-        senders = tuple(s.sender for s in states)
-        cached = self._order.get(senders)
-        if cached is None:  # the membership rarely changes: sort once per distinct set
-            if len(self._order) >= MAX_ORDERS:
-                self._order.clear()
-            order = canonical_order(list(senders))
-            cached = self._order[senders] = (order, order.index(len(states) - 1))  # we come last
-        order, row = cached
+        order = self._canonical(states)
         age = None if ages is None or not any(ages) else tuple(([*ages, 0])[n] for n in order)
-        return Snapshot([states[n] for n in order], row, senders, age)
+        ordered = [states[n] for n in order]
+        return Snapshot(ordered, order.index(len(states) - 1), tuple(s.sender for s in ordered), age)
+
+    def _canonical(self, states: list[UavState]) -> list[int]:
+        """Indices of `states` in canonical id order: by each id's place in the run's ids when all
+        are known (a sort of ints), else by the ids themselves (`canonical_order`)."""
+        if self._rank is not None:
+            try:
+                places = [self._rank[s.sender] for s in states]
+            except KeyError:  # (a sender outside the run's ids)
+                pass
+            else:
+                return sorted(range(len(states)), key=places.__getitem__)
+        return canonical_order([s.sender for s in states])
 
     def coast_to(self, k: int) -> int:
         """Realtime, when this process fell behind the clock: fly straight on (constant velocity)
