@@ -211,6 +211,17 @@ def test_dense_and_kdtree_trajectories_are_bit_equal_with_the_vo_rule() -> None:
     assert _same(dense, kdtree)
 
 
+def test_kdtree_pairs_reach_as_far_as_the_rule_reads() -> None:
+    """vo's hull reads mates beyond D_safe1 and D_safe2: the candidate pairs reach them
+    (`AvoidanceParams.reach` joins `interaction_range`), so the KD-tree still equals the dense pairs
+    (without the hull's radius in the range they differ)."""
+    sc = grid_scene(100, spacing=60.0, seed=2)  # swarms wider than 150 m
+    p = sc.params.with_overrides({"t_max": 10.0, "avoidance": {"rule": "vo", "hull": 220.0}}, source="test")
+    sc = sc.with_params(p)
+    assert interaction_range(p) == 220.0
+    assert _same(simulate(sc, neighbours="dense"), simulate(sc, neighbours="kdtree"))
+
+
 def test_arrival_and_removal_keep_dense_and_kdtree_equal() -> None:
     # swarms reach their goals at different times, so the active set shrinks during the run
     base = grid_scene(60, seed=4)

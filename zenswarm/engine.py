@@ -34,8 +34,14 @@ DENSE_MAX_N = 64
 
 
 def interaction_range(p: Params) -> float:
-    """The largest distance at which any pair term can be non-zero [m]."""
-    return max(p.D_safe1, p.D_safe2, p.d_sep, p.d0)
+    """The largest distance at which any pair term can be non-zero [m]: the model's ranges and the
+    avoidance rule's own (`AvoidanceParams.reach`, such as vo's hull and mate guard)."""
+    return max(p.D_safe1, p.D_safe2, p.d_sep, p.d0, float(p.avoidance.reach))
+
+
+def pair_reach(p: Params) -> float:
+    """`interaction_range` with a margin for rounding [m]: the radius candidate pairs are found within."""
+    return interaction_range(p) * (1 + 1e-9) + 1e-9
 
 
 def _use_dense(n: int, neighbours: Neighbours) -> bool:
@@ -61,7 +67,7 @@ def candidate_pairs(pos: F64, p: Params, neighbours: Neighbours = "auto") -> tup
         return _dense_pairs_cached(n)
     from scipy.spatial import cKDTree  # only the NumPy path above DENSE_MAX_N needs it (import: ~0.2 s)
 
-    reach = interaction_range(p) * (1 + 1e-9) + 1e-9
+    reach = pair_reach(p)
     half = (
         cKDTree(pos, balanced_tree=False)
         .query_pairs(reach, output_type="ndarray")
@@ -215,7 +221,7 @@ class Engine:
         direct = self._all_active and out_pos is not None and out_vel is not None
         rec_pos = out_pos[:k] if direct and out_pos is not None else np.empty((k, m, 3))
         rec_vel = out_vel[:k] if direct and out_vel is not None else np.empty((k, m, 3))
-        reach = interaction_range(p) * (1 + 1e-9) + 1e-9
+        reach = pair_reach(p)
         lk = run_steps(pos, vel, self._static, lk, _use_dense(m, self.neighbours), reach, p, rec_pos, rec_vel)
         self.latch_keys = lk if self._all_active else g[lk // m] * n + g[lk % m]
         self.pos[g], self.vel[g] = pos, vel

@@ -66,6 +66,13 @@ class AvoidanceParams(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     docs: ClassVar[Mapping[str, tuple[str, str]]] = MappingProxyType({})
     """Unit ("-": none) and meaning of each parameter but `rule` (`zenswarm params` lists them)."""
 
+    @property
+    def reach(self) -> float:
+        """The farthest pair [m] whose distance the rule reads, where it reads pairs beyond the
+        model's ranges (D_safe2 for other swarms, D_safe1 for mates): the engines find candidate
+        pairs within the largest of these (`zenswarm.engine.interaction_range`). 0: none."""
+        return 0.0
+
 
 @dataclass(frozen=True, slots=True)
 class Encounter:

@@ -191,6 +191,11 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
         if self.b_off < self.b_on:
             raise ValueError(f"b_off ({self.b_off}) must be >= b_on ({self.b_on}) for the hysteresis")
 
+    @property
+    def reach(self) -> float:
+        """The hull's and the mate guard's radii [m] (mates farther than D_safe1 are read there)."""
+        return max(self.hull, self.mate_radius if self.k_mate > 0.0 else 0.0)
+
 
 class VoRule:
     """Turn-aware joint velocity selection: it replaces the target direction of UAVs in conflict."""
