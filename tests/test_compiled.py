@@ -25,7 +25,7 @@ from benchmarks.scenes import grid_scene
 from tests.test_model_equivalence import TYPES, VARIANTS, random_fleet
 from zenswarm import compiled
 from zenswarm.comm import CommParams
-from zenswarm.engine import simulate
+from zenswarm.engine import interaction_range, pair_reach, simulate
 from zenswarm.model import Fleet, Gains, decide, dense_pairs
 from zenswarm.optimize.batch import run_blocks
 from zenswarm.params import Params
@@ -231,11 +231,12 @@ def test_stacked_multi_step_runs_equal_the_numpy_path(monkeypatch: pytest.Monkey
     calls: list[int] = []
     real = batch.run_stack_steps
 
-    def counted(*args: object) -> object:
+    def counted(*args: object, **kw: float) -> object:
         calls.append(len(args[-2]))  # type: ignore[arg-type]
-        return real(*args)  # type: ignore[arg-type]
+        return real(*args, **kw)  # type: ignore[arg-type]
 
     monkeypatch.setattr(batch, "run_stack_steps", counted)
+    monkeypatch.setattr(batch, "_samples", lambda steps, rows: np.full((steps, rows, 3), 7.0))  # read = written
     monkeypatch.setenv(compiled.ENV, "compiled")
     stats = batch.BatchStats()
     got = run_blocks(blocks, stats)
@@ -246,15 +247,20 @@ def test_stacked_multi_step_runs_equal_the_numpy_path(monkeypatch: pytest.Monkey
     assert got[1].steps == 400
     for a, b in zip(got, ref, strict=True):
         assert _same(a, b)
+    alone = [simulate(sc.with_params(q.with_overrides({"t_max": sc.params.t_max}))) for sc, q in blocks]
+    assert all(np.array_equal(a.position, b.position, equal_nan=True) for a, b in zip(got, alone, strict=True))
     monkeypatch.setenv(compiled.ENV, "compiled")
     monkeypatch.setattr(batch, "BUFFER_AGENT_STEPS", 500)  # a compacted stack: calls of a few steps
     for a, b in zip(run_blocks(blocks), ref, strict=True):
         assert _same(a, b)
 
 
+@pytest.mark.parametrize("skin", [None, 0.5, 20.0])
 @pytest.mark.parametrize("rule", sorted(RULES))
-def test_stack_steps_carry_latches_across_calls(rule: str) -> None:
-    """`compiled.run_stack_steps` in calls of uneven length, per-row gains, equals NumPy `decide` per step."""
+def test_stack_steps_carry_latches_across_calls(rule: str, skin: float | None) -> None:
+    """`compiled.run_stack_steps` in calls of uneven length, per-row gains, equals NumPy `decide`
+    per step on every pair; so do its Verlet lists (`skin`: the pairs within reach + skin, rebuilt
+    after a UAV has flown skin / 2), across pairs that come into and leave the interaction range."""
     sc = _scene(RULES[rule], 40)
     p, f = sc.params, sc.fleet()
     n = len(f.pos)
@@ -266,7 +272,8 @@ def test_stack_steps_carry_latches_across_calls(rule: str) -> None:
         k=p.k * rng.uniform(0.5, 2.0, n),
         rule={n_: np.full(n, v) for n_, v in p.rule.gains(p.avoidance, p).items()},
     )
-    pos, vel, latched = f.pos.copy(), f.vel.copy(), np.zeros(len(pi), dtype=np.bool_)
+    latched0 = rng.uniform(size=len(pi)) < 0.5  # latches of far pairs too, which `decide` clears
+    pos, vel, latched = f.pos.copy(), f.vel.copy(), latched0.copy()
     static = (f.swarm, f.goal, f.fixed_wing)
     ref_pos, ref_latched = [], []
     for _ in range(120):
@@ -275,17 +282,29 @@ def test_stack_steps_carry_latches_across_calls(rule: str) -> None:
         pos = pos + vel * p.dt
         ref_pos.append(pos)
         ref_latched.append(latched)
-    pos, vel, latched = f.pos.copy(), f.vel.copy(), np.zeros(len(pi), dtype=np.bool_)
+    pos, vel, latched = f.pos.copy(), f.vel.copy(), latched0.copy()
     done, carried = 0, 0
     for k in (7, 1, 30, 13, 40, 29):
         out_p, out_v = np.empty((k, n, 3)), np.empty((k, n, 3))
-        latched = compiled.run_stack_steps(pos, vel, static, (pi, pj), latched, p, gains, out_p, out_v)
+        if skin is None:
+            latched = compiled.run_stack_steps(pos, vel, static, (pi, pj), latched, p, gains, out_p, out_v)
+        else:
+            reach = pair_reach(p)
+            latched = compiled.run_stack_steps(
+                pos, vel, static, (pi, pj), latched, p, gains, out_p, out_v, reach=reach, skin=skin
+            )
         assert np.array_equal(out_p, np.array(ref_pos[done : done + k]))
         assert np.array_equal(latched, ref_latched[done + k - 1])
         assert np.array_equal(pos, out_p[-1]) and np.array_equal(vel, out_v[-1])
         done += k
         carried += int(latched.sum())
     assert done == 120 and carried > 0  # latches were set at call boundaries
+    near = [_within(x, pi, pj, interaction_range(p)) for x in (f.pos, ref_pos[-1])]
+    assert (near[0] & ~near[1]).any() and (near[1] & ~near[0]).any()  # pairs left and entered reach
+
+
+def _within(pos: np.ndarray, pi: np.ndarray, pj: np.ndarray, r: float) -> np.ndarray:
+    return np.asarray(np.sqrt(((pos[pj] - pos[pi]) ** 2).sum(axis=1)) <= r)
 
 
 NUMPY_ONLY = {

@@ -409,12 +409,15 @@ def run_stack_steps(
     gains: Gains | None,
     out_pos: F64,
     out_vel: F64,
+    reach: float = 0.0,
+    skin: float = 0.0,
 ) -> Bool:
     """`len(out_pos)` steps of a stacked fleet in one compiled call (`zenswarm.kernels.run_stack_steps`):
     the (n, 3) `pos` [m] / `vel` [m/s] are updated in place and each step's state written to
     out_pos/out_vel (K, n, 3); `pairs` are the fixed candidate pairs, sorted by (i, j), `latched`
-    each pair's latch before the first step; `gains` the per-row gains (`row_gains`). Returns the
-    latches after the last step."""
+    each pair's latch before the first step; `gains` the per-row gains (`row_gains`). With `reach`
+    > 0 [m] (`engine.pair_reach`), each step decides on a Verlet list of the pairs within reach +
+    `skin` [m], bit-equal to deciding on all of them. Returns the latches after the last step."""
     k = _kernels()
     out: Bool = k.run_stack_steps(
         pos,
@@ -423,6 +426,8 @@ def run_stack_steps(
         _writable(pairs[0], np.int64),
         _writable(pairs[1], np.int64),
         _writable(latched, np.bool_),
+        float(reach),
+        float(skin),
         *_model_args(p, len(pos), gains),
         out_pos,
         out_vel,

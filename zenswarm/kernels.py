@@ -1362,6 +1362,35 @@ def run_steps(  # type: ignore[no-untyped-def]
     return latch_keys
 
 
+@inline
+def _near_pairs(pos, pair_i, pair_j, limit2, sel):  # type: ignore[no-untyped-def]
+    """The candidate pairs within sqrt(`limit2`) [m] of each other now, in their order: their
+    indices into pair_i/pair_j written to sel[:count]; returns count."""
+    count = 0
+    for k in range(len(pair_i)):
+        i = pair_i[k]
+        j = pair_j[k]
+        d0 = pos[j, 0] - pos[i, 0]
+        d1 = pos[j, 1] - pos[i, 1]
+        d2 = pos[j, 2] - pos[i, 2]
+        if d0 * d0 + d1 * d1 + d2 * d2 <= limit2:
+            sel[count] = k
+            count += 1
+    return count
+
+
+@inline
+def _moved(pos, built, move2):  # type: ignore[no-untyped-def]
+    """Whether some row of pos is more than sqrt(`move2`) [m] from its row in `built`."""
+    for r in range(len(pos)):
+        e0 = pos[r, 0] - built[r, 0]
+        e1 = pos[r, 1] - built[r, 1]
+        e2 = pos[r, 2] - built[r, 2]
+        if e0 * e0 + e1 * e1 + e2 * e2 > move2:
+            return True
+    return False
+
+
 @jit
 def run_stack_steps(  # type: ignore[no-untyped-def]
     pos,
@@ -1372,6 +1401,8 @@ def run_stack_steps(  # type: ignore[no-untyped-def]
     pair_i,
     pair_j,
     latched,
+    reach,
+    skin,
     w,
     kk,
     kc,
@@ -1388,20 +1419,47 @@ def run_stack_steps(  # type: ignore[no-untyped-def]
     fixed candidate pair list (pair_i, pair_j: sorted by (i, j)) with per-row gains w (4, n), kk and
     kc (n,): `decide`, p += v·dt, as `run_steps`. pos, vel (n, 3) [m, m/s] are updated in place and
     each step's state written to out_pos/out_vel (K, n, 3); `latched` (P,) holds each pair's latch
-    before the first step; returns the latches after the last step. The pairs' row starts and every
-    buffer of `decide_into` are made once for all the steps (every UAV is focal, so each step writes
-    every latch: two latch arrays swap)."""
+    before the first step; returns the latches after the last step.
+
+    With `reach` > 0 [m] (at least the interaction range: no pair farther apart gets a term or a
+    latch from `decide`), `decide` gets a Verlet list instead of every candidate pair: the pairs
+    within reach + `skin` [m] when the list was built, in their order, rebuilt as soon as some UAV
+    has moved more than skin / 2 since. Every pair within reach is on it (two UAVs close in by at
+    most skin), so each step is bit-equal to deciding on all the pairs. A pair left off a list is
+    beyond reach at each of its decisions, where `decide` would unlatch it: its latch is cleared
+    when the list is built. The row starts and the buffers of `decide_into` are made per list
+    (the buffers once, for all the pairs)."""
     n = len(pos)
     dt = sc[S_DT]
     age = np.zeros(n)
     focal = np.arange(n)
-    start = _row_starts(pair_i, n)
-    buffers = decide_buffers(start, focal, sc, a_c)
     new_vel = np.empty((n, 3))
     threats = np.zeros(n, dtype=np.int64)
+    every = reach <= 0.0
+    start = _row_starts(pair_i, n)
+    buffers = decide_buffers(start, focal, sc, a_c)
+    limit2 = (reach + skin) * (reach + skin)
+    move2 = 0.25 * skin * skin
+    master = latched.copy()  # every candidate pair's latch while the pairs off the list stay unlatched
+    sel = np.arange(len(pair_i))
+    count = len(pair_i)
+    built = pos.copy()
+    sub_j = pair_j
     cur = latched.copy()
     nxt = np.empty_like(cur)
+    fresh = not every
     for step in range(len(out_pos)):
+        if fresh:  # (re)build the list at the current positions
+            for t in range(count):  # the latches of the list that ends
+                master[sel[t]] = cur[t]
+            count = _near_pairs(pos, pair_i, pair_j, limit2, sel)
+            sub_j = pair_j[sel[:count]]
+            start = _row_starts(pair_i[sel[:count]], n)
+            cur = master[sel[:count]]
+            nxt = np.empty_like(cur)
+            master[:] = False
+            built[:, :] = pos
+            fresh = False
         decide_into(
             pos,
             vel,
@@ -1411,7 +1469,7 @@ def run_stack_steps(  # type: ignore[no-untyped-def]
             age,
             focal,
             start,
-            pair_j,
+            sub_j,
             cur,
             w,
             kk,
@@ -1429,7 +1487,12 @@ def run_stack_steps(  # type: ignore[no-untyped-def]
         )
         cur, nxt = nxt, cur
         _fly(pos, vel, new_vel, dt, out_pos, out_vel, step)
-    return cur
+        fresh = not every and _moved(pos, built, move2)
+    if every:
+        return cur
+    for t in range(count):
+        master[sel[t]] = cur[t]
+    return master
 
 
 # -- the optimiser's batched scoring (zenswarm.optimize.batched_scoring) -------------------------

@@ -22,7 +22,9 @@ own view; bit-equal to `simulate` too (tested).
 
 On the compiled path (`compiled.default_path`, a shipped rule) the steps between two arrival checks
 or block ends fly in one compiled call (`compiled.run_stack_steps`: the same `decide` per step, on
-the same fixed pairs), bit-equal to stepping with `decide` from Python, which the NumPy path does.
+a Verlet list of those pairs within the interaction range + `SKIN_M`, which holds every pair that
+can get a term, in the same order), bit-equal to stepping with `decide` on all the pairs from
+Python, which the NumPy path does.
 
 Only the flying rows are passed to `decide` (the stack is compacted whenever a swarm arrives or a block
 ends). Arrival is decided per swarm with `swarm_goal_distance` over the flying rows in canonical order,
@@ -43,6 +45,7 @@ import numpy as np
 from zenswarm.arrival import swarm_goal_distance
 from zenswarm.comm import CommParams
 from zenswarm.compiled import decide, default_path, run_stack_steps, supports
+from zenswarm.engine import pair_reach
 from zenswarm.model import F64, I64, Fleet, Gains, dense_pairs
 from zenswarm.params import Params, steps_of
 from zenswarm.scenario import Scenario
@@ -53,6 +56,10 @@ ROW_GAINS = ("w1", "w2", "w3", "w4", "k")
 """Model parameters that may differ between the blocks of one stack (per-row `Gains`); the
 avoidance rule adds its own `row_gains` (the paper rule: `k_cpa`)."""
 
+
+SKIN_M = 20.0
+"""The skin of the compiled stack's Verlet lists [m] (`compiled.run_stack_steps`): the pairs
+within the interaction range + 20 m, rebuilt after a UAV has flown 10 m (≈ 10-20 steps)."""
 
 BUFFER_AGENT_STEPS = 1 << 20
 """Agent-steps per compiled call of a compacted stack, whose states go through a buffer (48 B each)."""
@@ -166,9 +173,11 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
 
     pos_all = np.concatenate([f.pos for f in fleets])
     vel_all = np.concatenate([f.vel for f in fleets])
-    positions = np.full((total + 1, n_tot, 3), np.nan)
-    velocities = np.full((total + 1, n_tot, 3), np.nan)
+    # written as the rows fly; NaN only where a block's view needs it (`_nan_after_leaving`): the
+    # pages of samples no block reads are never touched
+    positions, velocities = _samples(total + 1, n_tot), _samples(total + 1, n_tot)
     positions[0], velocities[0] = pos_all, vel_all
+    left_at = np.full(n_tot, total, dtype=np.int64)  # the step at which each row stopped flying
     active = np.repeat(ends > 0, sizes)
     alive = ends > 0
     steps_done = np.zeros(n_blocks, dtype=np.int64)
@@ -195,6 +204,7 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
     pos, vel = cur.pos, cur.vel
     whole = len(rows) == n_tot
     multi_step = default_path() == "compiled" and supports(p)
+    reach = pair_reach(p)
     k = 0
     next_check = 1
     next_end = int(ends[alive].min()) if alive.any() else 0
@@ -207,7 +217,9 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
             out_p = positions[k + 1 : k + 1 + n_k] if whole else np.empty((n_k, m, 3))
             out_v = velocities[k + 1 : k + 1 + n_k] if whole else np.empty((n_k, m, 3))
             static = (cur.swarm, cur.goal, cur.fixed_wing)
-            latched = run_stack_steps(pos, vel, static, (pi, pj), latched, p, g_rows, out_p, out_v)
+            latched = run_stack_steps(
+                pos, vel, static, (pi, pj), latched, p, g_rows, out_p, out_v, reach=reach, skin=SKIN_M
+            )
             if not whole:
                 positions[k + 1 : k + 1 + n_k, rows], velocities[k + 1 : k + 1 + n_k, rows] = out_p, out_v
             k += n_k
@@ -253,6 +265,7 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
         if leaving is not None and alive.any():
             pos_all[rows], vel_all[rows] = pos, vel
             latched_full[sel] = latched
+            left_at[leaving & active] = k
             active &= ~leaving
             rows, sel, where, cur, g_rows, inverse, pi = compact()
             pj = where[pair_j[sel]]
@@ -260,11 +273,25 @@ def _run_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | No
             focal = np.arange(len(rows), dtype=np.int64)
             pos, vel = cur.pos, cur.vel
             whole = False
+    _nan_after_leaving(positions, velocities, left_at, np.repeat(steps_done, sizes))
     out = _trajectories(blocks, offsets, steps_done, positions, velocities, arrival)
     if stats is not None:
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         stats.add(BatchStats(calls, agent_steps, wall, n_tot, cpu, 1))
     return out
+
+
+def _samples(steps: int, rows: int) -> F64:
+    """An uninitialised (steps, rows, 3) array of samples: its memory is touched only where written."""
+    return np.empty((steps, rows, 3))
+
+
+def _nan_after_leaving(positions: F64, velocities: F64, left_at: I64, last: I64) -> None:
+    """NaN in each row's samples after the step it left at (its swarm arrived) up to the last step
+    of its block, which `simulate` writes as NaN; the samples before were all written."""
+    for row in np.flatnonzero(left_at < last).tolist():
+        positions[left_at[row] + 1 : last[row] + 1, row] = np.nan
+        velocities[left_at[row] + 1 : last[row] + 1, row] = np.nan
 
 
 def _run_comm_stack(blocks: Sequence[tuple[Scenario, Params]], stats: BatchStats | None) -> list[Trajectory]:
