@@ -409,3 +409,32 @@ def test_vo_keeps_d0_at_three_seconds_delay_where_the_rule_without_the_allowance
     own = {"aim": "own", "k_mate": 0.0}
     assert min_inter_swarm(stale_run("paper-4", late, own)) >= 15.0
     assert min_inter_swarm(stale_run("paper-4", late, {**own, "k_age": 0.0, "k_noise": 0.0})) < 15.0
+
+
+def test_a_state_older_than_max_age_is_left_out_and_no_longer_blinds_the_choice() -> None:
+    # a range-only link holds a peer that left range where it was, for ever (prediction "none", no
+    # timeout); in the 1000-UAV crossing such ghosts, 12-45 s old, came within D_safe2: their
+    # allowance (≈ 200-2500 m) made every candidate unsafe and alone decided the choice, so the
+    # UAV flew into a fresh threat (docs/avoidance-study/dense-crossing.md)
+    from zenswarm.compiled import decide as decide_on
+
+    pair = head_on(0.0, 60.0)
+    ghost = Fleet(
+        pos=np.vstack((pair.pos, [[40.0, 120.0, 0.0]])),
+        vel=np.vstack((pair.vel, [[0.0, -5.0, 0.0]])),
+        swarm=np.array([0, 1, 2], dtype=np.int64),
+        goal=np.vstack((pair.goal, [[40.0, -1000.0, 0.0]])),
+        fixed_wing=np.array([True, True, True]),
+        age=np.array([0.0, 0.0, 20.0]),
+    )
+    focal = np.array([0], dtype=np.int64)
+    pi, pj = dense_pairs(3, focal)
+    pi2, pj2 = dense_pairs(2, focal)
+    p = Params(avoidance="vo")
+    keep_all = Params().with_overrides({"avoidance": {"rule": "vo", "max_age": math.inf}})
+    without = decide(pair, focal, pi2, pj2, np.zeros(1, dtype=np.bool_), p)
+    for path in ("numpy", "compiled"):
+        got = decide_on(ghost, focal, pi, pj, np.zeros(2, dtype=np.bool_), p, path=path)
+        assert np.array_equal(got.vel, without.vel) and got.latched.tolist() == [True, False]
+        old = decide_on(ghost, focal, pi, pj, np.zeros(2, dtype=np.bool_), keep_all, path=path)
+        assert old.latched.tolist() == [True, True] and not np.array_equal(old.vel, without.vel)

@@ -74,6 +74,7 @@ from zenswarm.kernel_layout import (
     S_MATE_HORIZON,
     S_MATE_RADIUS,
     S_MATE_WANT,
+    S_MAX_AGE,
     S_OFF,
     S_OMEGA,
     S_ON,
@@ -286,6 +287,7 @@ def kernel_args(p: Params) -> tuple[F64, I64, F64, F64, F64, F64]:
             q.k_unsafe,
         )
         sc[S_K_AGE], sc[S_K_NOISE], sc[S_SIGMA] = q.k_age, q.k_noise, q.sigma
+        sc[S_MAX_AGE] = q.max_age
         sc[S_SAFE_D] = p.d0 + q.b_on
         sc[S_HULL] = q.hull
         sc[S_K_MATE], sc[S_MATE_RADIUS], sc[S_MATE_HORIZON] = q.k_mate, q.mate_radius, q.mate_horizon

@@ -50,8 +50,9 @@ from __future__ import annotations
     S_MATE_RADIUS,
     S_MATE_HORIZON,
     S_MATE_WANT,
+    S_MAX_AGE,
     S_COUNT,
-) = range(47)
+) = range(48)
 (
     I_RULE,  # 0 paper, 1 vo
     I_FRICTION,

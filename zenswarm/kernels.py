@@ -50,6 +50,7 @@ from zenswarm.kernel_layout import (
     S_MATE_HORIZON,
     S_MATE_RADIUS,
     S_MATE_WANT,
+    S_MAX_AGE,
     S_OFF,
     S_OMEGA,
     S_ON,
@@ -474,6 +475,8 @@ def _vo(  # type: ignore[no-untyped-def]
         if not other[t]:
             continue
         j = pair_j[k]
+        if has_age and age[j] > sc[S_MAX_AGE]:  # a state older than max_age: not the rule's (step 6)
+            continue
         b0, b1, b2 = vel[j, 0], vel[j, 1], vel[j, 2]
         w0, w1, w2 = b0 - 0.5 * vi0, b1 - 0.5 * vi1, b2 - 0.5 * vi2
         ww = _dot(w0, w1, w2, w0, w1, w2)

@@ -36,7 +36,11 @@ terms, the safety net and `constrain` are the model's, unchanged. Per focal UAV 
    assumed position noise (a parameter: one decision cannot tell noise from motion). The latch
    test becomes μ_ij(u_pref) < d0 + b + e_j, and the joint miss min_j (μ_ij(u) − e_j). A fresh
    state (a = 0: always the own one, every one under perfect links) gets e_j = 0, so the rule is
-   then exactly the rule without ages.
+   then exactly the rule without ages. A state older than `max_age` is left out of steps 4-5 (the
+   safety net still sees it): its allowance, which grows as a², would make every candidate unsafe
+   and, in the joint minimum, let that one pair alone decide the choice. Such states are not
+   rare: a range-only link (prediction "none", no timeout) holds a peer that left range where it
+   was, for ever, and the UAV may later fly to within D_safe2 of that ghost.
 
 7. Hull (`hull` > 0). A swarm that another swarm's UAV passes is squeezed when only its nearest
    members swerve: they turn into their mates (acceptance A2; docs/avoidance-study/intra-swarm.md).
@@ -136,6 +140,11 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
     k_noise: NonNegative = 2.0
     """Noise allowance k_noise·sigma [m] added to the protected distance of a peer state of age
     a > 0 (a state that came over a link); 0 turns it off."""
+    max_age: Annotated[float, msgspec.Meta(gt=0)] = 5.0
+    """Age [s] beyond which a held peer state is not the rule's (module docstring, step 6): its pair
+    is neither latched nor in the joint miss; inf keeps every state. A state that old cannot place
+    the peer (its allowance grows as a²), and a range-only link holds a peer that left range where
+    it was, for ever: such a ghost made every candidate unsafe and alone decided the choice."""
     k_mate: NonNegative = 1.5
     """Cost per metre by which a candidate closes a mate (same swarm, within `mate_radius`) below
     min(d0 + mate_margin, its distance now) within `mate_horizon`, the mate flying straight
@@ -176,6 +185,7 @@ class VoParams(AvoidanceParams, frozen=True, kw_only=True, forbid_unknown_fields
             "k_age": ("-", "scale of the drift allowance of a stale peer state; 0: off"),
             "sigma": ("m", "assumed standard deviation of a received peer position, per component"),
             "k_noise": ("-", "noise allowance k_noise·sigma for a peer state that came over a link; 0: off"),
+            "max_age": ("s", "a held peer state older than this is left out of the rule; inf: never"),
             "k_mate": ("1/m", "cost per metre a candidate closes a mate below d0 + mate_margin; 0: off"),
             "mate_radius": ("m", "radius of the mates the candidate choice protects"),
             "mate_horizon": ("s", "horizon of the mate miss"),
@@ -215,7 +225,10 @@ class VoRule:
 
     def decide(self, enc: Encounter, q: VoParams, p: Params) -> Avoidance:
         goal_dir = aim_direction(enc, q, p)
-        if not len(enc.other) and not (q.mate_free and q.k_mate > 0.0):
+        other = enc.other
+        if enc.age is not None and len(other):  # step 6: states older than max_age are left out
+            other = other[enc.age.take(enc.pair_j.take(other)) <= q.max_age]
+        if not len(other) and not (q.mate_free and q.k_mate > 0.0):
             in_o, threats = no_threats(enc)
             return Avoidance(latched=in_o, threats=threats, direction=goal_dir)
         direction, in_o, threats = select(
@@ -225,7 +238,7 @@ class VoRule:
             enc.focal,
             enc.pair_i,
             enc.pair_j,
-            enc.other,
+            other,
             enc.diff,
             enc.latched,
             q,
