@@ -236,7 +236,11 @@ class CommReceiver:
         )
         out: list[UavState | None] = list(held)
         for m, n in enumerate(stale):
-            out[n] = msgspec.structs.replace(held[n], pos=vec3(pos[m])) if keep[m] else None
+            if keep[m]:
+                out[n] = msgspec.structs.replace(held[n], pos=vec3(pos[m]))
+            else:  # timed out for good (only a fresher state can come back): no longer held
+                out[n] = None
+                del self.held[held[n].sender]
         return [s for s in out if s is not None]
 
     def prune(self, before: int) -> None:

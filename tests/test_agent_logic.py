@@ -161,3 +161,18 @@ def test_under_a_range_only_link_arrival_tests_are_skipped_only_on_fresh_fleets(
     every_tick = fly_in_memory(scenario)
     assert np.array_equal(skipping, every_tick, equal_nan=True)
     assert np.array_equal(skipping, simulate(scenario).position, equal_nan=True)
+
+
+def test_a_timed_out_peer_state_is_forgotten_not_held() -> None:
+    """A state older than the link's timeout leaves the view and the receiver (only a fresher one
+    can come back), so a peer that left range costs nothing after it; what is viewed is unchanged."""
+    from zenswarm.agents.logic import CommReceiver
+
+    rx = CommReceiver(CommParams(range=100.0, timeout=0.5), 0, ["a", "b"], "a", 0.1)
+    rx.own(_state("a", 0))
+    rx.receive(_state("b", 0, x=10.0))
+    rx.deliver_upto(0)
+    table = NeighbourTable()
+    table.add(_state("b", 0, x=10.0))
+    assert [s.sender for s in rx.view(5, table)] == ["b"]  # 0.5 s old: still held
+    assert rx.view(6, table) == [] and rx.held == {}  # 0.6 s: timed out for good

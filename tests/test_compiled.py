@@ -236,7 +236,7 @@ def test_stacked_multi_step_runs_equal_the_numpy_path(monkeypatch: pytest.Monkey
         return real(*args, **kw)  # type: ignore[arg-type]
 
     monkeypatch.setattr(batch, "run_stack_steps", counted)
-    monkeypatch.setattr(batch, "_samples", lambda steps, rows: np.full((steps, rows, 3), 7.0))  # read = written
+    monkeypatch.setattr(batch, "_samples", lambda steps, rows: np.full((steps, rows, 3), 7.0))  # unread: 7
     monkeypatch.setenv(compiled.ENV, "compiled")
     stats = batch.BatchStats()
     got = run_blocks(blocks, stats)
@@ -248,7 +248,8 @@ def test_stacked_multi_step_runs_equal_the_numpy_path(monkeypatch: pytest.Monkey
     for a, b in zip(got, ref, strict=True):
         assert _same(a, b)
     alone = [simulate(sc.with_params(q.with_overrides({"t_max": sc.params.t_max}))) for sc, q in blocks]
-    assert all(np.array_equal(a.position, b.position, equal_nan=True) for a, b in zip(got, alone, strict=True))
+    for a, b in zip(got, alone, strict=True):
+        assert np.array_equal(a.position, b.position, equal_nan=True)
     monkeypatch.setenv(compiled.ENV, "compiled")
     monkeypatch.setattr(batch, "BUFFER_AGENT_STEPS", 500)  # a compacted stack: calls of a few steps
     for a, b in zip(run_blocks(blocks), ref, strict=True):

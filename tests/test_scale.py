@@ -248,7 +248,7 @@ def test_the_airspace_is_seeded_separated_at_start_and_its_routes_cross() -> Non
     assert generate_airspace(3, cfg) != generate_airspace(4, cfg)
     s = airspace_scenario(3, cfg)
     assert len(s.uavs) == 96 and len({u.swarm for u in s.uavs}) == 8
-    assert s.comm.range == 200.0
+    assert s.comm.range == 200.0 and s.comm.timeout == 1.0  # peers out of range are forgotten
     pos = np.array([u.position for u in s.uavs])
     swarm = np.array([u.swarm for u in s.uavs])
     d = np.linalg.norm(pos[:, None] - pos[None], axis=2)

@@ -15,7 +15,11 @@ Geometry (metres, z up; every draw from one `numpy.random.Generator` seeded by `
 * the airspace is re-drawn until every inter-swarm distance at t = 0 is ≥ `min_initial_distance_m`
   (the swarms are separated at start);
 * `t_max` = the longest route / v0 + `t_margin_s`, rounded up to 10 s; `[comm] range` =
-  `range_m` (the communication range spatial interest needs; None: none written).
+  `range_m` (the communication range spatial interest needs; None: no `[comm]` written) and
+  `timeout` = `timeout_s`: a peer not heard for that long is forgotten, not held where it left
+  range for ever (such ghosts blinded `vo` in the 1000-UAV crossing,
+  docs/avoidance-study/dense-crossing.md); with 2·v0·timeout < range − D_safe2 a peer is
+  forgotten before it could matter.
 
 `generate_airspace` returns the scenario TOML text (validated by `zenswarm.scenario.parse_scenario`);
 `zenswarm airspace` writes it.
@@ -52,6 +56,7 @@ class AirspaceConfig:
     t_margin_s: float = 60.0
     min_initial_distance_m: float = 200.0
     range_m: float | None = 200.0
+    timeout_s: float | None = 1.0
     uav_type: str = "fixed_wing"
 
     def __post_init__(self) -> None:
@@ -156,6 +161,8 @@ def generate_airspace(seed: int, cfg: AirspaceConfig | None = None, name: str | 
         lines += ["", "[params]", f"v0 = {_f(cfg.v0)}"]
     if cfg.range_m is not None:
         lines += ["", "[comm]", f"range = {_f(cfg.range_m)}"]
+        if cfg.timeout_s is not None:
+            lines += [f"timeout = {_f(cfg.timeout_s)}"]
     n = 0
     for s, (positions, velocity, target) in enumerate(swarms):
         lines += [

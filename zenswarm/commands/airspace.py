@@ -32,6 +32,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--range", type=float, default=200.0, metavar="M", help="[comm] range written [m] (default 200)"
     )
     parser.add_argument(
+        "--timeout",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="[comm] timeout written: a peer not heard for S seconds is forgotten (default 1)",
+    )
+    parser.add_argument(
         "--min-separation",
         type=float,
         default=200.0,
@@ -44,7 +51,11 @@ def run(args: argparse.Namespace) -> int:
     from zenswarm.airspace import AirspaceConfig, generate_airspace
     from zenswarm.commands.common import number_problem
 
-    for flag, value in (("--range", args.range), ("--min-separation", args.min_separation)):
+    for flag, value in (
+        ("--range", args.range),
+        ("--timeout", args.timeout),
+        ("--min-separation", args.min_separation),
+    ):
         problem = number_problem(flag, value, 0.0, 1e6, open_lo=True)
         if problem is not None:
             print(f"zenswarm: error: {problem}", file=sys.stderr)
@@ -55,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
             per_swarm=args.per_swarm,
             start_distance_m=(args.start_distance[0], args.start_distance[1]),
             range_m=args.range,
+            timeout_s=args.timeout,
             min_initial_distance_m=args.min_separation,
         )
         text = generate_airspace(args.seed, cfg)
