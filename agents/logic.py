@@ -23,6 +23,9 @@ waits until its arrival tick, and the decision of tick k+1 uses each peer's fres
 (predicted to tick k, left out after `timeout`) instead of its tick-k state; the arrival test then
 runs on that view every tick. The clock and the recorder still see every true state: the model
 sits on the receive path of the deciding UAV only.
+
+Under a range-limited link the agents of one process may decide lockstep ticks from the process's
+table of states instead (`share`, `zenswarm.agents.table`): the same views as arrays.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ import msgspec
 import numpy as np
 from numpy.typing import NDArray
 
+from zenswarm.agents.table import HeldStates, TickStates
 from zenswarm.arrival import speed_bound, steps_before_arrival, swarm_goal_distance
 from zenswarm.cells import Interest, cell_of
 from zenswarm.comm import CommParams, predicted_position, timed_out, transmit
@@ -315,7 +319,21 @@ class UavLogic:
             if self.receiver.comm.period == 1
             else self.receiver.receive
         )
+        self.table: TickStates | None = None
+        self.held: HeldStates | None = None
         self.state = self._make_state(0, me.position, me.velocity)
+
+    def share(self, table: TickStates) -> None:
+        """Decide lockstep ticks from `table`, the states this agent's process accepted, instead of
+        from the states handed to `peer_state` (`agents.table`; a range-limited link only)."""
+        if self.receiver is None or not self.receiver.exact:
+            raise ValueError("a shared table of states serves a range-limited link only")
+        self.table = table
+        self.held = HeldStates(len(table.ids), table.rank[self.me.id], self.receiver.comm, self.params.dt)
+
+    def _tabled(self, tick: Tick) -> bool:
+        """Whether the decision of `tick` reads the shared table."""
+        return self.held is not None and tick.mode == "lockstep"
 
     def warm(self) -> None:
         """Load the compiled step now (from numba's cache, ≈ 0.5 s), not while the first tick waits."""
@@ -339,12 +357,28 @@ class UavLogic:
         """`uav_id` left or was lost at `tick`: it has no state from `tick` on."""
         if uav_id != self.me.id:
             self.peers.leave(uav_id, tick)
+            if self.table is not None and self.held is not None and uav_id in self.table.rank:
+                self.held.leave(self.table.rank[uav_id], tick)
+
+    def heard(self, k: int) -> int:
+        """Peer states of tick `k` held for the decision of tick k+1."""
+        if self.table is not None and self.held is not None:
+            return self.table.count(k, self.held.me)
+        return len(self.peers.at(k))
 
     # -- readiness ------------------------------------------------------------------------------
     def ready(self, tick: Tick) -> bool:
         """Lockstep: we hold all `n_states` states of tick-1. Realtime: every expected live peer
         has a state of tick-1 (the shell stops waiting after a grace period anyway)."""
         k = tick.tick - 1
+        if self._tabled(tick):
+            assert self.table is not None
+            assert self.held is not None
+            if self.interest is None:
+                return self.table.count(k, self.held.me) + 1 >= tick.n_states
+            need = self._needed_at(k)
+            want = sum(tick.cells.get(c, 0) for c in need[1])
+            return self.table.count(k, self.held.me, need[2]) + 1 >= want
         have = self.peers.at(k)
         if self.interest is not None:
             return self._ready_in_cells(tick, have)
@@ -359,10 +393,7 @@ class UavLogic:
         whose newest state lies in those cells has a state of tick-1."""
         assert self.interest is not None
         k = tick.tick - 1
-        if self._needed[0] != k:
-            x, y = self.state.pos[0], self.state.pos[1]
-            self._needed = (k, self.interest.needed(x, y), self.interest.needed_indices(x, y))
-        need, size = self._needed[1], self.interest.size
+        need, size = self._needed_at(k)[1], self.interest.size
         if tick.mode == "lockstep":
             want = sum(tick.cells.get(c, 0) for c in need)
             at, floor, held = self._needed[2], math.floor, 1  # (ours is one of them)
@@ -372,6 +403,14 @@ class UavLogic:
             return held >= want
         near = {s.sender for s in self.peers.latest_upto(k) if cell_of(s.pos[0], s.pos[1], size) in need}
         return {s.sender for s in have} >= near
+
+    def _needed_at(self, k: int) -> tuple[int, frozenset[str], frozenset[tuple[int, int]]]:
+        """The cells (keys, index pairs) within range of our tick-k position (`Interest.needed`)."""
+        assert self.interest is not None
+        if self._needed[0] != k:
+            x, y = self.state.pos[0], self.state.pos[1]
+            self._needed = (k, self.interest.needed(x, y), self.interest.needed_indices(x, y))
+        return self._needed
 
     # -- the decision ---------------------------------------------------------------------------
     def snapshot(self, tick: Tick) -> Snapshot:
@@ -437,10 +476,13 @@ class UavLogic:
         """Our tick `tick.tick` state, or `Left` if our swarm arrived at tick-1."""
         p = self.params
         stale_before = self.stale_total
-        snap = self.snapshot(tick)
-        states, row, age = snap.states, snap.row, snap.age
-        fleet = fleet_of(states, age, p.dt)
-        if self._arrival_possible(tick, snap.senders, age):
+        if self._tabled(tick):
+            fleet, senders, row, age = self._tabled_view(tick)
+        else:
+            snap = self.snapshot(tick)
+            senders, row, age = snap.senders, snap.row, snap.age
+            fleet = fleet_of(snap.states, age, p.dt)
+        if self._arrival_possible(tick, senders, age):
             # fleet_of codes the swarms present as 0..S-1, which is the inverse np.unique would give
             dist = swarm_goal_distance(fleet, fleet.swarm)
             arrived = dist < p.goal_radius  # as the engine's `_remove_arrived`
@@ -448,20 +490,17 @@ class UavLogic:
                 return self._left(tick, "arrived")
             if np.count_nonzero(arrived):
                 keep = np.flatnonzero(~arrived)
-                for n in np.flatnonzero(arrived):
-                    if self.receiver is not None:
-                        self.receiver.forget(states[int(n)].sender)
-                    else:
-                        self.peer_gone(states[int(n)].sender, tick.tick)
-                states = [states[int(n)] for n in keep]
-                age = None if age is None else tuple(age[int(n)] for n in keep)
+                for n in np.flatnonzero(arrived).tolist():
+                    self._arrived(senders[n], tick.tick)
+                senders = tuple(senders[n] for n in keep.tolist())
+                age = None if age is None else tuple(age[n] for n in keep.tolist())
                 row = int(np.flatnonzero(keep == row)[0])
-                fleet = fleet_of(states, age, p.dt)
+                fleet = fleet_subset(fleet, keep)
             elif age is None:  # (a bound from a held, older state would not hold for the true one)
-                self._no_arrival_until(tick, snap.senders, fleet, dist)
+                self._no_arrival_until(tick, senders, fleet, dist)
         focal = np.array([row], dtype=np.int64)
-        pair_i, pair_j = self._pairs(len(states), row)
-        others = [s.sender for n, s in enumerate(states) if n != row]  # the ids of pair_j, in order
+        pair_i, pair_j = self._pairs(len(senders), row)
+        others = senders[:row] + senders[row + 1 :]  # the ids of pair_j, in order
         latched = (
             np.array([u in self.latched for u in others], dtype=np.bool_)
             if self.latched
@@ -480,6 +519,37 @@ class UavLogic:
             if self.receiver is not None:
                 self.receiver.prune(tick.tick - 1)
         return self.state
+
+    def _tabled_view(self, tick: Tick) -> tuple[Fleet, tuple[str, ...], int, tuple[int, ...] | None]:
+        """`snapshot` and `fleet_of` from the shared table (`share`): fleet, senders, our row, ages."""
+        assert self.table is not None
+        assert self.held is not None
+        k, s = tick.tick - 1, self.state
+        self.held.deliver(self.table.at(k), k, s.pos)
+        idx, rows, age = self.held.view(k, s.pos + s.vel + s.goal)
+        ids = self.table.ids
+        senders = tuple([ids[r] for r in idx.tolist()])
+        label = self.table.label[idx]
+        swarm = np.searchsorted(np.unique(label), label)  # (`fleet_of`'s codes: ranks of the labels present)
+        fleet = Fleet(
+            pos=rows[:, 0:3],
+            vel=rows[:, 3:6],
+            swarm=swarm,
+            goal=rows[:, 6:9],
+            fixed_wing=self.table.fixed_wing[idx],
+            age=None if age is None else cast(NDArray[np.float64], age * self.params.dt),
+        )
+        row = int(np.searchsorted(idx, self.held.me))
+        return fleet, senders, row, None if age is None else tuple(age.tolist())
+
+    def _arrived(self, uav_id: str, tick: int) -> None:
+        """`uav_id`'s swarm arrived in our view of tick-1: leave it out from now on."""
+        if self.receiver is not None:
+            self.receiver.forget(uav_id)
+            if self.table is not None and self.held is not None:
+                self.held.forgotten[self.table.rank[uav_id]] = True
+        else:
+            self.peer_gone(uav_id, tick)
 
     def _arrival_possible(self, tick: Tick, senders: tuple[str, ...], age: tuple[int, ...] | None) -> bool:
         """Whether a swarm of the tick-1 fleet (of `senders`, of ages `age`) may have arrived; if
@@ -545,6 +615,19 @@ class UavLogic:
         if self.receiver is not None:
             self.receiver.own(state)
         return state
+
+
+def fleet_subset(fleet: Fleet, keep: NDArray[np.int64]) -> Fleet:
+    """The rows `keep` of `fleet` (ascending), swarm codes re-ranked: `fleet_of` of those states."""
+    code = fleet.swarm[keep]
+    return Fleet(
+        pos=fleet.pos[keep],
+        vel=fleet.vel[keep],
+        swarm=np.searchsorted(np.unique(code), code),
+        goal=fleet.goal[keep],
+        fixed_wing=fleet.fixed_wing[keep],
+        age=None if fleet.age is None else fleet.age[keep],
+    )
 
 
 def fleet_of(states: list[UavState], age: tuple[int, ...] | None = None, dt: float = 0.0) -> Fleet:

@@ -12,8 +12,10 @@ from collections.abc import Callable
 import numpy as np
 
 from zenswarm.agents.logic import UavLogic
+from zenswarm.agents.table import TickStates
 from zenswarm.cells import Interest, cell_of
 from zenswarm.messages import SCHEMA_VERSION, Left, Mode, Start, Tick, UavState
+from zenswarm.model import canonical_order
 from zenswarm.scenario import Scenario
 
 RUN = "in-memory"
@@ -25,6 +27,7 @@ def fly_in_memory(
     lose: dict[str, int] | None = None,
     interest: Callable[[], Interest] | None = None,
     processes: int | None = None,
+    table: bool = False,
 ) -> np.ndarray:
     """Every UAV's logic, messages delivered in memory; returns positions (T, N, 3) [m].
     `processes` stands for the number of UAV processes of a real run (it picks the step).
@@ -37,6 +40,9 @@ def fly_in_memory(
     gets a state only if its cell was subscribed both before and after the UAV re-subscribed at
     its own new position (what a real router guarantees whatever the race), and the ticks carry
     the per-cell counts.
+
+    `table` (a range-limited link): the UAVs decide lockstep ticks from one table of every state,
+    as the agents of a `launch --session per-process` process do (`zenswarm.agents.table`).
     """
     lose = lose or {}
     p = scenario.params
@@ -46,6 +52,13 @@ def fly_in_memory(
         u.id: UavLogic(u, p, RUN, comm, seed, ids, None if interest is None else interest(), processes)
         for u in scenario.uavs
     }
+    size = None if interest is None else interest().size  # (the cell side: every UAV's the same)
+    shared = None
+    if table:
+        kinds = {u.id: (u.swarm, u.uav_type) for u in scenario.uavs}
+        shared = TickStates([ids[n] for n in canonical_order(ids)], kinds, size)
+        for lg in logics.values():
+            lg.share(shared)
     before: dict[str, frozenset[str]] = {}  # each UAV's subscribed cells before its last update
     for lg in logics.values():
         if lg.interest is not None:
@@ -76,8 +89,11 @@ def fly_in_memory(
                 lg.peer_gone(i, k + 1)
         cells: dict[str, int] = {}
         for s in current.values():
-            cell = "" if interest is None else cell_of(s.pos[0], s.pos[1], logics[s.sender].interest.size)  # type: ignore[union-attr]
+            cell = "" if size is None else cell_of(s.pos[0], s.pos[1], size)
             cells[cell] = cells.get(cell, 0) + 1
+            if shared is not None:
+                shared.add(s)
+                continue
             for i, lg in logics.items():
                 if i != s.sender and (lg.interest is None or cell in before[i] & lg.interest.cells):
                     lg.peer_state(s)

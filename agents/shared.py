@@ -8,6 +8,10 @@ interest the union of the agents' cells, counted), takes each sample through one
 hands the accepted message to every agent whose interest covers it (`Feed`). An agent still
 decides from nothing but what its own subscriptions delivered (its cells; never its own state),
 keeps its own neighbour table, and waits on its own feed exactly as on a bus subscription.
+
+Under a range-limited link (`launch`'s default for a generated airspace) the process also files
+each state once in a table (`zenswarm.agents.table`); once a lockstep run starts, the agents decide
+from it and the feeds carry only the ticks and control messages (a state wakes the agents that wait).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import asyncio
 import collections
 
 from zenswarm import keys
+from zenswarm.agents.table import TickStates
 from zenswarm.bus import Bus, BusError, Sample
 from zenswarm.messages import Inbox, Left, Lost, Message, Roster, Start, Stop, Tick, UavState
 
@@ -37,6 +42,7 @@ class Feed:
         self._event = asyncio.Event()
         self._urgent = False  # a tick or control message is queued
         self._eager = False
+        self._poked = False  # states arrived in the shared table (`SharedSession.table`)
         self.closed = False
         self.keys: set[str] = set()  # cell subscriptions (`add_key`)
 
@@ -70,12 +76,12 @@ class Feed:
         """Everything queued once a tick or control message is (or, while `eager`, anything);
         raises TimeoutError after `timeout` s and BusError once closed."""
         async with asyncio.timeout(timeout):
-            while not (self._urgent or (self._eager and self._items)):
+            while not (self._urgent or (self._eager and (self._items or self._poked))):
                 if self.closed:
                     raise BusError("the shared session of this process is closed")
                 self._event.clear()
                 await self._event.wait()
-        self._urgent = False
+        self._urgent = self._poked = False
         out = list(self._items)
         self._items.clear()
         return out
@@ -96,11 +102,16 @@ class SharedSession:
     """One process's receive path for its agents; run `pump()` while they fly.
 
     `spatial`: the agents subscribe to cells (`Feed.add_key`); else every state reaches every
-    agent. Messages go to the agents in the order they arrived, as on a subscription of their own."""
+    agent. Messages go to the agents in the order they arrived, as on a subscription of their own.
+    `table`: the table the agents decide lockstep ticks from (`UavLogic.share`)."""
 
-    def __init__(self, bus: Bus, run_id: str, roster: Roster, *, spatial: bool) -> None:
+    def __init__(
+        self, bus: Bus, run_id: str, roster: Roster, *, spatial: bool, table: TickStates | None = None
+    ) -> None:
         self.bus = bus
         self.inbox = Inbox(run_id, roster)
+        self.table = table
+        self._to_feeds = True  # states go to the feeds (until a lockstep Start, with a table)
         self._spatial = spatial
         self._root = keys.run_root(run_id)
         self._state_prefix = f"{self._root}/state/"
@@ -163,10 +174,13 @@ class SharedSession:
                 f.close()
 
     def _dispatch(self, batch: list[Sample]) -> None:
-        accept, feeds = self.inbox.accept, self._feeds
+        accept, feeds, table, tabled = self.inbox.accept, self._feeds, self.table, False
         for sample in batch:
             msg = accept(sample.key, sample.payload)
-            if isinstance(msg, UavState):
+            if isinstance(msg, UavState) and table is not None:
+                table.add(msg)
+                tabled = True
+            if isinstance(msg, UavState) and self._to_feeds:
                 targets = self._by_cell.get(self._cell_key(sample.key), ()) if self._spatial else feeds
                 sender = msg.sender
                 for f in targets:  # (`Feed.put(msg, False)`, inlined: this runs per state and agent)
@@ -175,8 +189,17 @@ class SharedSession:
                         if f._eager:
                             f._event.set()
             elif isinstance(msg, ACTED_ON):  # (what an agent ignores, it is not handed)
+                if isinstance(msg, Start) and table is not None:
+                    self._to_feeds = msg.mode != "lockstep"
+                    if self._to_feeds:
+                        self.table = table = None  # (realtime: the agents decide per message)
                 for f in feeds:
                     f.put(msg, True)
+        if tabled and self._eager:
+            for f in feeds:
+                if f._eager:
+                    f._poked = True
+                    f._event.set()
 
     def _cell_key(self, state_key: str) -> str:
         """`keys.cell_states` of the cell a state key names."""

@@ -32,6 +32,7 @@ from zenswarm import keys
 from zenswarm.access import Auth
 from zenswarm.agents.logic import UavLogic
 from zenswarm.agents.shared import Feed, SharedSession
+from zenswarm.agents.table import TickStates
 from zenswarm.bus import Bus, BusError, Presence, Sample, Subscription
 from zenswarm.cells import Interest, cell_of
 from zenswarm.keys import CLOCK_ID
@@ -52,6 +53,7 @@ from zenswarm.messages import (
     UavStats,
     encode,
 )
+from zenswarm.model import canonical_order
 from zenswarm.scenario import Scenario, Uav
 
 SILENCE_TIMEOUT_S = 60.0
@@ -168,10 +170,15 @@ class UavProcess:
         self.declare_s += time.perf_counter() - started
 
     def interest_summary(self) -> str:
-        """`, cell subscriptions changed n times (x ms)` under spatial interest, else ""."""
-        if self.interest is None:
-            return ""
-        return f", cell subscriptions changed {self.interest.changes} times ({self.declare_s * 1e3:.1f} ms)"
+        """`, cell subscriptions changed n times (x ms)` under spatial interest, and `, states
+        delivered from the process's table n` when the agent decided from it, else ""."""
+        out = ""
+        if self.interest is not None:
+            ms = self.declare_s * 1e3
+            out = f", cell subscriptions changed {self.interest.changes} times ({ms:.1f} ms)"
+        if self.logic.held is not None and self.logic.held.delivered:
+            out += f", states delivered from the process's table {self.logic.held.delivered}"
+        return out
 
     def _control(self, bus: Bus, cls: type[Joined] | type[Left], **fields: object) -> None:
         msg = cls(v=SCHEMA_VERSION, run_id=self.run_id, sender=self.me.id, seq=self._control_seq, **fields)  # type: ignore[arg-type]
@@ -264,7 +271,7 @@ class UavProcess:
                 if self._ticks[0].mode == "lockstep":
                     tick = self._ticks[0]
                     raise AgentError(
-                        f"tick {tick.tick}: only {len(self.logic.peers.at(tick.tick - 1)) + 1} of "
+                        f"tick {tick.tick}: only {self.logic.heard(tick.tick - 1) + 1} of "
                         f"{tick.n_states} states of tick {tick.tick - 1} after {SNAPSHOT_TIMEOUT_S:.0f} s"
                     ) from None
             if batch:
@@ -423,8 +430,16 @@ async def run_uavs(
         ]
         if not shared_session:
             return max(await asyncio.gather(*(one(p, None) for p in procs)))
+        table = None  # (a range-limited link: the agents decide lockstep ticks from one table)
+        if all(p.logic.receiver is not None and p.logic.receiver.exact for p in procs):
+            ids = [scenario.ids[n] for n in canonical_order(scenario.ids)]
+            kinds = {u.id: (u.swarm, u.uav_type) for u in scenario.uavs}
+            table = TickStates(ids, kinds, None if interests[0] is None else interests[0].size)
+            for p in procs:
+                p.logic.share(table)
         async with Bus(connect, auth=auths[0]) as bus:
-            host = SharedSession(bus, run_id, Roster.of(scenario), spatial=interests[0] is not None)
+            spatial = interests[0] is not None
+            host = SharedSession(bus, run_id, Roster.of(scenario), spatial=spatial, table=table)
             pump = asyncio.create_task(host.pump())
             try:
                 codes = await asyncio.gather(*(one(p, host) for p in procs))

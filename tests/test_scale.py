@@ -206,6 +206,23 @@ def test_agents_sharing_their_process_session_equal_the_engine_under_link_condit
 
 
 @pytest.mark.zenoh
+@pytest.mark.slow
+def test_agents_deciding_from_their_process_table_equal_the_engine(tmp_path: Path) -> None:
+    """`--session per-process` under a range-limited link: the agents decide lockstep ticks from the
+    process's table of states (`zenswarm.agents.table`); a 40 m range with a 0.3 s timeout makes
+    peers leave, time out and come back, and the flight is still the engine's, bit for bit."""
+    from zenswarm.analysis.outputs import read_trajectory
+
+    links = ["--range", "40", "--timeout", "0.3", "--interest", "spatial", "--cell-size", "20"]
+    result = _launch(tmp_path, "--per-process", "4", "--session", "per-process", *links)
+    assert result.returncode == 0, result.stderr
+    engine = simulate(load_scenario(PAPER4).with_comm(CommParams(range=40.0, timeout=0.3), 0))
+    got = read_trajectory(tmp_path / "trajectory.npz")
+    assert np.array_equal(got.position, engine.position, equal_nan=True)
+    assert len(_heard(tmp_path)) == 9  # every agent arrived
+
+
+@pytest.mark.zenoh
 def test_a_killed_process_of_several_agents_is_named_with_all_its_uavs(tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "zenswarm.cli", "launch", str(PAPER4), "--out", str(tmp_path), "--no-plots"]
     proc = subprocess.Popen(
