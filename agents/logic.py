@@ -526,11 +526,13 @@ class UavLogic:
         assert self.held is not None
         k, s = tick.tick - 1, self.state
         self.held.deliver(self.table.at(k), k, s.pos)
-        idx, rows, age = self.held.view(k, s.pos + s.vel + s.goal)
+        idx, rows, age, row = self.held.view(k, s.pos + s.vel + s.goal)
         ids = self.table.ids
         senders = tuple([ids[r] for r in idx.tolist()])
         label = self.table.label[idx]
-        swarm = np.searchsorted(np.unique(label), label)  # (`fleet_of`'s codes: ranks of the labels present)
+        present = np.zeros(self.table.n_labels, dtype=np.int64)
+        present[label] = 1
+        swarm = (np.cumsum(present) - 1)[label]  # (`fleet_of`'s codes: ranks of the labels present)
         fleet = Fleet(
             pos=rows[:, 0:3],
             vel=rows[:, 3:6],
@@ -539,7 +541,6 @@ class UavLogic:
             fixed_wing=self.table.fixed_wing[idx],
             age=None if age is None else cast(NDArray[np.float64], age * self.params.dt),
         )
-        row = int(np.searchsorted(idx, self.held.me))
         return fleet, senders, row, None if age is None else tuple(age.tolist())
 
     def _arrived(self, uav_id: str, tick: int) -> None:
@@ -547,7 +548,7 @@ class UavLogic:
         if self.receiver is not None:
             self.receiver.forget(uav_id)
             if self.table is not None and self.held is not None:
-                self.held.forgotten[self.table.rank[uav_id]] = True
+                self.held.forget(self.table.rank[uav_id])
         else:
             self.peer_gone(uav_id, tick)
 

@@ -43,6 +43,9 @@ class TickRows:
         self.n = 0
         self.rank: NDArray[np.int64] = np.empty(capacity, dtype=np.int64)
         self.data: NDArray[np.float64] = np.empty((capacity, ROW), dtype=np.float64)
+        self.pos: NDArray[np.float64] = np.empty(
+            (3, capacity), dtype=np.float64
+        )  # x, y, z rows (range tests)
         self.row_of: dict[int, int] = {}  # rank -> row
         self.cells: Counter[tuple[int, int]] = Counter()
         self.cell: list[tuple[int, int]] = []  # per row
@@ -63,6 +66,7 @@ class TickRows:
         self.cells[cell] += 1
         self.rank[row] = rank
         self.data[row] = s.pos + s.vel + s.goal
+        self.pos[:, row] = s.pos
 
 
 class TickStates:
@@ -77,6 +81,7 @@ class TickStates:
         self.rank = {uav_id: r for r, uav_id in enumerate(self.ids)}
         code = {label: n for n, label in enumerate(sorted({kinds[u][0] for u in self.ids}))}
         self.label: NDArray[np.int64] = np.array([code[kinds[u][0]] for u in self.ids], dtype=np.int64)
+        self.n_labels = len(code)
         fixed_wing = [kinds[u][1] == "fixed_wing" for u in self.ids]
         self.fixed_wing: NDArray[np.bool_] = np.array(fixed_wing, dtype=np.bool_)
         self.size = size
@@ -125,51 +130,70 @@ class HeldStates:
         self.left: NDArray[np.int64] = np.full(n, NEVER, dtype=np.int64)
         self.forgotten: NDArray[np.bool_] = np.zeros(n, dtype=np.bool_)
         self.delivered = 0  # states the link delivered (within range at sending)
+        self._gone = False  # some UAV left or is forgotten
 
     def leave(self, rank: int, tick: int) -> None:
+        """The UAV of `rank` has no state from `tick` on (it left, or was lost)."""
         self.left[rank] = min(tick, int(self.left[rank]))
+        self._gone = True
+
+    def forget(self, rank: int) -> None:
+        """We saw the swarm of the UAV of `rank` arrive: leave it out from now on."""
+        self.forgotten[rank] = True
+        self._gone = True
 
     def deliver(self, rows: TickRows | None, k: int, own: tuple[float, float, float]) -> None:
         """The tick-k states within range of `own` (our tick-k position) arrive, if tick k is a
         broadcast tick (as `CommReceiver`: sqrt(dx² + dy² + dz²) ≤ range, in that order)."""
         if rows is None or rows.n == 0 or not self.comm.broadcasts(k):
             return
-        rank, data = rows.rank[: rows.n], rows.data[: rows.n]
-        keep = rank != self.me
+        n = rows.n
+        rank = rows.rank[:n]
         limit = self.comm.range
-        if limit is not None:
-            dx, dy, dz = data[:, 0] - own[0], data[:, 1] - own[1], data[:, 2] - own[2]
-            keep &= np.sqrt(dx * dx + dy * dy + dz * dz) <= limit
-        self.tick[rank[keep]] = k
-        self.data[rank[keep]] = data[keep]
-        self.delivered += int(np.count_nonzero(keep))
+        if limit is None:
+            keep = rank != self.me
+        else:
+            px, py, pz = rows.pos[0, :n] - own[0], rows.pos[1, :n] - own[1], rows.pos[2, :n] - own[2]
+            px *= px
+            py *= py
+            pz *= pz
+            px += py
+            px += pz
+            keep = np.sqrt(px, out=px) <= limit
+            keep &= rank != self.me
+        sel = np.flatnonzero(keep)
+        to = rank[sel]
+        self.tick[to] = k
+        self.data[to] = rows.data[sel]
+        self.delivered += len(sel)
 
     def view(
         self, k: int, own: tuple[float, ...]
-    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64] | None]:
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64] | None, int]:
         """The decision of tick k+1: ranks in canonical order (ours among them, with row `own`),
-        their rows (positions predicted to tick k) and ages [ticks] (None: all 0). As
+        their rows (positions predicted to tick k), ages [ticks] (None: all 0) and our row. As
         `CommReceiver.view`, a state timed out is no longer held."""
-        live = self.tick >= 0
-        live &= self.left > k
-        live &= ~self.forgotten
+        tick, me = self.tick, self.me
+        tick[me] = k
+        self.data[me] = own
+        live = tick >= 0
+        if self._gone:
+            live &= self.left > k
+            live &= ~self.forgotten
         idx = np.flatnonzero(live)
-        age = k - self.tick[idx]
-        stale = age > 0
-        if stale.any() and self.comm.timeout is not None:
-            out = timed_out(self.comm, self.dt, age) & stale
+        age = k - tick[idx]
+        if self.comm.timeout is not None:
+            out = timed_out(self.comm, self.dt, age)  # (never at age 0: ours, and the fresh)
             if out.any():
-                self.tick[idx[out]] = -1
-                idx, age, stale = idx[~out], age[~out], stale[~out]
-        self.data[self.me] = own
-        at = int(np.searchsorted(idx, self.me))
-        idx = np.insert(idx, at, self.me)
-        age = np.insert(age, at, 0)
+                tick[idx[out]] = -1
+                keep = ~out
+                idx, age = idx[keep], age[keep]
         rows = self.data[idx]
+        row = int(np.searchsorted(idx, me))
+        stale = age > 0
         if not stale.any():
-            return idx, rows, None
-        stale = np.insert(stale, at, False)
+            return idx, rows, None, row
         if self.comm.prediction != "none":
             pos, vel = rows[stale, 0:3], rows[stale, 3:6]
             rows[stale, 0:3] = predicted_position(self.comm, self.dt, age[stale], pos, vel)
-        return idx, rows, age
+        return idx, rows, age, row

@@ -83,14 +83,15 @@ def test_held_states_are_the_receivers_views_through_leaving_forgetting_and_time
         gone = ids[rng.integers(len(ids))]
         if rng.random() < 0.1:
             receiver.forget(gone)
-            held.forgotten[ids.index(gone)] = True
+            held.forget(ids.index(gone))
         elif rng.random() < 0.1:
             peers.leave(gone, k)
             held.leave(ids.index(gone), k)
         receiver.deliver_upto(k)
         want = sorted([*receiver.view(k, peers), own], key=lambda s: ids.index(s.sender))
         held.deliver(table.at(k), k, own.pos)
-        idx, rows, age = held.view(k, own.pos + own.vel + own.goal)
+        idx, rows, age, row = held.view(k, own.pos + own.vel + own.goal)
+        assert idx[row] == ids.index(me)
         assert [ids[r] for r in idx] == [s.sender for s in want]
         assert rows[:, 0:3].tolist() == [list(s.pos) for s in want]
         assert (age if age is not None else np.zeros(len(idx))).tolist() == [k - s.tick for s in want]
