@@ -591,11 +591,13 @@ class Recording:
     def add(self, key: str, payload: bytes, msg: Message) -> list[int]:
         """Record one validated message; returns the ticks that became complete."""
         self.writer.append(payload)
-        expected = self._seq.get(key)
+        # a UAV's states are one sequence whatever cell key they came under (spatial interest)
+        stream = f"states of {msg.sender}" if isinstance(msg, UavState) else key
+        expected = self._seq.get(stream)
         if expected is not None and msg.seq != expected:
             self.gaps += 1
-            print(f"recorder: sequence gap on {key}: expected {expected}, got {msg.seq}", file=sys.stderr)
-        self._seq[key] = msg.seq + 1
+            print(f"recorder: sequence gap on {stream}: expected {expected}, got {msg.seq}", file=sys.stderr)
+        self._seq[stream] = msg.seq + 1
         self._track(msg)
         return self._complete()
 

@@ -175,6 +175,18 @@ def test_a_sequence_gap_is_counted(tmp_path: Path) -> None:
     assert rec.gaps == 1
 
 
+def test_a_uav_coming_back_to_a_cell_it_left_is_no_gap(tmp_path: Path) -> None:
+    """Spatial interest: a UAV's states come under its cell's key; they are one sequence."""
+    sc = load_scenario(PAPER[3])
+    rec = Recording(LogWriter(tmp_path / LOG_FILE), sc, RUN, "lockstep")
+    u = sc.uavs[0]
+    for seq, cell in enumerate(["0_0", "0_1", "0_0", "0_0"]):
+        msg = state(sc, 0, seq, seq)
+        rec.add(keys.state(RUN, u.swarm, u.id, cell), encode(msg), msg)
+    rec.writer.close()
+    assert rec.gaps == 0
+
+
 def feed(rec: Recording, msg: Message, wall: float | None = None) -> None:
     if wall is not None:
         rec.received(wall)
