@@ -182,6 +182,28 @@ def test_cpu_binding_round_robin_binds_every_thread_of_every_child(tmp_path: Pat
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not hasattr(os, "SCHED_BATCH"), reason="Linux's SCHED_BATCH")
+@pytest.mark.parametrize(
+    ("mode", "policy", "named"),
+    [(["lockstep"], "SCHED_BATCH", "batch"), (["realtime", "--rate", "20"], "SCHED_OTHER", "normal")],
+)
+def test_every_thread_of_every_child_runs_under_the_modes_scheduler(
+    tmp_path: Path, mode: list[str], policy: str, named: str
+) -> None:
+    """`--scheduler auto`: a lockstep launch (a throughput job) starts its processes under
+    SCHED_BATCH, inherited by every thread; a realtime one leaves them under the normal policy."""
+    with launching("paper-1", tmp_path, "--mode", *mode) as proc:
+        wait_for(lambda: recorded_ticks(tmp_path) >= 5, 60, "5 recorded ticks")
+        children = [pid for name, pid in pids_of(tmp_path).items() if name != "launcher"]
+        threads = [int(t) for pid in children for t in os.listdir(f"/proc/{pid}/task")]
+        policies = {os.sched_getscheduler(t) for t in threads}
+        proc.communicate(timeout=120)
+    assert proc.returncode == 0
+    assert policies == {getattr(os, policy)}
+    assert json.loads((tmp_path / "manifest.json").read_text())["scheduler"] == named
+
+
+@pytest.mark.slow
 def test_sigint_stops_every_process_and_keeps_the_recording(tmp_path: Path) -> None:
     with launching("paper-4", tmp_path) as proc:
         wait_for(lambda: recorded_ticks(tmp_path) >= 20, 60, "20 recorded ticks")

@@ -375,3 +375,12 @@ def test_the_routers_auth_config_goes_in_by_leaf_so_router_json5s_transport_sett
     assert isinstance(paths["access_control/rules"], list)
     assert not any(p in paths for p in ("transport", "transport/auth", "access_control"))
     assert config_paths({"a": {"b": {}, "c": [1]}}) == {"a/b": {}, "a/c": [1]}
+
+
+def test_the_recorders_time_for_the_outputs_grows_with_the_pairs_and_samples() -> None:
+    """A 1000-UAV run's metrics are over 500 000 pairs a sample: minutes, not paper-4's seconds."""
+    from zenswarm.airspace import airspace_scenario
+    from zenswarm.commands.launch import FINISH_TIMEOUT_S, finish_timeout_s
+
+    assert finish_timeout_s(load_scenario(PAPER4)) < FINISH_TIMEOUT_S + 1.0
+    assert finish_timeout_s(airspace_scenario(1)) > 20 * FINISH_TIMEOUT_S  # (20 × 50 UAVs, 780 s)

@@ -39,7 +39,15 @@ from zenswarm.access import (
 )
 from zenswarm.broker_config import LEASE_ENV
 from zenswarm.launch.secrets import ROUTER_CONFIG, Secrets, remove_secrets, write_secrets
-from zenswarm.launch.supervisor import Binding, Child, Supervisor, binding_cpus, usable_cpus
+from zenswarm.launch.supervisor import (
+    Binding,
+    Child,
+    Scheduler,
+    Supervisor,
+    batch_scheduling,
+    binding_cpus,
+    usable_cpus,
+)
 from zenswarm.lifecycle import ServiceError, join_timeout_s, raise_open_files_limit
 from zenswarm.scenario import Scenario
 
@@ -55,14 +63,25 @@ UAV-ticks coasted: metrics.json "realtime"); 130 interrupted (SIGINT, Ctrl-C), 1
 EXIT_OVERLOADED = 3
 OUTCOMES = {0: "ok", 1: "failed", EXIT_OVERLOADED: "overloaded", 130: "interrupted", 143: "terminated"}
 """manifest.json's `outcome` of a launch, by exit code."""
-FINISH_TIMEOUT_S = 120.0
 LARGE_RUN_UAVS = 500
 """A launch of more UAVs than this gets `LARGE_RUN_LEASE_S` unless --lease or ZENSWARM_LEASE says."""
 LARGE_RUN_LEASE_S = 60.0
 """While a thousand sessions join one router on a small host, router and clients miss each other's
 keep-alives for longer than zenoh's 10 s lease and close the links (measured: 1000 UAVs on 2 cores);
 ROS 2's rmw_zenoh raises its lease to 60 s for the same reason."""
-"""After the clock's Stop: how long the recorder may take to write the outputs."""
+FINISH_TIMEOUT_S = 120.0
+FINISH_PER_PAIR_SAMPLE_S = 1e-6
+"""After the clock's Stop the recorder may take `FINISH_TIMEOUT_S` plus this per pair of UAVs and
+sample to write the outputs: their metrics are over every pair of every sample (≈ 0.1 µs each
+measured: 1000 UAVs for 2400 ticks take minutes; paper-4 adds nothing)."""
+
+
+def finish_timeout_s(scenario: Scenario) -> float:
+    """How long after the clock's Stop the recorder may take to write the outputs [s]."""
+    n = len(scenario.uavs)
+    return FINISH_TIMEOUT_S + FINISH_PER_PAIR_SAMPLE_S * (scenario.params.max_steps + 1) * n * (n - 1) / 2
+
+
 POLL_S = 0.1
 
 
@@ -116,6 +135,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="round-robin: bind each process started (router, recorder, clock, UAVs) to one CPU, in turn, "
         "of those the launcher may use (like `mpirun --bind-to core`; Linux); auto (default): round-robin "
         "when the processes outnumber those CPUs and their work is even (not --interest spatial), else none",
+    )
+    parser.add_argument(
+        "--scheduler",
+        choices=get_args(Scheduler),
+        default="auto",
+        help="batch: start every process under Linux's SCHED_BATCH (a throughput job: a woken thread "
+        "does not preempt the running one; lockstep 1000 UAVs on 2 cores flew 15-25 %% faster); auto "
+        "(default): batch in lockstep, normal in realtime (where a tick's latency counts)",
     )
     parser.add_argument(
         "--interest",
@@ -465,6 +492,9 @@ async def _launch(
     n_processes = n_uav_processes + 2 + int(not args.connect) + int(args.view)
     uneven = args.interest == "spatial"
     sup = Supervisor(out, cpus=binding_cpus(args.cpu_binding, n_processes, uneven=uneven))
+    batch = args.scheduler == "batch" or (args.scheduler == "auto" and args.mode == "lockstep")
+    batch = batch and batch_scheduling()  # (before the first child: they all inherit it)
+    manifest.extra["scheduler"] = "batch" if batch else "normal"
     interrupted: list[signal.Signals] = []
     loop = asyncio.get_running_loop()
     main = asyncio.current_task()
@@ -487,6 +517,7 @@ async def _launch(
         f" {args.interest}, run id {run_id}, output {out}/; "
         f"{comm_summary(scenario)}, seed {scenario.comm_seed}"
         + (f"; processes bound to CPUs {','.join(map(str, sup.cpus))} round-robin" if sup.cpus else "")
+        + ("; scheduler batch" if batch else "")
         + (f"; zenoh lease {lease} s" if (lease := os.environ.get(LEASE_ENV)) else ""),
         flush=True,
     )
@@ -684,13 +715,14 @@ async def _supervise(
                             f"UAVs not joined after {join_timeout_s(len(uavs)):.0f} s: {', '.join(missing)}"
                         )
                     if clock.exit_code is not None and finish_deadline is None:
-                        finish_deadline = time.monotonic() + FINISH_TIMEOUT_S
+                        finish_deadline = time.monotonic() + finish_timeout_s(scenario)
                     if not sup.running("recorder") and not sup.running("clock") and not sup.running("uav"):
                         return
                     if finish_deadline is not None and time.monotonic() > finish_deadline:
                         late = ", ".join(c.name for c in sup.running() if c.role != "router")
                         raise LaunchFailed(
-                            f"still running {FINISH_TIMEOUT_S:.0f} s after the clock stopped: {late}"
+                            f"still running {finish_timeout_s(scenario):.0f} s after the clock stopped:"
+                            f" {late}"
                         )
                     await asyncio.sleep(POLL_S)
     except BusError as exc:

@@ -91,6 +91,26 @@ def usable_cpus() -> tuple[int, ...]:
 Binding = Literal["auto", "round-robin", "none"]
 
 
+Scheduler = Literal["auto", "batch", "normal"]
+
+
+def batch_scheduling() -> bool:
+    """Put the calling thread under Linux's SCHED_BATCH, so that every process it starts from now
+    on runs there too (the policy is inherited); False where the platform has none.
+
+    Lockstep is a throughput job: every tick ends at a barrier, so only the CPU time spent counts,
+    not how soon a woken thread runs. Under the normal policy each put of a UAV's state wakes
+    zenoh's sending thread, which preempts the UAV's main thread at once (1000 UAVs on 2 cores:
+    ≈ 8 500 involuntary context switches a second); a batch thread is not preempted on wake-up."""
+    if not hasattr(os, "SCHED_BATCH"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except OSError:
+        return False
+    return True
+
+
 def binding_cpus(binding: Binding, n_processes: int, *, uneven: bool = False) -> tuple[int, ...]:
     """The CPUs to bind `n_processes` children to, round-robin; () for none.
 
