@@ -89,6 +89,7 @@ LAYERS: list[tuple[str, int, list[str]]] = [
             "zenswarm.agents.logic",
             "zenswarm.agents.memory",
             "zenswarm.agents.shared",
+            "zenswarm.agents.table",
             "zenswarm.agents.uav",
             "zenswarm.sim_clock",
             "zenswarm.sim_clock.__main__",

@@ -141,8 +141,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=get_args(Scheduler),
         default="auto",
         help="batch: start every process under Linux's SCHED_BATCH (a throughput job: a woken thread "
-        "does not preempt the running one; lockstep 1000 UAVs on 2 cores flew 15-25 %% faster); auto "
-        "(default): batch in lockstep, normal in realtime (where a tick's latency counts)",
+        "does not preempt the running one); auto (default): batch in lockstep, normal in realtime "
+        "(where a tick's latency counts)",
     )
     parser.add_argument(
         "--interest",
