@@ -276,13 +276,16 @@ class UavProcess:
                     ) from None
             if batch:
                 heard_at = loop.time()
-            peer_state, heard = self.logic.peer_state, 0
+            peer_state, accept, heard = self.logic.peer_state, self.inbox.accept, 0
             for item in batch:
-                if type(item) is UavState:  # (from a `Feed`: accepted already; most of a batch)
-                    peer_state(item)
+                # the states first (most of a batch): a `Feed` hands them accepted, a subscription
+                # as samples; everything else (and whatever the inbox drops) goes to `_handle`
+                msg = accept(item.key, item.payload) if isinstance(item, Sample) else item
+                if type(msg) is UavState:
+                    peer_state(msg)
                     heard += 1
                     continue
-                stop = self._handle(bus, item)
+                stop = self._handle(bus, msg)
                 if stop is not None:
                     self.states_heard += heard
                     self._stats(bus, final=True)
@@ -319,13 +322,9 @@ class UavProcess:
                     self._stats_at = out.tick // STATS_EVERY
                     self._stats(bus, final=False)
 
-    def _handle(self, bus: Bus, item: Sample | Message) -> Outcome | None:
-        """Act on a sample (or, from a `Feed`, a message the shared session accepted already)."""
-        msg = self.inbox.accept(item.key, item.payload) if isinstance(item, Sample) else item
+    def _handle(self, bus: Bus, msg: Message | None) -> Outcome | None:
+        """Act on an accepted message other than a state (None: the inbox dropped it)."""
         match msg:
-            case UavState():
-                self.states_heard += 1
-                self.logic.peer_state(msg)
             case Tick():
                 self._ticks.append(msg)
             case Start():
