@@ -1,8 +1,11 @@
 """Lockstep throughput of the distributed runtime versus a raw floor, for N = 9, 30, 50, 100.
 
-full:  `zenswarm launch` (router, recorder, clock, N UAV agents running the model, packed into about
-       ten processes, `--per-process ceil(N / 10)`, as docs/architecture.md advises on a small host;
+full:  `zenswarm launch` (router, recorder, clock, N UAV agents running the model, packed at least
+       five to a process and into at most about ten processes, `--per-process max(5, ceil(N / 10))`;
        `--per-process 1` measures one process per UAV);
+shared: `full` with `--session per-process`: the agents of a process share one Zenoh session, so
+       the router sends each state once per process, not once per agent (not the floor's topology:
+       reported beside the ratio, not in it);
 floor: the same router and clock with N processes that answer every tick with a same-size
        `UavState` (no model, no recorder), on the same asyncio `Bus` as the UAVs;
 raw:   the same router, but a synchronous clock and N synchronous agents on plain zenoh FIFO
@@ -19,7 +22,10 @@ to save numba's start-up (≈ 1.1 CPU s a process, before Start: not in the rate
 `--engine as-launched` measures that.
 
     python benchmarks/lockstep.py [--sizes 9 30 50 100] [--ticks-budget 6000] [--repeat 3]
-        [--per-process auto|K] [--engine long-run|as-launched]
+        [--per-process auto|K] [--engine long-run|as-launched] [--scheduler batch|normal]
+
+All three runs' processes share one scheduling policy (`--scheduler`, default batch: what a
+lockstep `zenswarm launch` uses), so the ratio compares the shell, not the policies.
 """
 
 from __future__ import annotations
@@ -122,9 +128,17 @@ def binder(binding: Binding, n_uavs: int) -> Callable[[subprocess.Popen[bytes]],
     return bound
 
 
+PACKED_AT_LEAST = 5
+"""`--per-process auto` packs at least this many UAV agents into a process: a process costs each
+tick its own wake-ups (zenoh's receive, callback and send threads, the event loop) whatever it
+hosts, so on a small host a few full processes beat many near-empty ones (N = 9 on 2 cores, in
+ticks/s: K = 1 134-168, K = 3 201-238, K = 5 255-307, K = 9 208-234, benchmarks/README.md)."""
+
+
 def per_process(n: int, wanted: str) -> int:
-    """UAV agents per process of `full`: `wanted`, or for "auto" ceil(n / 10) (about ten processes)."""
-    return -(-n // 10) if wanted == "auto" else int(wanted)
+    """UAV agents per process of `full`: `wanted`, or for "auto" max(5, ceil(n / 10)) (at most about
+    ten processes: from N = 50 on, more agents in a process make its one thread the bottleneck)."""
+    return min(n, max(PACKED_AT_LEAST, -(-n // 10))) if wanted == "auto" else int(wanted)
 
 
 def full_env(n: int, k: int, engine: str) -> dict[str, str]:
@@ -138,10 +152,17 @@ def full_env(n: int, k: int, engine: str) -> dict[str, str]:
 
 
 def run_full(
-    scn: Path, out: Path, n: int, binding: Binding, k: int = 1, engine: str = "long-run"
+    scn: Path,
+    out: Path,
+    n: int,
+    binding: Binding,
+    k: int = 1,
+    engine: str = "long-run",
+    scheduler: str = "batch",
+    session: str = "per-agent",
 ) -> dict[str, float]:
     cmd = [sys.executable, "-m", "zenswarm.cli", "launch", str(scn), "--out", str(out), "--no-plots"]
-    cmd += ["--cpu-binding", binding, "--per-process", str(k)]
+    cmd += ["--cpu-binding", binding, "--per-process", str(k), "--scheduler", scheduler, "--session", session]
     proc = subprocess.Popen(
         cmd, env=full_env(n, k, engine), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
@@ -409,11 +430,16 @@ def main() -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--sizes", type=int, nargs="+", default=[9, 30, 50, 100])
-    parser.add_argument("--ticks-budget", type=int, default=6000, help="ticks per run = max(60, budget / N)")
+    parser.add_argument(
+        "--ticks-budget",
+        type=int,
+        default=6000,
+        help="ticks per run = max(60, budget / N, 160000 / N²) (the last: small N runs last seconds too)",
+    )
     parser.add_argument(
         "--per-process",
         default="auto",
-        help="UAV agents per process of `full` (auto: ceil(N / 10))",
+        help="UAV agents per process of `full` (auto: max(5, ceil(N / 10)))",
     )
     parser.add_argument(
         "--engine",
@@ -432,23 +458,56 @@ def main() -> int:
         default="auto",
         help="CPU binding of all three runs' processes, by the rule of `zenswarm launch` (default: auto)",
     )
+    parser.add_argument(
+        "--scheduler",
+        choices=["batch", "normal"],
+        default="batch",
+        help="the Linux scheduling policy of every process of all three runs (default: batch, what "
+        "`zenswarm launch` uses in lockstep, so that the floors run under the policy of `full`)",
+    )
     args = parser.parse_args()
+    from zenswarm.launch.supervisor import batch_scheduling
     from zenswarm.scenario import load_scenario
+
+    # inherited by every child: the floors' processes and `full`'s launcher, whose own choice
+    # ("auto": batch in lockstep) then agrees; "normal" passes `--scheduler normal` to it
+    scheduler = "batch" if args.scheduler == "batch" and batch_scheduling() else "normal"
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
-            ticks = max(60, args.ticks_budget // n)
+            # a tick costs about N² (every UAV hears every other), so a run of budget / N ticks is
+            # over in 3 s at N = 9 and a slow spell of the VM decides it: every run lasts ≈ 8 s
+            ticks = max(60, args.ticks_budget // n, 160_000 // (n * n))
             scn = Path(tmp) / f"bench-{n}.toml"
             scn.write_text(scenario_toml(n, ticks))
             ids = load_scenario(scn).ids
-            fulls, floors, raws = [], [], []
+            fulls, shareds, floors, raws = [], [], [], []
             k = per_process(n, args.per_process)
             for r in range(args.repeat):  # interleaved, so a slow spell of the machine hits all
-                fulls.append(run_full(scn, Path(tmp) / f"full-{n}-{r}", n, args.cpu_binding, k, args.engine))
+                fulls.append(
+                    run_full(scn, Path(tmp) / f"full-{n}-{r}", n, args.cpu_binding, k, args.engine, scheduler)
+                )
+                shareds.append(
+                    run_full(
+                        scn,
+                        Path(tmp) / f"shared-{n}-{r}",
+                        n,
+                        args.cpu_binding,
+                        k,
+                        args.engine,
+                        scheduler,
+                        "per-process",
+                    )
+                )
                 floors.append(run_floor(scn, Path(tmp) / f"floor-{n}-{r}", ids, args.cpu_binding))
                 raws.append(run_raw(scn, Path(tmp) / f"raw-{n}-{r}", ids, args.cpu_binding))
-            full, floor, raw = median_run(fulls), median_run(floors), median_run(raws)
+            full, shared, floor, raw = (
+                median_run(fulls),
+                median_run(shareds),
+                median_run(floors),
+                median_run(raws),
+            )
             ratio = full["ticks_per_s"] / floor["ticks_per_s"] if floor["ticks_per_s"] else float("nan")
             pair_ratios = [a["ticks_per_s"] / b["ticks_per_s"] for a, b in zip(fulls, floors, strict=True)]
             row = {
@@ -459,9 +518,11 @@ def main() -> int:
                 "full": full,
                 "floor": floor,
                 "raw": raw,
+                "shared": shared,
+                "shared_over_floor": shared["ticks_per_s"] / floor["ticks_per_s"],
                 "ratio": ratio,
                 "pair_ratios": pair_ratios,
-                "runs": [fulls, floors, raws],
+                "runs": [fulls, floors, raws, shareds],
             }
             rows.append(row)
             spread = ", ".join(
@@ -473,14 +534,21 @@ def main() -> int:
                 f"({full['rss_mb_per_uav']:.0f} MB/UAV)  floor {floor['ticks_per_s']:7.1f} ticks/s "
                 f"({floor['rss_mb_per_uav']:.0f} MB/UAV)  ratio {ratio:.2f} "
                 f"(pairs {min(pair_ratios):.2f}-{max(pair_ratios):.2f})  "
-                f"raw {raw['ticks_per_s']:7.1f} ticks/s   (runs full/floor/raw: {spread})",
+                f"raw {raw['ticks_per_s']:7.1f} ticks/s  shared session {shared['ticks_per_s']:7.1f} "
+                f"ticks/s ({row['shared_over_floor']:.2f} x floor)   (runs full/floor/raw: {spread})",
                 flush=True,
             )
     results = ROOT / "benchmarks" / "results"
     results.mkdir(parents=True, exist_ok=True)
     (results / "lockstep.json").write_text(
         json.dumps(
-            {"cpus": os.cpu_count(), "cpu_binding": args.cpu_binding, "engine": args.engine, "rows": rows},
+            {
+                "cpus": os.cpu_count(),
+                "cpu_binding": args.cpu_binding,
+                "engine": args.engine,
+                "scheduler": scheduler,
+                "rows": rows,
+            },
             indent=1,
         )
         + "\n"
