@@ -979,6 +979,10 @@ def decide_into(  # type: ignore[no-untyped-def]
     inv_sqrt_dsep = sc[S_INV_SQRT_DSEP]
     friction = ic[I_FRICTION] != 0
     v_tor, r0_tor, k_tor, c_tor = sc[S_V_TOR], sc[S_R0_TOR], sc[S_K_TOR], sc[S_C_TOR]
+    # below this |v_j - v_i|² the relative speed is surely under v_tor ≤ v_allowed: the friction
+    # gain is 0 and the terms x · 0 of a finite x are zeros that leave the sums as they are (they
+    # start at +0.0); a NaN velocity takes the full path, whose NaN the reference spreads too
+    slow2 = (v_tor * (1.0 - 1e-9)) * (v_tor * (1.0 - 1e-9))
     knee, offset, two_a = sc[S_BRAKE_KNEE], sc[S_BRAKE_OFFSET], sc[S_BRAKE_2A]
     use_net = ic[I_NET] != 0
     is_vo = ic[I_RULE] == 1
@@ -1023,13 +1027,14 @@ def decide_into(  # type: ignore[no-untyped-def]
                 if not rk < d_safe1:
                     continue
                 if friction:
-                    speed_rel = math.sqrt(vvk)
-                    v_allowed = _max(v_tor, _braking_curve(rk - r0_tor, k_tor, knee, offset, two_a))
-                    excess = speed_rel - v_allowed
-                    gain = c_tor * excess / (speed_rel if speed_rel > 0 else 1.0) if excess > 0.0 else 0.0
-                    fa0 += x0 * gain
-                    fa1 += x1 * gain
-                    fa2 += x2 * gain
+                    if not vvk < slow2:
+                        speed_rel = math.sqrt(vvk)
+                        v_allowed = _max(v_tor, _braking_curve(rk - r0_tor, k_tor, knee, offset, two_a))
+                        excess = speed_rel - v_allowed
+                        gain = c_tor * excess / (speed_rel if speed_rel > 0 else 1.0) if excess > 0.0 else 0.0
+                        fa0 += x0 * gain
+                        fa1 += x1 * gain
+                        fa2 += x2 * gain
                 else:
                     fa0 += x0
                     fa1 += x1
