@@ -369,7 +369,10 @@ id = "b2"
 position = [400.0, 20.0, 0.0]
 velocity = [-5.0, 0.0, 0.0]
 """
-TICK_TRIES = 5
+TICK_TRIES = 20
+"""Ticks the forged tick is tried on. It takes only where a UAV gets it before the states of the
+tick it closes (n_states = 1: it decides on what it holds), which under SCHED_BATCH on two cores
+a run of 600 ticks missed on 5 tries once in a CI run."""
 FORGER, VICTIM = "a1", "a2"  # a swarm mate: its flocking reacts to the victim's every state
 
 
