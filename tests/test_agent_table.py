@@ -17,7 +17,7 @@ from zenswarm.comm import CommParams
 from zenswarm.messages import FUTURE_TICKS, SCHEMA_VERSION, Roster, UavState, vec3
 from zenswarm.scenario import Scenario, packaged_scenario
 
-LINKS = {  # (each a range-limited link; a plain range is the first with an endless timeout)
+LINKS = {  # (range-limited links with a timeout; one predicts, one broadcasts every other tick)
     "range, timeout": CommParams(range=40.0, timeout=0.3),  # (a peer timing out changes the run)
     "range, timeout, prediction": CommParams(range=100.0, timeout=2.0, prediction="constant_velocity"),
     "range, period 2, timeout": CommParams(range=30.0, period=2, timeout=0.5),
