@@ -482,32 +482,17 @@ def main() -> int:
             scn = Path(tmp) / f"bench-{n}.toml"
             scn.write_text(scenario_toml(n, ticks))
             ids = load_scenario(scn).ids
-            fulls, shareds, floors, raws = [], [], [], []
+            fulls: list[dict[str, float]] = []
+            shareds: list[dict[str, float]] = []
+            floors, raws = [], []
             k = per_process(n, args.per_process)
             for r in range(args.repeat):  # interleaved, so a slow spell of the machine hits all
-                fulls.append(
-                    run_full(scn, Path(tmp) / f"full-{n}-{r}", n, args.cpu_binding, k, args.engine, scheduler)
-                )
-                shareds.append(
-                    run_full(
-                        scn,
-                        Path(tmp) / f"shared-{n}-{r}",
-                        n,
-                        args.cpu_binding,
-                        k,
-                        args.engine,
-                        scheduler,
-                        "per-process",
-                    )
-                )
+                for runs, name, session in ((fulls, "full", "per-agent"), (shareds, "shared", "per-process")):
+                    out = Path(tmp) / f"{name}-{n}-{r}"
+                    runs.append(run_full(scn, out, n, args.cpu_binding, k, args.engine, scheduler, session))
                 floors.append(run_floor(scn, Path(tmp) / f"floor-{n}-{r}", ids, args.cpu_binding))
                 raws.append(run_raw(scn, Path(tmp) / f"raw-{n}-{r}", ids, args.cpu_binding))
-            full, shared, floor, raw = (
-                median_run(fulls),
-                median_run(shareds),
-                median_run(floors),
-                median_run(raws),
-            )
+            full, shared, floor, raw = (median_run(runs) for runs in (fulls, shareds, floors, raws))
             ratio = full["ticks_per_s"] / floor["ticks_per_s"] if floor["ticks_per_s"] else float("nan")
             pair_ratios = [a["ticks_per_s"] / b["ticks_per_s"] for a, b in zip(fulls, floors, strict=True)]
             row = {
